@@ -1,0 +1,124 @@
+"""The three control laws, pure and shape-polymorphic: velocity(perception, cfg) -> (..., 2).
+
+- naive (Howard et al. 2002): Eq. (6) restricted to what is sensed, Eq. (14) with the
+  obstacles at their current positions.
+- pred (the paper): Eq. (14) with the obstacle term from the predicted trace, Eq. (15).
+- voro (Cortes et al. 2004): towards the centroid of the r-limited Voronoi cell, Eq. (2).
+
+A step is two-phase: the caller computes every robot's velocity from one snapshot, then
+moves all robots with `displacement`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import Arena, boundary_force, make_arena
+from .kernels import as_flat, repulsion_kernel
+from .params import Config
+from .perception import Perception
+from .prediction import fit_trace, predicted_repulsion
+from .voronoi import voronoi_cells
+
+__all__ = [
+    "displacement",
+    "naive_velocity",
+    "point_repulsion",
+    "predictive_velocity",
+    "velocity",
+    "voronoi_velocity",
+]
+
+_TINY = 1e-12
+
+
+def point_repulsion(p: np.ndarray, q: np.ndarray, mask: np.ndarray, w: float, h: float) -> np.ndarray:
+    """sum_j h w (p - q_j) / |p - q_j|^(h+2) over the masked q_j (Eq. 4 / 6).
+
+    p: (..., 2), q: (..., K, 2), mask: (..., K) -> (..., 2); leading shapes broadcast.
+    Coincident points are skipped (a robot does not repel itself).
+    """
+    p, q, mask = np.asarray(p, dtype=float), np.asarray(q, dtype=float), np.asarray(mask, dtype=bool)
+    lead = np.broadcast_shapes(p.shape[:-1], q.shape[:-2], mask.shape[:-1])
+    k = q.shape[-2]
+    out = np.zeros((int(np.prod(lead)), 2))
+    if k:
+        repulsion_kernel(as_flat(np.broadcast_to(p, (*lead, 2)), 1),
+                         as_flat(np.broadcast_to(q, (*lead, k, 2)), 2),
+                         np.ascontiguousarray(np.broadcast_to(mask, (*lead, k)).reshape(-1, k)),
+                         float(w), float(h), out)
+    return out.reshape(*lead, 2)
+
+
+def _static_terms(perc: Perception, cfg: Config, arena: Arena) -> np.ndarray:
+    pot = cfg.potential
+    f = point_repulsion(perc.pos, perc.nbr_pos, perc.nbr_mask, pot.w_robot, pot.h)
+    f = f + boundary_force(perc.pos, arena, pot.w_boundary, pot.h, cfg.robot.sensing_range)
+    return f
+
+
+def naive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
+    arena = make_arena(cfg.arena)
+    pot = cfg.potential
+    f = _static_terms(perc, cfg, arena)
+    return f + point_repulsion(perc.pos, perc.obs_now, perc.obs_mask, pot.w_obstacle, pot.h)
+
+
+def predictive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
+    arena = make_arena(cfg.arena)
+    pot = cfg.potential
+    f = _static_terms(perc, cfg, arena)
+    if perc.obs_pos.shape[-3] == 0:
+        return f
+    # Only sensed (robot, obstacle) rows are fitted and summed: most pairs are out of range.
+    mask = perc.obs_mask  # (..., M)
+    idx = np.nonzero(mask)
+    if idx[0].size == 0:
+        return f
+    lead = perc.pos.shape[:-1]
+    now = np.broadcast_to(perc.now, lead)[idx[:-1]]
+    c0, c1, c2 = fit_trace(perc.obs_pos[idx], perc.obs_time[idx], perc.obs_count[idx], now)
+    p = perc.pos[idx[:-1]] if lead else np.broadcast_to(perc.pos, c0.shape)
+    fo = predicted_repulsion(p, c0, c1, c2, True, pot.w_obstacle, pot.h, cfg.prediction)
+    full = np.zeros((*mask.shape, 2))
+    full[idx] = fo
+    return f + full.sum(axis=-2)
+
+
+def voronoi_velocity(perc: Perception, cfg: Config) -> np.ndarray:
+    """Lloyd direction: centroid of the r-limited cell minus own position."""
+    arena = make_arena(cfg.arena)
+    gens = np.concatenate([perc.nbr_pos, perc.obs_now], axis=-2)
+    gmask = np.concatenate([perc.nbr_mask, perc.obs_mask], axis=-1)
+    centroid, _ = voronoi_cells(perc.pos, gens, gmask, arena.vertices, cfg.robot.sensing_range)
+    return centroid - perc.pos
+
+
+_LAWS = {"naive": naive_velocity, "pred": predictive_velocity, "voro": voronoi_velocity}
+
+
+def velocity(perc: Perception, cfg: Config, method: str | None = None) -> np.ndarray:
+    method = method or cfg.run.method
+    try:
+        law = _LAWS[method]
+    except KeyError:
+        raise ValueError(f"unknown method {method!r}; known: {sorted(_LAWS)}") from None
+    return law(perc, cfg)
+
+
+def displacement(v: np.ndarray, cfg: Config, method: str | None = None) -> np.ndarray:
+    """One step's move from the control velocity (..., 2).
+
+    Potential laws: robots have one constant speed (paper, Sec. IV-A), so "constant" moves
+    `step` along v; "saturate" moves min(|v|, step). Voronoi never overshoots its centroid
+    (v is the vector to it), so it moves min(|v|, step) in both modes.
+    """
+    method = method or cfg.run.method
+    s = cfg.robot.step
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    safe = np.where(n > _TINY, n, 1.0)
+    if method == "voro" or cfg.robot.speed_mode == "saturate":
+        scale = np.minimum(1.0, s / safe)
+    else:
+        scale = s / safe
+    return np.where(n > _TINY, v * scale, 0.0)

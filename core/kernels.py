@@ -1,0 +1,172 @@
+"""Compiled inner loops (numba) behind the pure functions of control, prediction, geometry.
+
+Why numba: the hot sums are ragged (each robot senses a different set, each obstacle pair
+has its own horizon), so numpy has to materialise large padded temporaries; a plain loop
+compiled once is 10-50x faster and allocates nothing. Every kernel takes flat, contiguous
+float64 arrays; the public wrappers handle shapes, broadcasting and validation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["boundary_force_kernel", "predicted_kernel", "repulsion_kernel"]
+
+_TINY = 1e-12
+
+
+@numba.njit(cache=True)
+def repulsion_kernel(p, q, mask, w, h, out):
+    """out[i] = sum_j mask[i,j] h w (p_i - q_ij) / |p_i - q_ij|^(h+2).  p (N,2) q (N,K,2)."""
+    n, k = mask.shape
+    e = -(h + 2.0) / 2.0
+    for i in range(n):
+        fx = 0.0
+        fy = 0.0
+        px = p[i, 0]
+        py = p[i, 1]
+        for j in range(k):
+            if mask[i, j]:
+                dx = px - q[i, j, 0]
+                dy = py - q[i, j, 1]
+                r2 = dx * dx + dy * dy
+                if r2 > _TINY:
+                    if h == 1.0:
+                        c = 1.0 / (r2 * math.sqrt(r2))
+                    else:
+                        c = r2**e
+                    fx += c * dx
+                    fy += c * dy
+        out[i, 0] = h * w * fx
+        out[i, 1] = h * w * fy
+
+
+@numba.njit(cache=True)
+def predicted_kernel(p, c0, c1, c2, rho, tau, poly, alpha_step, w, h, out):
+    """Discrete Eq. (15) per row: sum_{t<=tau} zeta(t)/Z h w (p - p(t)) / |p - p(t)|^(h+2).
+
+    p(t) = c0 + c1 t + c2 t^2; zeta = 1/(1 + rho t^2) if poly else alpha_step^t;
+    Z = sum_{t<=tau} zeta(t). Rows (P,), all arrays contiguous.
+    """
+    e = -(h + 2.0) / 2.0
+    for i in range(p.shape[0]):
+        fx = 0.0
+        fy = 0.0
+        z_sum = 0.0
+        z = 1.0
+        for t in range(tau[i] + 1):
+            ft = float(t)
+            if poly:
+                z = 1.0 / (1.0 + rho[i] * ft * ft)
+            elif t > 0:
+                z *= alpha_step
+            dx = p[i, 0] - (c0[i, 0] + (c1[i, 0] + c2[i, 0] * ft) * ft)
+            dy = p[i, 1] - (c0[i, 1] + (c1[i, 1] + c2[i, 1] * ft) * ft)
+            r2 = dx * dx + dy * dy
+            if r2 < _TINY:
+                r2 = _TINY
+            if h == 1.0:
+                c = z / (r2 * math.sqrt(r2))
+            else:
+                c = z * r2**e
+            fx += c * dx
+            fy += c * dy
+            z_sum += z
+        out[i, 0] = h * w * fx / z_sum
+        out[i, 1] = h * w * fy / z_sum
+
+
+@numba.njit(cache=True)
+def _cos_pow_integral(h, th0, th1, gx, gw):
+    mid = 0.5 * (th0 + th1)
+    half = 0.5 * (th1 - th0)
+    s = 0.0
+    for k in range(gx.shape[0]):
+        s += gw[k] * math.cos(mid + half * gx[k]) ** h
+    return half * s
+
+
+@numba.njit(cache=True)
+def boundary_force_kernel(p, starts, dirs, normals, lengths, w_b, h, rng, gx, gw, out):
+    """Line integral of h w_b (p - s) / |p - s|^(h+2) over the edges, within `rng` of p
+    (rng <= 0: the whole boundary). Closed form for h = 1, Gauss-Legendre in the angle
+    otherwise. p (N,2); edge arrays (E,2)/(E,)."""
+    for i in range(p.shape[0]):
+        fx = 0.0
+        fy = 0.0
+        for e in range(starts.shape[0]):
+            rx = p[i, 0] - starts[e, 0]
+            ry = p[i, 1] - starts[e, 1]
+            x = rx * dirs[e, 0] + ry * dirs[e, 1]
+            d = rx * normals[e, 0] + ry * normals[e, 1]
+            if d < 1e-9:
+                d = 1e-9
+            w0 = -x
+            w1 = lengths[e] - x
+            if rng > 0.0:
+                if d >= rng:
+                    continue
+                c = math.sqrt(rng * rng - d * d)
+                if w0 < -c:
+                    w0 = -c
+                if w1 > c:
+                    w1 = c
+            if w1 <= w0:
+                continue
+            r0 = math.sqrt(w0 * w0 + d * d)
+            r1 = math.sqrt(w1 * w1 + d * d)
+            if h == 1.0:
+                along = 1.0 / r1 - 1.0 / r0
+                normal = (w1 / r1 - w0 / r0) / d
+            else:
+                along = r1 ** (-h) - r0 ** (-h)
+                normal = h * d ** (-h) * _cos_pow_integral(h, math.atan2(w0, d), math.atan2(w1, d), gx, gw)
+            fx += along * dirs[e, 0] + normal * normals[e, 0]
+            fy += along * dirs[e, 1] + normal * normals[e, 1]
+        out[i, 0] = w_b * fx
+        out[i, 1] = w_b * fy
+
+
+def as_flat(a: np.ndarray, tail: int) -> np.ndarray:
+    """Contiguous float64 view/copy with the leading dims flattened, keeping `tail` dims."""
+    a = np.asarray(a, dtype=np.float64)
+    lead = int(np.prod(a.shape[: a.ndim - tail])) if a.ndim > tail else 1
+    return np.ascontiguousarray(a.reshape(lead, *a.shape[a.ndim - tail:]))
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) every kernel with tiny inputs."""
+    p = np.zeros((1, 2))
+    repulsion_kernel(p, np.ones((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0, 1.0, np.zeros((1, 2)))
+    predicted_kernel(p, np.ones((1, 2)), p, p, np.zeros(1), np.ones(1, dtype=np.int64), True, 0.5,
+                     1.0, 1.0, np.zeros((1, 2)))
+    gx, gw = np.polynomial.legendre.leggauss(4)
+    e2 = np.array([[1.0, 0.0]])
+    boundary_force_kernel(p, np.array([[-1.0, -1.0]]), e2, np.array([[0.0, 1.0]]), np.ones(1), 1.0, 1.0,
+                          8.0, gx, gw, np.zeros((1, 2)))
+
+
+@numba.njit(cache=True)
+def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rr, ro):
+    """Per run: rr = sum_{i<j} w_r / r_ij^h, ro = sum_{i,o} w_o / r_io^h. robots (R,n,2)."""
+    for b in range(robots.shape[0]):
+        s = 0.0
+        n = robots.shape[1]
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = robots[b, i, 0] - robots[b, j, 0]
+                dy = robots[b, i, 1] - robots[b, j, 1]
+                r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+                s += r ** (-h)
+        rr[b] = w_r * s
+        s = 0.0
+        for i in range(n):
+            for j in range(obstacles.shape[1]):
+                dx = robots[b, i, 0] - obstacles[b, j, 0]
+                dy = robots[b, i, 1] - obstacles[b, j, 1]
+                r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+                s += r ** (-h)
+        ro[b] = w_o * s

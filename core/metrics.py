@@ -1,0 +1,52 @@
+"""The paper's two measures: collisions (judged along the whole step) and the potential V.
+
+Potential. Eq. (5) puts 1/2 in front of every term, which counts each robot pair once but
+also halves the obstacle and boundary terms; Eq. (6) is the gradient of the potential
+without that halving. We report V = sum_{i<j} w/r^h + sum_{i,o} w_o/r^h + sum_i V_{i;3}
+(the potential whose gradient is Eq. 6), over the full arena (not only the sensed part),
+and keep the three components so the literal Eq. (5) (rr + (ro + rb)/2) can be formed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import Arena, boundary_potential
+from .kernels import as_flat, pair_potential_kernel
+from .params import PotentialParams
+
+__all__ = ["potential_terms", "swept_min_distance"]
+
+
+def swept_min_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Closest approach of two points moving linearly from a0->a1 and b0->b1 over one step.
+
+    Both move at once, so the relative position is linear in t in [0, 1]; this catches an
+    obstacle that passes through a robot between two samples (no tunnelling), and unlike a
+    segment-to-segment distance it does not count paths that cross at different times.
+    Shapes broadcast; (..., 2) -> (...).
+    """
+    r0 = a0 - b0
+    dr = (a1 - a0) - (b1 - b0)
+    dd = np.sum(dr * dr, axis=-1)
+    t = np.where(dd > 0, -np.sum(r0 * dr, axis=-1) / np.where(dd > 0, dd, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = r0 + t[..., None] * dr
+    return np.sqrt(np.sum(closest * closest, axis=-1))
+
+
+def potential_terms(robots: np.ndarray, obstacles: np.ndarray, arena: Arena,
+                    pot: PotentialParams) -> dict[str, np.ndarray]:
+    """Components of V for positions robots (..., n, 2) and obstacles (..., m, 2).
+
+    Returns {"rr", "ro", "rb", "V", "V_eq5"}, each (...). Full range (not sensing-limited).
+    """
+    lead = robots.shape[:-2]
+    rob = as_flat(robots, 2)
+    obs = as_flat(obstacles, 2)
+    rr, ro = np.empty(len(rob)), np.empty(len(rob))
+    pair_potential_kernel(rob, obs, float(pot.w_robot), float(pot.w_obstacle), float(pot.h), rr, ro)
+    rr, ro = rr.reshape(lead), ro.reshape(lead)
+    h = pot.h
+    rb = np.sum(boundary_potential(robots, arena, pot.w_boundary, h), axis=-1)
+    return {"rr": rr, "ro": ro, "rb": rb, "V": rr + ro + rb, "V_eq5": rr + 0.5 * (ro + rb)}

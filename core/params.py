@@ -1,0 +1,270 @@
+"""Parameters: frozen, keyword-only dataclasses, loaded strictly from one TOML file.
+
+Units: lengths in arena units (the octagon has circumradius 18), time in simulation steps.
+Defaults are the calibrated paper setup (see docs/reproduction.md for how each open value
+was chosen; the calibrated ones were fitted on the two baselines only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Literal, get_args
+
+__all__ = [
+    "METHODS",
+    "ArenaParams",
+    "Config",
+    "ConfigError",
+    "ObstacleParams",
+    "PotentialParams",
+    "PredictionParams",
+    "RobotParams",
+    "RunParams",
+    "SpawnParams",
+    "load_config",
+]
+
+Method = Literal["voro", "naive", "pred"]
+METHODS: tuple[str, ...] = get_args(Method)
+Scaling = Literal["poly", "exp"]
+SpeedMode = Literal["constant", "saturate"]
+
+
+class ConfigError(ValueError):
+    """A configuration value or key is wrong; the message names the key and the source."""
+
+
+def _check(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"{key}: {msg}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArenaParams:
+    """The regular polygon the swarm covers (paper: an octagon of radius 18)."""
+
+    radius: float = 18.0  # circumradius, length units
+    sides: int = 8
+    rotation_deg: float = 22.5  # 22.5 puts flat edges on the axes for an octagon
+
+    def __post_init__(self) -> None:
+        _check(self.radius > 0, "arena.radius", "must be > 0")
+        _check(self.sides >= 3, "arena.sides", "must be >= 3")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotParams:
+    sensing_range: float = 8.0  # paper: 8
+    step: float = 0.5  # length a robot moves per step (open in the paper; calibrated)
+    collision_radius: float = 0.6  # robot-obstacle distance that counts as a hit (calibrated)
+    speed_mode: SpeedMode = "constant"  # "constant": always move `step`; "saturate": min(|v|, step)
+
+    def __post_init__(self) -> None:
+        _check(self.sensing_range > 0, "robot.sensing_range", "must be > 0")
+        _check(self.step > 0, "robot.step", "must be > 0")
+        _check(self.collision_radius > 0, "robot.collision_radius", "must be > 0")
+        _check(self.speed_mode in get_args(SpeedMode), "robot.speed_mode",
+               f"must be one of {get_args(SpeedMode)}, got {self.speed_mode!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PotentialParams:
+    """Weights of Eq. (3)-(6): w_ij = w_j, per kind of object j."""
+
+    h: float = 1.0  # exponent of Eq. (3); paper uses 1 (force ~ 1/r^2)
+    w_robot: float = 1.0  # paper: 1
+    w_obstacle: float = 6.0  # paper: 6
+    w_boundary: float = 1.0  # line density of the boundary (open; calibrated)
+
+    def __post_init__(self) -> None:
+        _check(self.h > 0, "potential.h", "must be > 0")
+        for k in ("w_robot", "w_obstacle", "w_boundary"):
+            _check(getattr(self, k) >= 0, f"potential.{k}", "must be >= 0")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PredictionParams:
+    """The paper's method: parabola prediction (Sec. III) and time scaling (Eq. 8-12, 15)."""
+
+    scaling: Scaling = "poly"
+    eta: float = 0.8  # Eq. (9); Figs. 6-8 use 0.8
+    alpha: float = 0.6  # exponential scaling alpha^(t / exp_time_unit)
+    exp_time_unit: float = 1.0  # steps per unit of t in alpha^t
+    tau_factor: float = 10.0  # horizon tau = ceil(tau_factor * tau0) (poly), see tau_max
+    tau_max: int = 200  # hard cap on the horizon, steps
+    exp_tail: float = 1e-3  # exp scaling: horizon where alpha^t falls below this
+    record_spacing: int = 1  # steps between the three records p(-2k), p(-k), p(0)
+    record_max_age: float = 3.0  # records older than this many spacings are dropped
+
+    def __post_init__(self) -> None:
+        _check(self.scaling in get_args(Scaling), "prediction.scaling",
+               f"must be one of {get_args(Scaling)}, got {self.scaling!r}")
+        _check(self.eta > 0, "prediction.eta", "must be > 0")
+        _check(0 < self.alpha < 1, "prediction.alpha", "must be in (0, 1)")
+        _check(self.exp_time_unit > 0, "prediction.exp_time_unit", "must be > 0")
+        _check(self.tau_factor > 0, "prediction.tau_factor", "must be > 0")
+        _check(self.tau_max >= 1, "prediction.tau_max", "must be >= 1")
+        _check(0 < self.exp_tail < 1, "prediction.exp_tail", "must be in (0, 1)")
+        _check(self.record_spacing >= 1, "prediction.record_spacing", "must be >= 1")
+        _check(self.record_max_age >= 1, "prediction.record_max_age", "must be >= 1")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObstacleParams:
+    """Obstacles go straight, start random circular episodes, reflect off the boundary."""
+
+    count: int = 3  # m
+    speed_ratio: float = 1.5  # obstacle speed / robot speed (paper: 1.5, 3, 4.5)
+    turn_rate: float = 0.01  # probability per step of starting a circular episode
+    turn_radius_min: float = 2.0
+    turn_radius_max: float = 6.0
+    turn_steps_min: int = 10
+    turn_steps_max: int = 60
+
+    def __post_init__(self) -> None:
+        _check(self.count >= 0, "obstacles.count", "must be >= 0")
+        _check(self.speed_ratio > 0, "obstacles.speed_ratio", "must be > 0")
+        _check(0 <= self.turn_rate <= 1, "obstacles.turn_rate", "must be in [0, 1]")
+        _check(0 < self.turn_radius_min <= self.turn_radius_max, "obstacles.turn_radius_min",
+               "need 0 < turn_radius_min <= turn_radius_max")
+        _check(1 <= self.turn_steps_min <= self.turn_steps_max, "obstacles.turn_steps_min",
+               "need 1 <= turn_steps_min <= turn_steps_max")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SpawnParams:
+    """Initial placement and the respawn of a collided robot at a corner far from obstacles."""
+
+    corner_inset: float = 1.5  # respawn point: this far from the vertex towards the centre
+    corner_jitter: float = 0.5  # uniform disk jitter so two respawns never coincide
+    respawn_clearance: float = 8.0  # a corner qualifies if every obstacle is farther than this
+    init_clearance: float = 2.0  # initial robots keep this distance from every obstacle
+
+    def __post_init__(self) -> None:
+        for k in ("corner_inset", "corner_jitter", "respawn_clearance", "init_clearance"):
+            _check(getattr(self, k) >= 0, f"spawn.{k}", "must be >= 0")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunParams:
+    method: Method = "pred"
+    robots: int = 80  # n
+    steps: int = 5000  # T
+    runs: int = 20  # R
+    seed: int = 0
+    metric_every: int = 5  # potential V sampled every this many steps
+
+    def __post_init__(self) -> None:
+        _check(self.method in METHODS, "run.method", f"must be one of {METHODS}, got {self.method!r}")
+        _check(self.robots >= 1, "run.robots", "must be >= 1")
+        _check(self.steps >= 1, "run.steps", "must be >= 1")
+        _check(self.runs >= 1, "run.runs", "must be >= 1")
+        _check(self.seed >= 0, "run.seed", "must be >= 0")
+        _check(self.metric_every >= 1, "run.metric_every", "must be >= 1")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    arena: ArenaParams = field(default_factory=ArenaParams)
+    robot: RobotParams = field(default_factory=RobotParams)
+    potential: PotentialParams = field(default_factory=PotentialParams)
+    prediction: PredictionParams = field(default_factory=PredictionParams)
+    obstacles: ObstacleParams = field(default_factory=ObstacleParams)
+    spawn: SpawnParams = field(default_factory=SpawnParams)
+    run: RunParams = field(default_factory=RunParams)
+
+    @property
+    def obstacle_speed(self) -> float:
+        return self.obstacles.speed_ratio * self.robot.step
+
+    def replace(self, **dotted: Any) -> Config:
+        """Copy with overrides given as ``section__key=value`` or a mapping of dotted keys."""
+        return apply_overrides(self, {k.replace("__", "."): v for k, v in dotted.items()})
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return dataclasses.asdict(self)
+
+
+def _coerce(section: str, key: str, ftype: Any, value: Any, source: str) -> Any:
+    """Check one TOML value against the dataclass field's type (TOML ints may fill floats)."""
+    where = f"{section}.{key} in {source}"
+    if isinstance(value, bool):
+        if ftype != "bool":
+            raise ConfigError(f"{where}: expected {ftype}, got a boolean")
+        return value
+    if ftype == "float":
+        if not isinstance(value, int | float) or not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if ftype == "int":
+        if not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    # Literal string types
+    if not isinstance(value, str):
+        raise ConfigError(f"{where}: expected a string, got {value!r}")
+    return value
+
+
+def _section_types(cls: type) -> dict[str, str]:
+    out = {}
+    for f in fields(cls):
+        t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        out[f.name] = t if t in ("float", "int", "bool") else "str"
+    return out
+
+
+def config_from_mapping(data: dict[str, Any], source: str = "<mapping>",
+                        base: Config | None = None) -> Config:
+    """Build a Config from a nested mapping; every unknown section or key is an error."""
+    base = base or Config()
+    sections = {f.name: f for f in fields(Config)}
+    kwargs: dict[str, Any] = {}
+    for sname, sval in data.items():
+        if sname not in sections:
+            raise ConfigError(f"unknown section [{sname}] in {source}; known: {sorted(sections)}")
+        if not isinstance(sval, dict):
+            raise ConfigError(f"[{sname}] in {source} must be a table")
+        current = getattr(base, sname)
+        types = _section_types(type(current))
+        vals = {}
+        for k, v in sval.items():
+            if k not in types:
+                raise ConfigError(f"unknown key {sname}.{k} in {source}; known: {sorted(types)}")
+            vals[k] = _coerce(sname, k, types[k], v, source)
+        try:
+            kwargs[sname] = dataclasses.replace(current, **vals)
+        except ConfigError as e:
+            raise ConfigError(f"{e} (in {source})") from None
+    return dataclasses.replace(base, **kwargs)
+
+
+def apply_overrides(cfg: Config, dotted: dict[str, Any], source: str = "overrides") -> Config:
+    nested: dict[str, dict[str, Any]] = {}
+    for key, v in dotted.items():
+        sec, _, k = key.partition(".")
+        if not k:
+            raise ConfigError(f"override {key!r} in {source}: expected section.key")
+        nested.setdefault(sec, {})[k] = v
+    return config_from_mapping(nested, source, base=cfg)
+
+
+def load_config(path: str | Path | None = None, **overrides: Any) -> Config:
+    """Load a TOML config (missing keys keep their defaults); unknown keys raise ConfigError."""
+    cfg = Config()
+    if path is not None:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file not found: {p}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{p}: not valid TOML: {e}") from None
+        cfg = config_from_mapping(data, str(p))
+    if overrides:
+        cfg = cfg.replace(**overrides)
+    return cfg

@@ -1,0 +1,51 @@
+"""Initial placement, and the respawn of a collided robot "at a random corner far from all
+of the obstacles" (Sec. IV-A).
+
+Reading of "far": a corner qualifies when every obstacle is farther than
+`respawn_clearance` (default: the sensing range, so the new robot does not start inside
+an obstacle's reach); among qualifying corners one is drawn uniformly; if none qualifies,
+the corner farthest from its nearest obstacle is taken. A small disk jitter keeps two
+respawns at one corner from coinciding (the repulsion is singular there).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import Arena
+from .params import SpawnParams
+
+__all__ = ["initial_robots", "respawn_point"]
+
+
+def initial_robots(rng: np.random.Generator, n: int, arena: Arena, obstacles: np.ndarray,
+                   params: SpawnParams) -> np.ndarray:
+    """n uniform points in the arena, each at least init_clearance from every obstacle."""
+    out = np.empty((0, 2))
+    while out.shape[0] < n:
+        cand = arena.sample_uniform(rng, (2 * n + 8,), margin=0.1)
+        if obstacles.shape[0]:
+            d = np.linalg.norm(cand[:, None, :] - obstacles[None], axis=-1).min(axis=1)
+            cand = cand[d >= params.init_clearance]
+        out = np.concatenate([out, cand])
+    return out[:n]
+
+
+def respawn_point(rng: np.random.Generator, arena: Arena, obstacles: np.ndarray,
+                  params: SpawnParams) -> np.ndarray:
+    """One respawn position (2,) given the obstacles' positions (m, 2) at that moment.
+
+    Always draws exactly three uniforms, so the respawn stream stays aligned across methods.
+    """
+    corners = arena.corners(params.corner_inset)
+    u = rng.random(3)
+    if obstacles.shape[0]:
+        dmin = np.linalg.norm(corners[:, None, :] - obstacles[None], axis=-1).min(axis=1)
+        ok = np.nonzero(dmin > params.respawn_clearance)[0]
+        k = ok[int(u[0] * len(ok))] if len(ok) else int(np.argmax(dmin))
+    else:
+        k = int(u[0] * len(corners))
+    ang = 2 * np.pi * u[1]
+    rad = params.corner_jitter * np.sqrt(u[2])
+    p = corners[k] + rad * np.array([np.cos(ang), np.sin(ang)])
+    return arena.project_inside(p, margin=0.05)

@@ -1,0 +1,143 @@
+"""The in-process batch simulator: every robot of every run stepped as arrays.
+
+Each step is two-phase (all velocities from one snapshot, then all moves), collisions are
+judged along the whole step, and collided robots respawn with no obstacle records.
+
+Seeds: run r of base seed S uses SeedSequence(S, spawn_key=(r, k)) with k = 0 obstacles,
+1 initial robots, 2 respawns. So a run's obstacles and starting positions depend only on
+(S, r) and the config, never on the method or on how runs are split across workers
+(common random numbers: every method sees the same obstacles).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from core.control import displacement, velocity
+from core.geometry import make_arena
+from core.memory import ObstacleMemory
+from core.metrics import potential_terms, swept_min_distance
+from core.obstacles import batch_trajectories
+from core.params import Config
+from core.perception import Perception
+from core.spawn import initial_robots, respawn_point
+
+__all__ = ["BatchResult", "run_rngs", "simulate"]
+
+STREAM_OBSTACLES, STREAM_ROBOTS, STREAM_RESPAWN = 0, 1, 2
+
+
+def run_rngs(seed: int, run: int) -> tuple[np.random.Generator, ...]:
+    return tuple(np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(run, k)))
+                 for k in (STREAM_OBSTACLES, STREAM_ROBOTS, STREAM_RESPAWN))
+
+
+@dataclass
+class BatchResult:
+    method: str
+    run_ids: np.ndarray  # (R,) run indices within the base seed
+    collisions: np.ndarray  # (R,) collisions per run
+    events: np.ndarray  # (E, 4) int: run index, step, robot, obstacle
+    metric_steps: np.ndarray  # (S,) steps at which V was sampled
+    potential: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (R, S)
+    final_positions: np.ndarray | None = None  # (R, n, 2)
+    seconds: float = 0.0
+
+    @staticmethod
+    def concat(parts: list[BatchResult]) -> BatchResult:
+        p0 = parts[0]
+        return BatchResult(
+            method=p0.method,
+            run_ids=np.concatenate([p.run_ids for p in parts]),
+            collisions=np.concatenate([p.collisions for p in parts]),
+            events=np.concatenate([p.events for p in parts]),
+            metric_steps=p0.metric_steps,
+            potential={k: np.concatenate([p.potential[k] for p in parts]) for k in p0.potential},
+            final_positions=np.concatenate([p.final_positions for p in parts]),
+            seconds=sum(p.seconds for p in parts),
+        )
+
+
+def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
+             progress: Callable[[int], None] | None = None,
+             trajectory_hook: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> BatchResult:
+    """Run cfg.run.runs runs (or the given run indices) of cfg.run.steps steps.
+
+    progress(k) is called with the number of steps just completed (for a progress bar).
+    trajectory_hook(step, robots (R, n, 2), obstacles (R, m, 2)) sees every state.
+    """
+    t_start = time.perf_counter()
+    rp, method = cfg.run, cfg.run.method
+    run_ids = np.arange(rp.runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)
+    R, n, m, T = len(run_ids), rp.robots, cfg.obstacles.count, rp.steps
+    arena = make_arena(cfg.arena)
+    rng_obs, rng_rob, rng_resp = zip(*(run_rngs(rp.seed, int(r)) for r in run_ids), strict=True)
+    traj = batch_trajectories(list(rng_obs), m, T, cfg.obstacles, cfg.obstacle_speed, arena)
+    pos = np.stack([initial_robots(g, n, arena, traj[i, 0], cfg.spawn) for i, g in enumerate(rng_rob)])
+
+    memory = ObstacleMemory.empty((R, n), m, cfg.prediction) if method == "pred" else None
+    sensing2 = cfg.robot.sensing_range**2
+    not_self = ~np.eye(n, dtype=bool)
+    collisions = np.zeros(R, dtype=np.int64)
+    events: list[tuple[int, int, int, int]] = []
+    metric_steps = np.arange(0, T + 1, rp.metric_every)
+    pot = {k: np.empty((R, len(metric_steps))) for k in ("V", "V_eq5", "rr", "ro", "rb")}
+    rc = cfg.robot.collision_radius
+    empty_obs = np.zeros((R, n, m, 1, 2))
+
+    def record_potential(k: int, p: np.ndarray, o: np.ndarray) -> None:
+        terms = potential_terms(p, o, arena, cfg.potential)
+        for name in pot:
+            pot[name][:, k] = terms[name]
+
+    record_potential(0, pos, traj[:, 0])
+    if trajectory_hook:
+        trajectory_hook(0, pos, traj[:, 0])
+    for t in range(T):
+        obs = traj[:, t]  # (R, m, 2)
+        rel = pos[:, :, None, :] - pos[:, None, :, :]
+        nbr_mask = (np.einsum("rijk,rijk->rij", rel, rel) <= sensing2) & not_self
+        ro = pos[:, :, None, :] - obs[:, None, :, :]
+        sensed = np.einsum("rijk,rijk->rij", ro, ro) <= sensing2  # (R, n, m)
+        nbr_pos = np.broadcast_to(pos[:, None, :, :], (R, n, n, 2))
+        if memory is not None:
+            memory.update(sensed, np.broadcast_to(obs[:, None], (R, n, m, 2)), float(t), cfg.prediction)
+            opos, otime, ocount = memory.records(float(t), cfg.prediction, sensed)
+        else:
+            opos = np.broadcast_to(obs[:, None, :, None, :], (R, n, m, 1, 2)) if m else empty_obs
+            otime = np.full((R, n, m, 1), float(t))
+            ocount = sensed.astype(np.int64)
+        perc = Perception(pos, np.asarray(float(t)), nbr_pos, nbr_mask, opos, otime, ocount)
+        new = arena.project_inside(pos + displacement(velocity(perc, cfg, method), cfg, method))
+
+        if m:
+            dmin = swept_min_distance(pos[:, :, None, :], new[:, :, None, :],
+                                      obs[:, None, :, :], traj[:, t + 1][:, None, :, :])
+            hit = dmin < rc  # (R, n, m)
+            hit_robot = hit.any(axis=-1)
+            if hit_robot.any():
+                for r, i in zip(*np.nonzero(hit_robot), strict=True):
+                    j = int(np.argmin(dmin[r, i]))
+                    events.append((int(run_ids[r]), t + 1, int(i), j))
+                    collisions[r] += 1
+                    new[r, i] = respawn_point(rng_resp[r], arena, traj[r, t + 1], cfg.spawn)
+                if memory is not None:
+                    memory.reset(hit_robot)
+        pos = new
+        if (t + 1) % rp.metric_every == 0:
+            record_potential((t + 1) // rp.metric_every, pos, traj[:, t + 1])
+        if trajectory_hook:
+            trajectory_hook(t + 1, pos, traj[:, t + 1])
+        if progress:
+            progress(1)
+
+    return BatchResult(
+        method=method, run_ids=run_ids, collisions=collisions,
+        events=np.array(events, dtype=np.int64).reshape(-1, 4),
+        metric_steps=metric_steps, potential=pot, final_positions=pos,
+        seconds=time.perf_counter() - t_start,
+    )

@@ -1,0 +1,72 @@
+"""Strict configuration: unknown keys and bad values name the key and the file."""
+
+import dataclasses
+
+import pytest
+
+from core.params import Config, ConfigError, load_config
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "cfg.toml"
+    p.write_text(text)
+    return p
+
+
+def test_defaults_are_the_paper_setup():
+    c = Config()
+    assert (c.arena.radius, c.arena.sides, c.robot.sensing_range) == (18.0, 8, 8.0)
+    assert (c.potential.w_robot, c.potential.w_obstacle, c.potential.h) == (1.0, 6.0, 1.0)
+    assert (c.run.robots, c.obstacles.count, c.obstacles.speed_ratio) == (80, 3, 1.5)
+
+
+def test_load_partial_file_keeps_defaults(tmp_path):
+    p = _write(tmp_path, "[run]\nrobots = 20\n[prediction]\neta = 0.6\n")
+    c = load_config(p)
+    assert c.run.robots == 20 and c.prediction.eta == 0.6 and c.robot.sensing_range == 8.0
+
+
+def test_unknown_key_names_key_and_file(tmp_path):
+    p = _write(tmp_path, "[robot]\nsensing_rnage = 5\n")
+    with pytest.raises(ConfigError, match=r"robot\.sensing_rnage.*cfg\.toml"):
+        load_config(p)
+
+
+def test_unknown_section(tmp_path):
+    with pytest.raises(ConfigError, match=r"\[robots\].*cfg\.toml"):
+        load_config(_write(tmp_path, "[robots]\nstep = 1\n"))
+
+
+def test_wrong_type_names_key_and_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"run\.robots in .*cfg\.toml.*integer"):
+        load_config(_write(tmp_path, '[run]\nrobots = "many"\n'))
+    with pytest.raises(ConfigError, match=r"robot\.step.*boolean"):
+        load_config(_write(tmp_path, "[robot]\nstep = true\n"))
+
+
+def test_bad_value_names_key_and_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"prediction\.alpha.*\(0, 1\).*cfg\.toml"):
+        load_config(_write(tmp_path, "[prediction]\nalpha = 1.5\n"))
+    with pytest.raises(ConfigError, match=r"run\.method"):
+        load_config(_write(tmp_path, '[run]\nmethod = "boids"\n'))
+
+
+def test_invalid_toml_and_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(_write(tmp_path, "[run\n"))
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_overrides_are_checked_too():
+    assert Config().replace(run__robots=5).run.robots == 5
+    with pytest.raises(ConfigError, match=r"unknown key robot\.speed"):
+        Config().replace(robot__speed=3)
+
+
+def test_frozen_and_keyword_only():
+    c = Config()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.run.robots = 3  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        type(c.run)("pred")  # type: ignore[misc]
