@@ -1,0 +1,211 @@
+"""The `foresight` command line. Parsing and printing live here; the work lives elsewhere."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from core.params import METHODS, ConfigError, load_config
+
+__all__ = ["main"]
+
+
+def _progress_bar(desc: str, enabled: bool):
+    """A tqdm bar fed with (done, total); silent when disabled or not installed."""
+    if not enabled:
+        return lambda done, total: None, lambda: None
+    from tqdm import tqdm
+
+    bar = None
+
+    def update(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, desc=desc, unit="run-step", unit_scale=True, file=sys.stderr,
+                       mininterval=0.5, smoothing=0.1)
+        bar.update(done - bar.n)
+
+    def close() -> None:
+        if bar is not None:
+            bar.close()
+
+    return update, close
+
+
+def _parse_set(items: list[str]) -> dict[str, Any]:
+    """--set section.key=value (value parsed as TOML, so 0.5, 3, "poly", true all work)."""
+    import tomllib
+
+    out = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or "." not in key:
+            raise ConfigError(f"--set {item!r}: expected section.key=value")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = raw  # a bare string
+    return out
+
+
+def _load(args) -> Any:
+    from core.params import apply_overrides
+
+    cfg = load_config(args.config)
+    return apply_overrides(cfg, _parse_set(args.set or []), source="--set")
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, help="TOML file with overrides of the calibrated defaults")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override one parameter, e.g. --set robot.collision_radius=0.4 (repeatable)")
+
+
+def cmd_sim(args) -> int:
+    from .batch import simulate
+
+    cfg = _load(args)
+    over = {"run__method": args.method or cfg.run.method}
+    for key, val in (("run__robots", args.robots), ("obstacles__count", args.obstacles),
+                     ("run__steps", args.steps), ("run__runs", args.runs), ("run__seed", args.seed)):
+        if val is not None:
+            over[key] = val
+    cfg = cfg.replace(**over)
+    update, close = _progress_bar(f"sim {cfg.run.method}", not args.no_progress)
+    done = 0
+    total = cfg.run.runs * cfg.run.steps
+
+    def tick(k: int) -> None:
+        nonlocal done
+        done += k * cfg.run.runs
+        if done % max(1, total // 200) < cfg.run.runs or done == total:
+            update(done, total)
+
+    try:
+        res = simulate(cfg, progress=tick)
+    finally:
+        close()
+    summary = {
+        "method": cfg.run.method, "robots": cfg.run.robots, "obstacles": cfg.obstacles.count,
+        "steps": cfg.run.steps, "runs": cfg.run.runs, "seed": cfg.run.seed,
+        "collisions_per_run": res.collisions.tolist(),
+        "collisions_mean": float(res.collisions.mean()),
+        "potential_V_mean": float(res.potential["V"].mean()),
+        "potential_V_final": float(res.potential["V"][:, -1].mean()),
+        "seconds": round(res.seconds, 2),
+        "ms_per_run_step": round(1e3 * res.seconds / (cfg.run.runs * cfg.run.steps), 4),
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"method {summary['method']}  n={summary['robots']} m={summary['obstacles']} "
+              f"T={summary['steps']} runs={summary['runs']} seed={summary['seed']}")
+        print(f"collisions per run: {summary['collisions_per_run']}  (mean {summary['collisions_mean']:.2f})")
+        print(f"potential V: time mean {summary['potential_V_mean']:.1f}, final {summary['potential_V_final']:.1f}")
+        print(f"{summary['seconds']} s, {summary['ms_per_run_step']} ms per run-step")
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    from .experiments import EXPERIMENTS, run_variants
+    from .provenance import provenance
+    from .report import markdown_table, summarize, write_report
+
+    exp = EXPERIMENTS[args.name]
+    runs = args.runs or (exp.quick_runs if args.quick else exp.runs)
+    steps = args.steps or (exp.quick_steps if args.quick else exp.steps)
+    workers = args.workers or min(2, os.cpu_count() or 1)
+    cfg = _load(args)
+    out = args.out or Path("results") / (f"{exp.name}-quick" if args.quick else exp.name)
+    print(f"{exp.title}: {len(exp.variants)} variants x R={runs} x T={steps}, seed {args.seed}, "
+          f"{workers} worker(s) -> {out}", file=sys.stderr)
+    update, close = _progress_bar(exp.name, not args.no_progress)
+    try:
+        res = run_variants(exp.variants, cfg, runs, steps, args.seed, workers, progress=update)
+    finally:
+        close()
+    res.experiment = exp
+    files = write_report(res, out, exp.name, provenance(workers=workers))
+    print(markdown_table(summarize(res)))
+    print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import bench_sim
+
+    return bench_sim(args)
+
+
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate
+
+    return calibrate(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="foresight", description=__doc__.split("\n")[0] if __doc__ else None)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    p = sub.add_parser("sim", help="run one configuration in the batch simulator and print its summary")
+    p.add_argument("--method", choices=METHODS)
+    p.add_argument("--robots", "-n", type=int)
+    p.add_argument("--obstacles", "-m", type=int)
+    p.add_argument("--steps", "-T", type=int)
+    p.add_argument("--runs", "-R", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    p.add_argument("--no-progress", action="store_true")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("experiment", help="reproduce one of the paper's experiments (Figs. 5-8)")
+    p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8"])
+    p.add_argument("--runs", "-R", type=int, help="runs per variant (default: the paper's)")
+    p.add_argument("--steps", "-T", type=int, help="steps per run (default: the paper's)")
+    p.add_argument("--seed", type=int, default=2012)
+    p.add_argument("--workers", "-j", type=int, help="worker processes (default: 2)")
+    p.add_argument("--out", type=Path, help="output directory (default: results/<name>)")
+    p.add_argument("--quick", action="store_true", help="a small size for a quick look")
+    p.add_argument("--no-progress", action="store_true")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser("bench", help="performance benchmarks")
+    p.add_argument("what", choices=["sim"])
+    p.add_argument("--steps", type=int, default=300, help="steps per timed batch")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--full", action="store_true", help="also time the full Fig. 5 protocol (minutes)")
+    p.add_argument("--workers", "-j", type=int, default=2)
+    p.add_argument("--out", type=Path, help="write the results as JSON here")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("calibrate", help="fit the paper's open parameters on the two baselines only")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--seed", type=int, default=777, help="kept apart from the experiments' seed")
+    p.add_argument("--workers", "-j", type=int, default=2)
+    p.add_argument("--out", type=Path, default=Path("results/calibration"))
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_calibrate)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as e:
+        print(f"foresight: config error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("foresight: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""The command line, run as a real process."""
+
+import json
+import subprocess
+import sys
+
+
+def _run(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "orchestrator", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_sim_prints_a_json_summary():
+    out = _run("sim", "--method", "pred", "-n", "12", "-m", "2", "-T", "30", "-R", "2", "--json", "--no-progress")
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    assert s["method"] == "pred" and s["robots"] == 12 and len(s["collisions_per_run"]) == 2
+
+
+def test_bad_override_names_the_key():
+    out = _run("sim", "--set", "robot.sensing_rnage=3", "-T", "5", "--no-progress")
+    assert out.returncode == 2
+    assert "robot.sensing_rnage" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_bad_config_file_names_key_and_file(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[prediction]\neta = -1\n")
+    out = _run("sim", "--config", str(cfg), "-T", "5", "--no-progress")
+    assert out.returncode == 2
+    assert "prediction.eta" in out.stderr and "bad.toml" in out.stderr
+
+
+def test_quick_experiment_writes_every_artifact(tmp_path):
+    out = _run("experiment", "fig8", "--runs", "2", "--steps", "20", "--out", str(tmp_path), "--no-progress", "-j", "1")
+    assert out.returncode == 0, out.stderr
+    for name in ("table.md", "table.csv", "collisions.csv", "events.csv", "potential.npz", "provenance.json", "fig8.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert prov["seeds"]["base_seed"] == 2012 and "revision" in prov["git"] and len(prov["configs"]) == 9
