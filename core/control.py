@@ -43,8 +43,11 @@ def point_repulsion(p: np.ndarray, q: np.ndarray, mask: np.ndarray, w: float, h:
     k = q.shape[-2]
     out = np.zeros((int(np.prod(lead)), 2))
     if k:
-        repulsion_kernel(as_flat(np.broadcast_to(p, (*lead, 2)), 1),
-                         as_flat(np.broadcast_to(q, (*lead, k, 2)), 2),
+        # q keeps its own (smaller) leading shape, e.g. one set of robots shared by every
+        # robot of a run: each output row is mapped to its q row instead of copying q.
+        q_lead = q.shape[:-2]
+        qi = np.broadcast_to(np.arange(int(np.prod(q_lead)), dtype=np.int64).reshape(q_lead), lead).ravel()
+        repulsion_kernel(as_flat(np.broadcast_to(p, (*lead, 2)), 1), as_flat(q, 2), np.ascontiguousarray(qi),
                          np.ascontiguousarray(np.broadcast_to(mask, (*lead, k)).reshape(-1, k)),
                          float(w), float(h), out)
     return out.reshape(*lead, 2)
@@ -88,7 +91,9 @@ def predictive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
 def voronoi_velocity(perc: Perception, cfg: Config) -> np.ndarray:
     """Lloyd direction: centroid of the r-limited cell minus own position."""
     arena = make_arena(cfg.arena)
-    gens = np.concatenate([perc.nbr_pos, perc.obs_now], axis=-2)
+    lead = perc.pos.shape[:-1]
+    nbr = np.broadcast_to(perc.nbr_pos, (*lead, *perc.nbr_pos.shape[-2:]))
+    gens = np.concatenate([nbr, perc.obs_now], axis=-2)
     gmask = np.concatenate([perc.nbr_mask, perc.obs_mask], axis=-1)
     centroid, _ = voronoi_cells(perc.pos, gens, gmask, arena.vertices, cfg.robot.sensing_range)
     return centroid - perc.pos

@@ -44,11 +44,18 @@ class Arena:
 
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         """Distance to the nearest edge line, positive inside: (..., 2) -> (...)."""
-        return np.min(np.asarray(p, dtype=float) @ self.normals.T - self._offsets, axis=-1)
+        return np.min(self.edge_distances(p), axis=-1)
 
-    @property
-    def _offsets(self) -> np.ndarray:
-        return np.sum(self.starts * self.normals, axis=-1)
+    def edge_distances(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance to every edge line, (..., 2) -> (..., E).
+
+        Written elementwise (not as a matmul) so one robot and a batch round identically:
+        the distributed runtime must reproduce the batch simulator bit for bit.
+        """
+        p = np.asarray(p, dtype=float)
+        rx = p[..., 0, None] - self.starts[:, 0]
+        ry = p[..., 1, None] - self.starts[:, 1]
+        return rx * self.normals[:, 0] + ry * self.normals[:, 1]
 
     def inside(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
         return self.signed_distance(p) >= margin
@@ -57,11 +64,12 @@ class Arena:
         """Push points that left the polygon back to `margin` inside (two passes: corners)."""
         p = np.array(p, dtype=float, copy=True)
         for _ in range(2):
-            dist = p @ self.normals.T - self._offsets  # (..., E) signed distance to each edge
+            dist = self.edge_distances(p)
             if not (dist < margin).any():
                 break
             push = np.clip(margin - dist, 0.0, None)  # how far each edge wants to push
-            p = p + push @ self.normals
+            p = p + np.stack([np.sum(push * self.normals[:, 0], axis=-1),
+                              np.sum(push * self.normals[:, 1], axis=-1)], axis=-1)
         return p
 
     def corners(self, inset: float) -> np.ndarray:

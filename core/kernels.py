@@ -19,8 +19,11 @@ _TINY = 1e-12
 
 
 @numba.njit(cache=True)
-def repulsion_kernel(p, q, mask, w, h, out):
-    """out[i] = sum_j mask[i,j] h w (p_i - q_ij) / |p_i - q_ij|^(h+2).  p (N,2) q (N,K,2)."""
+def repulsion_kernel(p, q, qi, mask, w, h, out):
+    """out[i] = sum_j mask[i,j] h w (p_i - q[qi[i],j]) / |...|^(h+2).
+
+    p (N,2), q (G,K,2) with row i using q[qi[i]] (G = N, or one shared set per run),
+    mask (N,K)."""
     n, k = mask.shape
     e = -(h + 2.0) / 2.0
     for i in range(n):
@@ -28,10 +31,11 @@ def repulsion_kernel(p, q, mask, w, h, out):
         fy = 0.0
         px = p[i, 0]
         py = p[i, 1]
+        g = qi[i]
         for j in range(k):
             if mask[i, j]:
-                dx = px - q[i, j, 0]
-                dy = py - q[i, j, 1]
+                dx = px - q[g, j, 0]
+                dy = py - q[g, j, 1]
                 r2 = dx * dx + dy * dy
                 if r2 > _TINY:
                     if h == 1.0:
@@ -140,7 +144,8 @@ def as_flat(a: np.ndarray, tail: int) -> np.ndarray:
 def warm_up() -> None:
     """Compile (or load from cache) every kernel with tiny inputs."""
     p = np.zeros((1, 2))
-    repulsion_kernel(p, np.ones((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0, 1.0, np.zeros((1, 2)))
+    repulsion_kernel(p, np.ones((1, 1, 2)), np.zeros(1, dtype=np.int64), np.ones((1, 1), dtype=np.bool_), 1.0, 1.0,
+                     np.zeros((1, 2)))
     predicted_kernel(p, np.ones((1, 2)), p, p, np.zeros(1), np.ones(1, dtype=np.int64), True, 0.5,
                      1.0, 1.0, np.zeros((1, 2)))
     gx, gw = np.polynomial.legendre.leggauss(4)
@@ -160,7 +165,7 @@ def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rr, ro):
                 dx = robots[b, i, 0] - robots[b, j, 0]
                 dy = robots[b, i, 1] - robots[b, j, 1]
                 r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
-                s += r ** (-h)
+                s += 1.0 / r if h == 1.0 else r ** (-h)
         rr[b] = w_r * s
         s = 0.0
         for i in range(n):
@@ -170,3 +175,20 @@ def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rr, ro):
                 r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
                 s += r ** (-h)
         ro[b] = w_o * s
+
+
+@numba.njit(cache=True)
+def sense_kernel(pos, obs, rng2, nbr_mask, sensed):
+    """Who senses whom, for a batch: pos (R,n,2), obs (R,m,2) -> nbr_mask (R,n,n) (self
+    excluded), sensed (R,n,m); within range means squared distance <= rng2."""
+    for b in range(pos.shape[0]):
+        n = pos.shape[1]
+        for i in range(n):
+            for j in range(n):
+                dx = pos[b, i, 0] - pos[b, j, 0]
+                dy = pos[b, i, 1] - pos[b, j, 1]
+                nbr_mask[b, i, j] = (i != j) and (dx * dx + dy * dy <= rng2)
+            for j in range(obs.shape[1]):
+                dx = pos[b, i, 0] - obs[b, j, 0]
+                dy = pos[b, i, 1] - obs[b, j, 1]
+                sensed[b, i, j] = dx * dx + dy * dy <= rng2

@@ -31,7 +31,7 @@ class Perception:
 
     pos: np.ndarray
     now: np.ndarray
-    nbr_pos: np.ndarray
+    nbr_pos: np.ndarray  # may broadcast over the leading shape (a run's robots, shared)
     nbr_mask: np.ndarray
     obs_pos: np.ndarray
     obs_time: np.ndarray
@@ -41,10 +41,12 @@ class Perception:
         lead = self.pos.shape[:-1]
         if self.pos.shape[-1:] != (2,):
             raise PerceptionError(f"pos must be (..., 2), got {self.pos.shape}")
-        if self.nbr_pos.ndim != len(lead) + 2 or self.nbr_pos.shape[-1] != 2:
-            raise PerceptionError(f"nbr_pos must be (..., K, 2) with ... = {lead}, got {self.nbr_pos.shape}")
-        if self.nbr_mask.shape != self.nbr_pos.shape[:-1]:
-            raise PerceptionError(f"nbr_mask must be {self.nbr_pos.shape[:-1]}, got {self.nbr_mask.shape}")
+        if (self.nbr_pos.ndim != len(lead) + 2 or self.nbr_pos.shape[-1] != 2
+                or not _broadcasts(self.nbr_pos.shape[:-2], lead)):
+            raise PerceptionError(f"nbr_pos must be (..., K, 2) with ... = {lead} (or broadcastable to it), "
+                                  f"got {self.nbr_pos.shape}")
+        if self.nbr_mask.shape != (*lead, self.nbr_pos.shape[-2]):
+            raise PerceptionError(f"nbr_mask must be {(*lead, self.nbr_pos.shape[-2])}, got {self.nbr_mask.shape}")
         if self.obs_pos.ndim != len(lead) + 3 or self.obs_pos.shape[-1] != 2:
             raise PerceptionError(f"obs_pos must be (..., M, H, 2) with ... = {lead}, got {self.obs_pos.shape}")
         if self.obs_time.shape != self.obs_pos.shape[:-1]:
@@ -81,3 +83,7 @@ class Perception:
     def obs_now(self) -> np.ndarray:
         """Newest record of each obstacle, (..., M, 2)."""
         return self.obs_pos[..., 0, :]
+
+
+def _broadcasts(shape: tuple[int, ...], target: tuple[int, ...]) -> bool:
+    return len(shape) == len(target) and all(a in (1, b) for a, b in zip(shape, target))

@@ -19,6 +19,7 @@ import numpy as np
 
 from core.control import displacement, velocity
 from core.geometry import make_arena
+from core.kernels import sense_kernel
 from core.memory import ObstacleMemory
 from core.metrics import potential_terms, swept_min_distance
 from core.obstacles import batch_trajectories
@@ -81,7 +82,8 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
 
     memory = ObstacleMemory.empty((R, n), m, cfg.prediction) if method == "pred" else None
     sensing2 = cfg.robot.sensing_range**2
-    not_self = ~np.eye(n, dtype=bool)
+    nbr_mask = np.empty((R, n, n), dtype=bool)
+    sensed = np.empty((R, n, m), dtype=bool)
     collisions = np.zeros(R, dtype=np.int64)
     events: list[tuple[int, int, int, int]] = []
     metric_steps = np.arange(0, T + 1, rp.metric_every)
@@ -99,11 +101,8 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
         trajectory_hook(0, pos, traj[:, 0])
     for t in range(T):
         obs = traj[:, t]  # (R, m, 2)
-        rel = pos[:, :, None, :] - pos[:, None, :, :]
-        nbr_mask = (np.einsum("rijk,rijk->rij", rel, rel) <= sensing2) & not_self
-        ro = pos[:, :, None, :] - obs[:, None, :, :]
-        sensed = np.einsum("rijk,rijk->rij", ro, ro) <= sensing2  # (R, n, m)
-        nbr_pos = np.broadcast_to(pos[:, None, :, :], (R, n, n, 2))
+        sense_kernel(pos, np.ascontiguousarray(obs), sensing2, nbr_mask, sensed)
+        nbr_pos = pos[:, None, :, :]  # every robot of a run sees the same candidates
         if memory is not None:
             memory.update(sensed, np.broadcast_to(obs[:, None], (R, n, m, 2)), float(t), cfg.prediction)
             opos, otime, ocount = memory.records(float(t), cfg.prediction, sensed)

@@ -21,7 +21,35 @@ from .provenance import provenance
 __all__ = ["TARGETS", "calibrate"]
 
 TARGETS = {"voro": (58.0, 6.7), "naive": (11.0, 3.0)}  # paper, Fig. 5
-GRID = {"robot.step": (0.40, 0.45, 0.50), "robot.collision_radius": (0.30, 0.35, 0.40)}
+# Stage 1: a coarse grid over the two parameters that move both baselines.
+STAGE1 = {"robot.step": (0.40, 0.45, 0.50), "robot.collision_radius": (0.30, 0.35, 0.40)}
+# Stage 2: points on the Voro = 58 contour interpolated from stage 1 (linear in step at
+# each radius: 0.437 at 0.40, 0.464 at 0.35), crossed with the boundary density, which
+# moves Naiv but cannot move Voro (the Voronoi law has no boundary term).
+STAGE2_POINTS = ((0.44, 0.40), (0.455, 0.375), (0.465, 0.35))
+STAGE2_W_BOUNDARY = (0.5, 1.0, 2.0)
+
+
+def stage_variants(stage: int) -> list[tuple[str, tuple[tuple[str, float], ...], str]]:
+    """(tag, overrides, method) for every run of a stage."""
+    out = []
+    if stage == 1:
+        keys = list(STAGE1)
+        for pt in itertools.product(*STAGE1.values()):
+            over = tuple(zip(keys, pt))
+            out += [(_tag(over), over, "voro"), (_tag(over), over, "naive")]
+    else:
+        for step, rc in STAGE2_POINTS:
+            base = (("robot.step", step), ("robot.collision_radius", rc))
+            out.append((_tag(base), base, "voro"))
+            for wb in STAGE2_W_BOUNDARY:
+                over = (*base, ("potential.w_boundary", wb))
+                out.append((_tag(over), over, "naive"))
+    return out
+
+
+def _tag(over) -> str:
+    return ",".join(f"{k.split('.')[-1]}={v:g}" for k, v in over)
 
 
 def score(means: dict[str, float], runs: int) -> float:
@@ -32,41 +60,43 @@ def score(means: dict[str, float], runs: int) -> float:
 def calibrate(args) -> int:
     from .cli import _progress_bar
 
-    keys = list(GRID)
-    points = list(itertools.product(*GRID.values()))
-    variants = []
-    for pt in points:
-        over = tuple(zip(keys, pt))
-        tag = ",".join(f"{k.split('.')[-1]}={v:g}" for k, v in over)
-        variants += [Variant(f"voro[{tag}]", "voro", over, family="voro"),
-                     Variant(f"naive[{tag}]", "naive", over, family="naive")]
-    update, close = _progress_bar("calibrate", not args.no_progress)
+    plan = stage_variants(args.stage)
+    variants = [Variant(f"{m}[{tag}]", m, over, family=m) for tag, over, m in plan]
+    update, close = _progress_bar(f"calibrate stage {args.stage}", not args.no_progress)
     try:
         res = run_variants(variants, Config(), args.runs, args.steps, args.seed, args.workers, progress=update)
     finally:
         close()
+
+    def stats(m: str, tag: str) -> tuple[float, float]:
+        c = res.results[f"{m}[{tag}]"].collisions
+        return float(c.mean()), float(c.std(ddof=1))
+
     rows = []
-    for pt in points:
-        tag = ",".join(f"{k.split('.')[-1]}={v:g}" for k, v in zip(keys, pt))
-        means = {m: float(res.results[f"{m}[{tag}]"].collisions.mean()) for m in TARGETS}
-        stds = {m: float(res.results[f"{m}[{tag}]"].collisions.std(ddof=1)) for m in TARGETS}
-        rows.append({**dict(zip(keys, pt)), "voro_mean": means["voro"], "voro_std": stds["voro"],
-                     "naive_mean": means["naive"], "naive_std": stds["naive"],
-                     "score": score(means, args.runs)})
+    for tag, over, m in plan:
+        if m != "naive":
+            continue
+        d = dict(over)
+        vtag = _tag((("robot.step", d["robot.step"]), ("robot.collision_radius", d["robot.collision_radius"])))
+        (vm, vs), (nm, ns) = stats("voro", vtag), stats("naive", tag)
+        rows.append({**d, "voro_mean": vm, "voro_std": vs, "naive_mean": nm, "naive_std": ns,
+                     "score": score({"voro": vm, "naive": nm}, args.runs)})
     rows.sort(key=lambda r: r["score"])
     args.out.mkdir(parents=True, exist_ok=True)
-    lines = ["| step | collision_radius | Voro mean ± std | Naiv mean ± std | score |", "|---|---|---|---|---|"]
+    lines = ["| step | collision_radius | w_boundary | Voro mean ± std | Naiv mean ± std | score |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['robot.step']:g} | {r['robot.collision_radius']:g} | "
+                     f"{r.get('potential.w_boundary', Config().potential.w_boundary):g} | "
                      f"{r['voro_mean']:.1f} ± {r['voro_std']:.1f} | {r['naive_mean']:.2f} ± {r['naive_std']:.2f} | "
                      f"{r['score']:.2f} |")
     table = "\n".join(lines) + "\n"
-    (args.out / "calibration.md").write_text(table)
-    (args.out / "calibration.json").write_text(json.dumps(
-        {"rows": rows, "targets": TARGETS, "grid": GRID, "runs": args.runs, "steps": args.steps,
+    (args.out / f"stage{args.stage}.md").write_text(table)
+    (args.out / f"stage{args.stage}.json").write_text(json.dumps(
+        {"rows": rows, "targets": TARGETS, "stage": args.stage, "plan": plan, "runs": args.runs, "steps": args.steps,
          "seed": args.seed, "seconds": res.seconds, **provenance()}, indent=2, default=str))
     print(table)
     best = rows[0]
-    print(f"best: robot.step={best['robot.step']:g} robot.collision_radius={best['robot.collision_radius']:g} "
+    print(f"best: {_tag(tuple((k, v) for k, v in best.items() if '.' in k))} "
           f"(Voro {best['voro_mean']:.1f}, Naiv {best['naive_mean']:.2f}); {res.seconds:.0f} s", file=sys.stderr)
     return 0

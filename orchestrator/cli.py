@@ -115,6 +115,8 @@ def cmd_experiment(args) -> int:
     from .provenance import provenance
     from .report import markdown_table, summarize, write_report
 
+    if args.name == "sensitivity":
+        return _cmd_sensitivity(args)
     exp = EXPERIMENTS[args.name]
     runs = args.runs or (exp.quick_runs if args.quick else exp.runs)
     steps = args.steps or (exp.quick_steps if args.quick else exp.steps)
@@ -132,6 +134,20 @@ def cmd_experiment(args) -> int:
     files = write_report(res, out, exp.name, provenance(workers=workers))
     print(markdown_table(summarize(res)))
     print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
+def _cmd_sensitivity(args) -> int:
+    from .sensitivity import run_sensitivity
+
+    runs, steps = args.runs or (2 if args.quick else 10), args.steps or (100 if args.quick else 5000)
+    workers = args.workers or min(2, os.cpu_count() or 1)
+    out = args.out or Path("results") / "sensitivity"
+    update, close = _progress_bar("sensitivity", not args.no_progress)
+    try:
+        print(run_sensitivity(_load(args), runs, steps, args.seed, workers, out, progress=update))
+    finally:
+        close()
     return 0
 
 
@@ -164,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("experiment", help="reproduce one of the paper's experiments (Figs. 5-8)")
-    p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8"])
+    p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8", "sensitivity"])
     p.add_argument("--runs", "-R", type=int, help="runs per variant (default: the paper's)")
     p.add_argument("--steps", "-T", type=int, help="steps per run (default: the paper's)")
     p.add_argument("--seed", type=int, default=2012)
@@ -189,6 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=777, help="kept apart from the experiments' seed")
     p.add_argument("--workers", "-j", type=int, default=2)
+    p.add_argument("--stage", type=int, choices=[1, 2], default=2,
+                   help="1: coarse step x radius grid; 2: the Voro=58 contour x boundary density")
     p.add_argument("--out", type=Path, default=Path("results/calibration"))
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_calibrate)

@@ -1,0 +1,85 @@
+"""One-at-a-time sensitivity of the results to every open choice the paper leaves to us.
+
+Each row perturbs one parameter away from the calibrated default and reruns Voro, Naiv and
+the paper's method (poly, eta = 0.8), all on the same seeds, so the table shows which open
+choice drives which difference from the paper.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from core.params import Config
+
+from .experiments import Variant, run_variants
+from .provenance import provenance
+
+__all__ = ["PERTURBATIONS", "run_sensitivity"]
+
+# (row label, dotted overrides, which methods it can affect)
+PERTURBATIONS: tuple[tuple[str, tuple[tuple[str, object], ...], tuple[str, ...]], ...] = (
+    ("default", (), ("voro", "naive", "poly")),
+    ("tau_factor = 3", (("prediction.tau_factor", 3.0),), ("poly",)),
+    ("tau_factor = 5", (("prediction.tau_factor", 5.0),), ("poly",)),
+    ("tau_factor = 20", (("prediction.tau_factor", 20.0),), ("poly",)),
+    ("tau fixed 20 steps", (("prediction.tau_factor", 1e6), ("prediction.tau_max", 20)), ("poly",)),
+    ("tau fixed 100 steps", (("prediction.tau_factor", 1e6), ("prediction.tau_max", 100)), ("poly",)),
+    ("record_spacing = 2", (("prediction.record_spacing", 2),), ("poly",)),
+    ("step = 0.40", (("robot.step", 0.40),), ("voro", "naive", "poly")),
+    ("step = 0.55", (("robot.step", 0.55),), ("voro", "naive", "poly")),
+    ("w_boundary = 0.3", (("potential.w_boundary", 0.3),), ("naive", "poly")),
+    ("w_boundary = 3", (("potential.w_boundary", 3.0),), ("naive", "poly")),
+    ("speed_mode = saturate", (("robot.speed_mode", "saturate"),), ("naive", "poly")),
+    ("turn_rate = 0.003", (("obstacles.turn_rate", 0.003),), ("voro", "naive", "poly")),
+    ("turn_rate = 0.03", (("obstacles.turn_rate", 0.03),), ("voro", "naive", "poly")),
+    ("respawn_clearance = 4", (("spawn.respawn_clearance", 4.0),), ("voro", "naive", "poly")),
+)
+
+_METHOD = {"voro": ("voro", ()), "naive": ("naive", ()),
+           "poly": ("pred", (("prediction.scaling", "poly"), ("prediction.eta", 0.8)))}
+
+
+def build_variants(base: Config) -> list[tuple[str, str, Variant]]:
+    rc = base.robot.collision_radius
+    radius_rows = tuple((f"collision_radius = {rc + d:g}", (("robot.collision_radius", round(rc + d, 4)),),
+                         ("voro", "naive", "poly")) for d in (-0.05, 0.05))
+    rows = []
+    for label, over, methods in PERTURBATIONS + radius_rows:
+        for m in methods:
+            method, extra = _METHOD[m]
+            rows.append((label, m, Variant(f"{label} | {m}", method, (*extra, *over), family=m)))
+    return rows
+
+
+def run_sensitivity(base: Config, runs: int, steps: int, seed: int, workers: int, out: Path,
+                    progress=None) -> str:
+    rows = build_variants(base)
+    res = run_variants([v for _, _, v in rows], base, runs, steps, seed, workers, progress=progress)
+    table: dict[str, dict[str, tuple[float, float]]] = {}
+    for label, m, v in rows:
+        c = res.results[v.label].collisions
+        table.setdefault(label, {})[m] = (float(c.mean()), float(c.std(ddof=1)) if len(c) > 1 else 0.0)
+    lines = [f"Collisions per run, mean ± std (R = {runs}, T = {steps}, seed {seed}; "
+             "'=' means the row cannot change that method).", "",
+             "| perturbation | Voro | Naiv | ours (poly η=0.8) |", "|---|---|---|---|"]
+    default = table["default"]
+
+    def cell(cells: dict[str, tuple[float, float]], m: str) -> str:
+        if m not in cells:
+            return "="
+        mu, sd = cells[m]
+        return f"{mu:.2f} ± {sd:.2f}"
+
+    for label, cells in table.items():
+        lines.append(f"| {label} | {cell(cells, 'voro')} | {cell(cells, 'naive')} | {cell(cells, 'poly')} |")
+    text = "\n".join(lines) + "\n"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sensitivity.md").write_text(text)
+    (out / "sensitivity.json").write_text(json.dumps(
+        {"table": table, "default": default, "runs": runs, "steps": steps, "seed": seed,
+         "configs": {v.label: res.configs[v.label].to_dict() for _, _, v in rows},
+         "seconds": res.seconds, **provenance()}, indent=2, default=str))
+    print(f"sensitivity: {res.seconds:.0f} s", file=sys.stderr)
+    return text
