@@ -59,8 +59,8 @@ class ArenaParams:
 @dataclass(frozen=True, kw_only=True)
 class RobotParams:
     sensing_range: float = 8.0  # paper: 8
-    step: float = 0.5  # length a robot moves per step (open in the paper; calibrated)
-    collision_radius: float = 0.6  # robot-obstacle distance that counts as a hit (calibrated)
+    step: float = 0.44  # length a robot moves per step (open in the paper; calibrated)
+    collision_radius: float = 0.40  # robot-obstacle distance that counts as a hit (calibrated)
     speed_mode: SpeedMode = "constant"  # "constant": always move `step`; "saturate": min(|v|, step)
 
     def __post_init__(self) -> None:
@@ -78,7 +78,7 @@ class PotentialParams:
     h: float = 1.0  # exponent of Eq. (3); paper uses 1 (force ~ 1/r^2)
     w_robot: float = 1.0  # paper: 1
     w_obstacle: float = 6.0  # paper: 6
-    w_boundary: float = 1.0  # line density of the boundary (open; calibrated)
+    w_boundary: float = 0.8  # line density of the boundary (open; calibrated)
 
     def __post_init__(self) -> None:
         _check(self.h > 0, "potential.h", "must be > 0")

@@ -28,6 +28,10 @@ STAGE1 = {"robot.step": (0.40, 0.45, 0.50), "robot.collision_radius": (0.30, 0.3
 # moves Naiv but cannot move Voro (the Voronoi law has no boundary term).
 STAGE2_POINTS = ((0.44, 0.40), (0.455, 0.375), (0.465, 0.35))
 STAGE2_W_BOUNDARY = (0.5, 1.0, 2.0)
+# Stage 3: the best stage-2 point; Naiv fell from 15.0 (w_b 0.5) to 9.45 (w_b 1), so the
+# target 11 lies between them.
+STAGE3_POINT = (0.44, 0.40)
+STAGE3_W_BOUNDARY = (0.7, 0.8, 0.9)
 
 
 def stage_variants(stage: int) -> list[tuple[str, tuple[tuple[str, float], ...], str]]:
@@ -39,10 +43,11 @@ def stage_variants(stage: int) -> list[tuple[str, tuple[tuple[str, float], ...],
             over = tuple(zip(keys, pt))
             out += [(_tag(over), over, "voro"), (_tag(over), over, "naive")]
     else:
-        for step, rc in STAGE2_POINTS:
+        points, wbs = (STAGE2_POINTS, STAGE2_W_BOUNDARY) if stage == 2 else ((STAGE3_POINT,), STAGE3_W_BOUNDARY)
+        for step, rc in points:
             base = (("robot.step", step), ("robot.collision_radius", rc))
             out.append((_tag(base), base, "voro"))
-            for wb in STAGE2_W_BOUNDARY:
+            for wb in wbs:
                 over = (*base, ("potential.w_boundary", wb))
                 out.append((_tag(over), over, "naive"))
     return out

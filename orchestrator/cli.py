@@ -205,8 +205,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=777, help="kept apart from the experiments' seed")
     p.add_argument("--workers", "-j", type=int, default=2)
-    p.add_argument("--stage", type=int, choices=[1, 2], default=2,
-                   help="1: coarse step x radius grid; 2: the Voro=58 contour x boundary density")
+    p.add_argument("--stage", type=int, choices=[1, 2, 3], default=3,
+                   help="1: coarse step x radius grid; 2: the Voro=58 contour x boundary density; "
+                        "3: the boundary density at the best point")
     p.add_argument("--out", type=Path, default=Path("results/calibration"))
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_calibrate)

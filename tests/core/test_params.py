@@ -70,3 +70,15 @@ def test_frozen_and_keyword_only():
         c.run.robots = 3  # type: ignore[misc]
     with pytest.raises(TypeError):
         type(c.run)("pred")  # type: ignore[misc]
+
+
+def test_shipped_paper_config_equals_the_defaults():
+    """configs/paper.toml documents every parameter; it must say what the code does."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "configs" / "paper.toml"
+    assert load_config(path) == Config()
+    import tomllib
+
+    data = tomllib.loads(path.read_text())
+    assert {k: set(v) for k, v in data.items()} == {k: set(v) for k, v in Config().to_dict().items()}
