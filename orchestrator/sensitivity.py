@@ -58,12 +58,16 @@ def run_sensitivity(base: Config, runs: int, steps: int, seed: int, workers: int
     rows = build_variants(base)
     res = run_variants([v for _, _, v in rows], base, runs, steps, seed, workers, progress=progress)
     table: dict[str, dict[str, tuple[float, float]]] = {}
+    potential: dict[str, dict[str, float]] = {}
     for label, m, v in rows:
-        c = res.results[v.label].collisions
+        r = res.results[v.label]
+        c = r.collisions
         table.setdefault(label, {})[m] = (float(c.mean()), float(c.std(ddof=1)) if len(c) > 1 else 0.0)
-    lines = [f"Collisions per run, mean ± std (R = {runs}, T = {steps}, seed {seed}; "
-             "'=' means the row cannot change that method).", "",
-             "| perturbation | Voro | Naiv | ours (poly η=0.8) |", "|---|---|---|---|"]
+        potential.setdefault(label, {})[m] = float(r.potential["V"].mean())
+    lines = [f"Collisions per run, mean ± std, and the time-mean potential V (R = {runs}, T = {steps}, "
+             f"seed {seed}; '=' means the row cannot change that method).", "",
+             "| perturbation | Voro | Naiv | ours (poly η=0.8) | V Voro | V Naiv | V ours |",
+             "|---|---|---|---|---|---|---|"]
     default = table["default"]
 
     def cell(cells: dict[str, tuple[float, float]], m: str) -> str:
@@ -73,12 +77,14 @@ def run_sensitivity(base: Config, runs: int, steps: int, seed: int, workers: int
         return f"{mu:.2f} ± {sd:.2f}"
 
     for label, cells in table.items():
-        lines.append(f"| {label} | {cell(cells, 'voro')} | {cell(cells, 'naive')} | {cell(cells, 'poly')} |")
+        pv = potential[label]
+        vcells = " | ".join(f"{pv[m]:.1f}" if m in pv else "=" for m in ("voro", "naive", "poly"))
+        lines.append(f"| {label} | {cell(cells, 'voro')} | {cell(cells, 'naive')} | {cell(cells, 'poly')} | {vcells} |")
     text = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / "sensitivity.md").write_text(text)
     (out / "sensitivity.json").write_text(json.dumps(
-        {"table": table, "default": default, "runs": runs, "steps": steps, "seed": seed,
+        {"table": table, "potential": potential, "default": default, "runs": runs, "steps": steps, "seed": seed,
          "configs": {v.label: res.configs[v.label].to_dict() for _, _, v in rows},
          "seconds": res.seconds, **provenance()}, indent=2, default=str))
     print(f"sensitivity: {res.seconds:.0f} s", file=sys.stderr)
