@@ -27,7 +27,8 @@ def git_state() -> dict[str, Any]:
 
     rev = run("rev-parse", "HEAD")
     status = run("status", "--porcelain", "--untracked-files=no")
-    return {"revision": rev, "dirty": bool(status) if status is not None else None}
+    files = [line[3:] for line in status.splitlines()] if status else []
+    return {"revision": rev, "dirty": bool(status) if status is not None else None, "dirty_files": files}
 
 
 def _versions() -> dict[str, str | None]:
@@ -40,10 +41,15 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
+def _program() -> str:
+    name = Path(sys.argv[0]).name
+    return "foresight" if name in ("__main__.py", "foresight") else name
+
+
 def provenance(**extra: Any) -> dict[str, Any]:
     return {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "command": [Path(sys.argv[0]).name, *sys.argv[1:]],
+        "command": [_program(), *sys.argv[1:]],
         "git": git_state(),
         "versions": _versions(),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "node": platform.node()},
