@@ -21,6 +21,7 @@ BENCH_VARIANTS = (("voro", {}), ("naive", {}), ("pred", {"prediction__scaling": 
 
 
 def bench_sim(args) -> int:
+    prov = provenance()  # taken before the work: the code that ran, not the code at the end
     rows = []
     for method, over in BENCH_VARIANTS:
         cfg = Config().replace(run__method=method, run__runs=args.runs, run__steps=args.steps, run__seed=1, **over)
@@ -48,5 +49,5 @@ def bench_sim(args) -> int:
         print(f"full Fig. 5 protocol wall time: {wall:.1f} s ({wall / 60:.2f} min) with {args.workers} workers")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({**result, **provenance()}, indent=2, default=str))
+        args.out.write_text(json.dumps({**result, **prov}, indent=2, default=str))
     return 0

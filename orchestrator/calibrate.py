@@ -65,6 +65,7 @@ def score(means: dict[str, float], runs: int) -> float:
 def calibrate(args) -> int:
     from .cli import _progress_bar
 
+    prov = provenance()  # before the work: records the code that ran
     plan = stage_variants(args.stage)
     variants = [Variant(f"{m}[{tag}]", m, over, family=m) for tag, over, m in plan]
     update, close = _progress_bar(f"calibrate stage {args.stage}", not args.no_progress)
@@ -99,7 +100,7 @@ def calibrate(args) -> int:
     (args.out / f"stage{args.stage}.md").write_text(table)
     (args.out / f"stage{args.stage}.json").write_text(json.dumps(
         {"rows": rows, "targets": TARGETS, "stage": args.stage, "plan": plan, "runs": args.runs, "steps": args.steps,
-         "seed": args.seed, "seconds": res.seconds, **provenance()}, indent=2, default=str))
+         "seed": args.seed, "seconds": res.seconds, **prov}, indent=2, default=str))
     print(table)
     best = rows[0]
     print(f"best: {_tag(tuple((k, v) for k, v in best.items() if '.' in k))} "

@@ -125,13 +125,14 @@ def cmd_experiment(args) -> int:
     out = args.out or Path("results") / (f"{exp.name}-quick" if args.quick else exp.name)
     print(f"{exp.title}: {len(exp.variants)} variants x R={runs} x T={steps}, seed {args.seed}, "
           f"{workers} worker(s) -> {out}", file=sys.stderr)
+    prov = provenance(workers=workers)  # before the work: records the code that ran
     update, close = _progress_bar(exp.name, not args.no_progress)
     try:
         res = run_variants(exp.variants, cfg, runs, steps, args.seed, workers, progress=update)
     finally:
         close()
     res.experiment = exp
-    files = write_report(res, out, exp.name, provenance(workers=workers))
+    files = write_report(res, out, exp.name, prov)
     print(markdown_table(summarize(res)))
     print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
     return 0

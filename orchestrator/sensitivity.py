@@ -55,6 +55,7 @@ def build_variants(base: Config) -> list[tuple[str, str, Variant]]:
 
 def run_sensitivity(base: Config, runs: int, steps: int, seed: int, workers: int, out: Path,
                     progress=None) -> str:
+    prov = provenance()  # before the work: records the code that ran
     rows = build_variants(base)
     res = run_variants([v for _, _, v in rows], base, runs, steps, seed, workers, progress=progress)
     table: dict[str, dict[str, tuple[float, float]]] = {}
@@ -86,6 +87,6 @@ def run_sensitivity(base: Config, runs: int, steps: int, seed: int, workers: int
     (out / "sensitivity.json").write_text(json.dumps(
         {"table": table, "potential": potential, "default": default, "runs": runs, "steps": steps, "seed": seed,
          "configs": {v.label: res.configs[v.label].to_dict() for _, _, v in rows},
-         "seconds": res.seconds, **provenance()}, indent=2, default=str))
+         "seconds": res.seconds, **prov}, indent=2, default=str))
     print(f"sensitivity: {res.seconds:.0f} s", file=sys.stderr)
     return text
