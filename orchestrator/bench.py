@@ -36,7 +36,9 @@ def bench_sim(args) -> int:
         ms = 1e3 * best / (args.runs * args.steps)
         rows.append({"variant": label, "runs": args.runs, "steps": args.steps, "ms_per_run_step": ms})
         print(f"{label:<14} {ms:7.3f} ms per run-step  (n=80, m=3, R={args.runs} batched, best of 3)", flush=True)
-    result = {"per_method": rows, "machine": {"cpus": os.cpu_count(), "platform": platform.platform()}}
+    result = {"per_method": rows, "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                                              "load_average_1_5_15": os.getloadavg()}}
+    print(f"load average (1, 5, 15 min): {os.getloadavg()}", flush=True)
     if args.full:
         exp = EXPERIMENTS["fig5"]
         print(f"full Fig. 5 protocol: {len(exp.variants)} variants x R={exp.runs} x T={exp.steps}, "
@@ -45,6 +47,7 @@ def bench_sim(args) -> int:
         res = run_variants(exp.variants, Config(), exp.runs, exp.steps, 2012, args.workers)
         wall = time.perf_counter() - t0
         result["fig5_full_seconds"] = wall
+        result["load_average_after_fig5"] = os.getloadavg()
         result["fig5_collisions"] = {k: float(r.collisions.mean()) for k, r in res.results.items()}
         print(f"full Fig. 5 protocol wall time: {wall:.1f} s ({wall / 60:.2f} min) with {args.workers} workers")
     if args.out:
