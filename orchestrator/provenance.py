@@ -23,11 +23,13 @@ def git_state() -> dict[str, Any]:
             out = subprocess.run(["git", *args], cwd=_ROOT, capture_output=True, text=True, timeout=10)
         except (OSError, subprocess.TimeoutExpired):
             return None
-        return out.stdout.strip() if out.returncode == 0 else None
+        # rstrip only: a porcelain line starts with a meaningful space
+        return out.stdout.rstrip("\n") if out.returncode == 0 else None
 
     rev = run("rev-parse", "HEAD")
+    rev = rev.strip() if rev else rev
     status = run("status", "--porcelain", "--untracked-files=no")
-    files = [line[3:] for line in status.splitlines()] if status else []
+    files = [line[3:] for line in status.splitlines() if line.strip()] if status else []
     return {"revision": rev, "dirty": bool(status) if status is not None else None, "dirty_files": files}
 
 
