@@ -155,26 +155,37 @@ def warm_up() -> None:
 
 
 @numba.njit(cache=True)
-def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rr, ro):
-    """Per run: rr = sum_{i<j} w_r / r_ij^h, ro = sum_{i,o} w_o / r_io^h. robots (R,n,2)."""
+def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rng, rr, ro, rr_s, ro_s):
+    """Per run: rr = sum_{i<j} w_r / r_ij^h, ro = sum_{i,o} w_o / r_io^h over all pairs;
+    rr_s, ro_s the same over pairs closer than `rng` only. robots (R,n,2), obstacles (R,m,2)."""
     for b in range(robots.shape[0]):
         s = 0.0
+        s_near = 0.0
         n = robots.shape[1]
         for i in range(n):
             for j in range(i + 1, n):
                 dx = robots[b, i, 0] - robots[b, j, 0]
                 dy = robots[b, i, 1] - robots[b, j, 1]
                 r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
-                s += 1.0 / r if h == 1.0 else r ** (-h)
+                v = 1.0 / r if h == 1.0 else r ** (-h)
+                s += v
+                if r <= rng:
+                    s_near += v
         rr[b] = w_r * s
+        rr_s[b] = w_r * s_near
         s = 0.0
+        s_near = 0.0
         for i in range(n):
             for j in range(obstacles.shape[1]):
                 dx = robots[b, i, 0] - obstacles[b, j, 0]
                 dy = robots[b, i, 1] - obstacles[b, j, 1]
                 r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
-                s += r ** (-h)
+                v = 1.0 / r if h == 1.0 else r ** (-h)
+                s += v
+                if r <= rng:
+                    s_near += v
         ro[b] = w_o * s
+        ro_s[b] = w_o * s_near
 
 
 @numba.njit(cache=True)

@@ -5,6 +5,8 @@ also halves the obstacle and boundary terms; Eq. (6) is the gradient of the pote
 without that halving. We report V = sum_{i<j} w/r^h + sum_{i,o} w_o/r^h + sum_i V_{i;3}
 (the potential whose gradient is Eq. 6), over the full arena (not only the sensed part),
 and keep the three components so the literal Eq. (5) (rr + (ro + rb)/2) can be formed.
+The paper does not say whether its V is full range or sensing-limited; V_sensed is the
+sensing-limited variant (every term within the sensing range of the robot).
 """
 
 from __future__ import annotations
@@ -36,17 +38,21 @@ def swept_min_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.nd
 
 
 def potential_terms(robots: np.ndarray, obstacles: np.ndarray, arena: Arena,
-                    pot: PotentialParams) -> dict[str, np.ndarray]:
+                    pot: PotentialParams, sensing_range: float) -> dict[str, np.ndarray]:
     """Components of V for positions robots (..., n, 2) and obstacles (..., m, 2).
 
-    Returns {"rr", "ro", "rb", "V", "V_eq5"}, each (...). Full range (not sensing-limited).
+    Returns {"rr", "ro", "rb", "V", "V_eq5", "V_sensed"}, each (...). V is full range;
+    V_sensed keeps only what a robot senses (pairs and boundary within `sensing_range`):
+    the truncated potential the potential laws actually descend.
     """
     lead = robots.shape[:-2]
     rob = as_flat(robots, 2)
     obs = as_flat(obstacles, 2)
-    rr, ro = np.empty(len(rob)), np.empty(len(rob))
-    pair_potential_kernel(rob, obs, float(pot.w_robot), float(pot.w_obstacle), float(pot.h), rr, ro)
-    rr, ro = rr.reshape(lead), ro.reshape(lead)
-    h = pot.h
-    rb = np.sum(boundary_potential(robots, arena, pot.w_boundary, h), axis=-1)
-    return {"rr": rr, "ro": ro, "rb": rb, "V": rr + ro + rb, "V_eq5": rr + 0.5 * (ro + rb)}
+    rr, ro, rr_s, ro_s = (np.empty(len(rob)) for _ in range(4))
+    pair_potential_kernel(rob, obs, float(pot.w_robot), float(pot.w_obstacle), float(pot.h),
+                          float(sensing_range), rr, ro, rr_s, ro_s)
+    rr, ro, rr_s, ro_s = (a.reshape(lead) for a in (rr, ro, rr_s, ro_s))
+    rb = np.sum(boundary_potential(robots, arena, pot.w_boundary, pot.h), axis=-1)
+    rb_s = np.sum(boundary_potential(robots, arena, pot.w_boundary, pot.h, sensing_range), axis=-1)
+    return {"rr": rr, "ro": ro, "rb": rb, "V": rr + ro + rb, "V_eq5": rr + 0.5 * (ro + rb),
+            "V_sensed": rr_s + ro_s + rb_s}

@@ -87,12 +87,12 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     collisions = np.zeros(R, dtype=np.int64)
     events: list[tuple[int, int, int, int]] = []
     metric_steps = np.arange(0, T + 1, rp.metric_every)
-    pot = {k: np.empty((R, len(metric_steps))) for k in ("V", "V_eq5", "rr", "ro", "rb")}
+    pot = {k: np.empty((R, len(metric_steps))) for k in ("V", "V_eq5", "V_sensed", "rr", "ro", "rb")}
     rc = cfg.robot.collision_radius
     empty_obs = np.zeros((R, n, m, 1, 2))
 
     def record_potential(k: int, p: np.ndarray, o: np.ndarray) -> None:
-        terms = potential_terms(p, o, arena, cfg.potential)
+        terms = potential_terms(p, o, arena, cfg.potential, cfg.robot.sensing_range)
         for name in pot:
             pot[name][:, k] = terms[name]
 

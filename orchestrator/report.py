@@ -48,8 +48,10 @@ def summarize(res: ExperimentResult, potential: str = "V") -> list[dict[str, Any
         for fam, key in (("voro", "ratio_vs_voro"), ("naive", "ratio_vs_naive")):
             b = _baseline_for(res, v, fam)
             if b is not None and v.family in ("poly", "exp"):
-                row[key] = float(np.mean(potential_ratio(r.potential[potential],
-                                                         res.results[b.label].potential[potential])))
+                for pname, suffix in ((potential, ""), ("V_sensed", "_sensed")):
+                    if pname in r.potential:
+                        row[key + suffix] = float(np.mean(potential_ratio(
+                            r.potential[pname], res.results[b.label].potential[pname])))
         rows.append(row)
     return rows
 
@@ -63,7 +65,7 @@ def markdown_table(rows: list[dict[str, Any]], paper: dict | None = None) -> str
     head = (["x"] if has_x else []) + ["variant", "runs", "steps", "collisions mean ± std"]
     if paper:
         head.append("paper mean ± std")
-    head += ["V (time mean)", "V ratio vs Voro", "V ratio vs Naiv"]
+    head += ["V (time mean)", "V ratio vs Voro", "V ratio vs Naiv", "V_sensed ratio vs Voro", "vs Naiv"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = ([f"{r['x']:g}"] if has_x else []) + [r["label"], str(r["runs"]), str(r["steps"]),
@@ -71,9 +73,9 @@ def markdown_table(rows: list[dict[str, Any]], paper: dict | None = None) -> str
         if paper:
             p = paper.get(r["label"])
             cells.append(f"{p[0]:g} ± {p[1]:g}" if p else "")
-        cells += [f"{r['V_mean']:.1f}",
-                  f"{r['ratio_vs_voro']:.4f}" if "ratio_vs_voro" in r else "",
-                  f"{r['ratio_vs_naive']:.4f}" if "ratio_vs_naive" in r else ""]
+        cells.append(f"{r['V_mean']:.1f}")
+        cells += [f"{r[k]:.4f}" if k in r else "" for k in
+                  ("ratio_vs_voro", "ratio_vs_naive", "ratio_vs_voro_sensed", "ratio_vs_naive_sensed")]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

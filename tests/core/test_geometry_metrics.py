@@ -112,7 +112,7 @@ def test_potential_terms_golden():
     pot = PotentialParams(w_robot=1.0, w_obstacle=6.0, w_boundary=0.0, h=1.0)
     robots = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 2.0]])
     obstacles = np.array([[6.0, 8.0]])
-    t = potential_terms(robots, obstacles, ARENA, pot)
+    t = potential_terms(robots, obstacles, ARENA, pot, sensing_range=8.0)
     rr = 1 / 5 + 1 / 2 + 1 / np.hypot(3, 2)
     ro = 6 * (1 / 10 + 1 / 5 + 1 / np.hypot(6, 6))
     assert float(t["rr"]) == pytest.approx(rr)
@@ -183,3 +183,12 @@ def test_initial_robots_keep_clear_of_obstacles():
     robots = initial_robots(rng, 80, ARENA, obstacles, SpawnParams(init_clearance=2.0))
     assert robots.shape == (80, 2) and np.all(ARENA.inside(robots))
     assert np.linalg.norm(robots[:, None] - obstacles[None], axis=-1).min() >= 2.0
+
+
+def test_sensed_potential_keeps_only_terms_within_range():
+    pot = PotentialParams(w_robot=1.0, w_obstacle=6.0, w_boundary=0.0, h=1.0)
+    robots = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 9.0]])  # pairs at 5, 9 and ~5.83
+    obstacles = np.array([[0.0, -7.0]])  # 7 from the first robot, farther from the others
+    t = potential_terms(robots, obstacles, ARENA, pot, sensing_range=8.0)
+    assert float(t["V_sensed"]) == pytest.approx(1 / 5 + 1 / np.hypot(3, 5) + 6 / 7)
+    assert float(t["V"]) > float(t["V_sensed"])
