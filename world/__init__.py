@@ -1,0 +1,1 @@
+"""The world process: obstacles, the lockstep clock, the collision judge, joins, respawns."""

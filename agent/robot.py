@@ -1,0 +1,96 @@
+"""One robot's decision, pure: what it sensed at tick t -> where it goes next.
+
+No I/O, no clock, no network: the node (agent/node.py) feeds it what arrived on the wire.
+It calls the controller exactly like orchestrator/batch.py does for one row of the batch:
+the same Perception layout, `velocity` + `displacement` unchanged, then `project_inside`.
+For bit-level agreement with the batch simulator the summation order must match, so
+neighbours are sorted by robot id and obstacles sit at their obstacle-id index (the batch
+sums robots and obstacles in index order and skips masked entries).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from core.control import displacement, velocity
+from core.geometry import make_arena
+from core.memory import ObstacleMemory
+from core.params import Config
+from core.perception import Perception
+
+__all__ = ["Robot", "warm_up"]
+
+
+class Robot:
+    """State of one robot: id, position (2,) in arena units, its own obstacle records."""
+
+    def __init__(self, rid: int, pos, cfg: Config, m: int) -> None:
+        self.id = int(rid)
+        self.cfg = cfg
+        self.method = cfg.run.method
+        self.m = int(m)
+        self.arena = make_arena(cfg.arena)
+        self.pos = np.array(pos, dtype=float).reshape(2)
+        self.sensing2 = cfg.robot.sensing_range**2
+        self.memory = ObstacleMemory.empty((), self.m, cfg.prediction) if self.method == "pred" else None
+        self.lives = 1
+
+    def respawn(self, pos) -> None:
+        """A new life at `pos`: the records of the old one are forgotten."""
+        self.pos = np.array(pos, dtype=float).reshape(2)
+        if self.memory is not None:
+            self.memory.reset(np.ones((), dtype=bool))
+        self.lives += 1
+
+    def place(self, pos) -> None:
+        """The world says where we are (our last move was not accepted); records are kept."""
+        self.pos = np.array(pos, dtype=float).reshape(2)
+
+    def perceive(self, t: int, robots: Mapping[int, np.ndarray],
+                 obstacles: Mapping[int, np.ndarray]) -> Perception:
+        """Perception at tick t from the poses/obstacle states received for t.
+
+        robots: id -> (2,) positions of other robots (any superset of those in range; self
+        is ignored). obstacles: obstacle id (0..m-1) -> (2,) positions at t. The exact range
+        test is applied here, as in the batch simulator (<= sensing range).
+        """
+        ids = sorted(k for k in robots if k != self.id)
+        nbr = np.array([robots[k] for k in ids], dtype=float).reshape(len(ids), 2)
+        # squared distance written as dx*dx + dy*dy, exactly as the batch's sense kernel
+        dx, dy = self.pos[0] - nbr[:, 0], self.pos[1] - nbr[:, 1]
+        nbr_mask = dx * dx + dy * dy <= self.sensing2
+        obs = np.zeros((self.m, 2))
+        present = np.zeros(self.m, dtype=bool)
+        for j, p in obstacles.items():
+            if 0 <= j < self.m:
+                obs[j] = p
+                present[j] = True
+        dx, dy = self.pos[0] - obs[:, 0], self.pos[1] - obs[:, 1]
+        sensed = present & (dx * dx + dy * dy <= self.sensing2)
+        now = float(t)
+        if self.memory is not None:
+            self.memory.update(sensed, obs, now, self.cfg.prediction)
+            opos, otime, ocount = self.memory.records(now, self.cfg.prediction, sensed)
+        else:
+            opos = obs[:, None, :]
+            otime = np.full((self.m, 1), now)
+            ocount = sensed.astype(np.int64)
+        return Perception(self.pos, np.asarray(now), nbr, nbr_mask, opos, otime, ocount)
+
+    def step(self, t: int, robots: Mapping[int, np.ndarray],
+             obstacles: Mapping[int, np.ndarray]) -> np.ndarray:
+        """Decide and move: returns (and adopts) the position for tick t + 1."""
+        perc = self.perceive(t, robots, obstacles)
+        v = velocity(perc, self.cfg, self.method)
+        self.pos = self.arena.project_inside(self.pos + displacement(v, self.cfg, self.method))
+        return self.pos
+
+
+def warm_up(cfg: Config) -> None:
+    """Call the method's compiled kernels once so tick 0 does not pay for loading them."""
+    r = Robot(0, [0.5, 0.25], cfg, 1)
+    for t in range(3):
+        r.perceive(t, {1: np.array([1.5, 0.5])}, {0: np.array([2.0 - 0.3 * t, 1.0])})
+    r.step(3, {1: np.array([1.5, 0.5])}, {0: np.array([1.1, 1.0])})

@@ -1,0 +1,65 @@
+"""Process hygiene for every node: die with the parent, stop cleanly on SIGTERM/SIGINT.
+
+Linux's PR_SET_PDEATHSIG delivers a signal to us when the *thread* that forked us exits,
+so a launcher must start children from a thread that outlives them (its main thread).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ctypes
+import logging
+import os
+import signal
+import sys
+from typing import NoReturn
+
+__all__ = ["PARENT_ENV", "die_with_parent", "exit_now", "install_stop_signals"]
+
+PARENT_ENV = "FORESIGHT_PARENT_PID"
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> bool:
+    """Ask the kernel to send `sig` when our parent dies (Linux only; False elsewhere).
+
+    If the launcher recorded its pid in FORESIGHT_PARENT_PID and it is already gone (it
+    died before we got here), exit at once: nobody is left to end us.
+    """
+    ok = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            ok = libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            ok = False
+    want = os.environ.get(PARENT_ENV)
+    if want and want.isdigit() and os.getppid() != int(want):
+        os._exit(1)
+    return ok
+
+
+def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task) -> None:
+    """SIGTERM / SIGINT cancel `task` (the node's main task), so `finally` blocks and the
+    bus's `__aexit__` run and the session closes cleanly."""
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            loop.add_signal_handler(sig, task.cancel)
+        except (NotImplementedError, RuntimeError):  # not the main thread / not Unix
+            pass
+
+
+def exit_now(code: int) -> NoReturn:
+    """Leave a node process once its session is closed and its files are written.
+
+    Skips the interpreter's finalization (as multiprocessing's children do): tearing down
+    numpy/numba/zenoh modules costs ~0.2-0.8 s of CPU per process, which a fleet of N
+    processes pays N times on a 2-core machine at the end of every run.
+    """
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)

@@ -1,0 +1,498 @@
+"""Launch a distributed run: a router, the world and N agents as OS processes; wait; aggregate.
+
+Children are started with `subprocess` (fork + exec in C: nothing of ours runs in the child
+before exec, so no Zenoh session is ever forked) from the main thread, each in its own
+process group; each child asks the kernel to be killed when its parent dies
+(PR_SET_PDEATHSIG, core.bus.proc). Every exit path of `launch` — normal end, exception,
+Ctrl-C, SIGTERM — ends every child by PID: SIGTERM, then SIGKILL after a grace period.
+
+The run directory runs/<run-id>/ gets config.json, provenance.json, events.jsonl,
+trajectory.npz and world.json (from the world), agents/agent-<id>.json, logs/*.log and
+summary.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import secrets
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from core import wire
+from core.bus import Bus, BusConfig, Inbox, Sample
+from core.bus.proc import PARENT_ENV
+from core.params import METHODS, Config, ConfigError, apply_overrides, load_config
+
+from .provenance import provenance
+
+__all__ = ["Fleet", "LaunchError", "LaunchOptions", "build_parser", "cmd_launch", "free_port", "launch"]
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+_WORLD_EXITED = object()
+
+
+class LaunchError(RuntimeError):
+    pass
+
+
+@dataclass(frozen=True, kw_only=True)
+class LaunchOptions:
+    """Deadlines in seconds (see docs/protocol.md). router: an existing router endpoint to
+    use instead of starting one. timeout: wall-clock limit for the whole run (None: the
+    world's own deadlines bound it)."""
+
+    mode: str = "lockstep"
+    router: str | None = None
+    out_root: Path = Path("runs")
+    run_id: str | None = None
+    move_deadline: float = 5.0
+    pose_deadline: float = 2.0
+    ready_deadline: float = 5.0
+    startup_timeout: float = 120.0
+    max_missed: int = 2
+    lease_ms: int = 3000
+    replace_lost: bool = False  # start a new agent (a new id) for every lost one
+    refill_timeout: float = 60.0  # with replace_lost: how long the world waits for it to join
+    agent_grace: float = 30.0  # after the world ends, agents get this long to exit
+    timeout: float | None = None
+    python: str = sys.executable
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Child:
+    name: str
+    popen: subprocess.Popen
+    log: Path
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+
+class Fleet:
+    """Owns child processes; `with Fleet(dir) as f:` ends them all on exit (by PID)."""
+
+    def __init__(self, run_dir: Path, python: str = sys.executable, lease_ms: int = 3000) -> None:
+        self.run_dir = Path(run_dir)
+        self.python = python
+        self.lease_ms = lease_ms
+        self.children: list[Child] = []
+        (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
+
+    def __enter__(self) -> Fleet:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.end_all()
+
+    def start(self, name: str, module: str, args: list[str], capture_stdout: bool = False) -> Child:
+        log = self.run_dir / "logs" / f"{name}.log"
+        env = dict(os.environ)
+        env[PARENT_ENV] = str(os.getpid())
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        with _INTERRUPTS.deferred(), open(log, "wb") as fh:  # started => recorded
+            p = subprocess.Popen([self.python, "-m", module, *args], stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.PIPE if capture_stdout else fh, stderr=fh,
+                                 cwd=REPO_ROOT, env=env, start_new_session=True)
+            child = Child(name, p, log)
+            self.children.append(child)
+        return child
+
+    def start_router(self, host: str = "127.0.0.1", timeout: float = 30.0, attempts: int = 3) -> str:
+        """A Python router on a free port; returns its endpoint once it prints READY."""
+        for _ in range(attempts):
+            endpoint = f"tcp/{host}:{free_port(host)}"
+            child = self.start("router", "core.bus.router",
+                               ["--listen", endpoint, "--lease-ms", str(self.lease_ms)], capture_stdout=True)
+            line = _read_line(child.popen, timeout)
+            if line.startswith("READY"):
+                return endpoint
+            self.end(child)  # the port was taken in between, or it failed: try another
+        raise LaunchError(f"the router did not start; see {self.run_dir / 'logs' / 'router.log'}")
+
+    def end(self, child: Child, grace: float = 5.0) -> None:
+        self._end([child], grace)
+
+    def end_all(self, grace: float = 5.0) -> None:
+        self._end(self.children, grace)
+
+    @staticmethod
+    def _end(children: list[Child], grace: float) -> None:
+        with _INTERRUPTS.deferred():  # a second Ctrl-C must not cut the clean-up short
+            Fleet._end_now(children, grace)
+
+    @staticmethod
+    def _end_now(children: list[Child], grace: float) -> None:
+        live = [c for c in children if c.alive]
+        for c in live:
+            with contextlib.suppress(ProcessLookupError):
+                c.popen.send_signal(signal.SIGTERM)
+                c.popen.send_signal(signal.SIGCONT)  # a stopped child must wake up to die
+        deadline = time.monotonic() + grace
+        for c in live:
+            try:
+                c.popen.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    c.popen.kill()
+                c.popen.wait()
+        for c in children:
+            if c.popen.stdout is not None:
+                c.popen.stdout.close()
+
+
+class _Interrupts:
+    """SIGTERM and SIGINT raise KeyboardInterrupt in the main thread, so every `finally`
+    runs; inside `deferred()` (starting or ending children) they are noted and raised when
+    the block ends, so no child is started without being recorded, and no clean-up is cut
+    short. (Blocking the signals would not do: Zenoh's threads would take them.)"""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.pending: int | None = None
+
+    def _handler(self, signum: int, frame: object) -> None:
+        if self.depth:
+            self.pending = signum
+            return
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        saved = {sig: signal.signal(sig, self._handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, h in saved.items():
+                signal.signal(sig, h)
+
+    @contextlib.contextmanager
+    def deferred(self):
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+            if not self.depth and self.pending is not None:
+                sig, self.pending = self.pending, None
+                raise KeyboardInterrupt(signal.Signals(sig).name)
+
+
+_INTERRUPTS = _Interrupts()
+
+
+def _read_line(p: subprocess.Popen, timeout: float) -> str:
+    """First stdout line of p within timeout ('' on timeout or exit)."""
+    with selectors.DefaultSelector() as sel:
+        sel.register(p.stdout, selectors.EVENT_READ)
+        if not sel.select(timeout):
+            return ""
+    return p.stdout.readline().decode(errors="replace").strip()
+
+
+def watch_exit(p: subprocess.Popen, on_exit: Callable[[], None]) -> Callable[[], None]:
+    """Call on_exit() once, on the loop, when p exits (pidfd: no thread, no polling).
+    Returns a function that stops watching (idempotent)."""
+    loop = asyncio.get_running_loop()
+    try:
+        fd = os.pidfd_open(p.pid)
+    except (AttributeError, OSError):  # no pidfd (old kernel): a thread waits instead
+        fut = loop.run_in_executor(None, p.wait)
+        fut.add_done_callback(lambda _: on_exit())
+        return lambda: None
+    watching = True
+
+    def stop() -> None:
+        nonlocal watching
+        if watching:
+            watching = False
+            loop.remove_reader(fd)
+            os.close(fd)
+
+    def fire() -> None:  # the pidfd stays readable: unregister first, so this runs once
+        stop()
+        on_exit()
+
+    loop.add_reader(fd, fire)
+    return stop
+
+
+async def wait_exited(p: subprocess.Popen, timeout: float) -> bool:
+    if p.poll() is not None:
+        return True
+    done = asyncio.Event()
+    stop = watch_exit(p, done.set)
+    try:
+        async with asyncio.timeout(timeout):
+            await done.wait()
+        return True
+    except TimeoutError:
+        return False
+    finally:
+        stop()
+
+
+def _world_args(run: str, endpoint: str, run_dir: Path, o: LaunchOptions) -> list[str]:
+    return ["--run", run, "--connect", endpoint, "--lease-ms", str(o.lease_ms),
+            "--config-json", str(run_dir / "config.json"), "--out", str(run_dir),
+            "--move-deadline", str(o.move_deadline), "--pose-deadline", str(o.pose_deadline),
+            "--ready-deadline", str(o.ready_deadline), "--startup-timeout", str(o.startup_timeout),
+            "--max-missed", str(o.max_missed),
+            "--refill-timeout", str(o.refill_timeout if o.replace_lost else 0.0)]
+
+
+def agent_args(run: str, endpoint: str, run_dir: Path, lease_ms: int, want_id: int | None = None) -> list[str]:
+    args = ["--run", run, "--connect", endpoint, "--lease-ms", str(lease_ms),
+            "--stats-dir", str(run_dir / "agents")]
+    return args + (["--id", str(want_id)] if want_id is not None else [])
+
+
+def launch(cfg: Config, opts: LaunchOptions | None = None,
+           progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Run cfg (robots, obstacles, method, steps, seed from cfg.run / cfg.obstacles) as a
+    fleet and return the summary (also written to <out_root>/<run-id>/summary.json).
+
+    progress(info) is called once with {"event": "started", "pids": ...} and then about
+    twice a second with {"event": "tick", "tick", "steps", "collisions", "alive", ...}.
+    Must be called from the main thread (children die with the thread that forked them).
+    """
+    o = opts or LaunchOptions()
+    if o.mode != "lockstep":
+        raise LaunchError(f"mode {o.mode!r} is not implemented yet (only lockstep)")
+    run = wire.check_run_id(o.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}"
+                                         f"-n{cfg.run.robots}-{secrets.token_hex(2)}")
+    run_dir = Path(o.out_root) / run
+    run_dir.mkdir(parents=True, exist_ok=False)
+    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
+    (run_dir / "provenance.json").write_text(json.dumps(provenance(run=run, mode=o.mode), indent=1))
+    t0 = time.monotonic()
+    with _INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
+        endpoint = o.router or fleet.start_router()
+        world = fleet.start("world", "world", _world_args(run, endpoint, run_dir, o))
+        for i in range(cfg.run.robots):
+            fleet.start(f"agent-{i}", "agent", agent_args(run, endpoint, run_dir, o.lease_ms))
+        if progress:
+            progress({"event": "started", "run": run, "router": endpoint,
+                      "pids": {c.name: c.pid for c in fleet.children}})
+        monitor = _Monitor(fleet, world, run, run_dir, endpoint, cfg, o, progress)
+        asyncio.run(monitor.supervise())
+        fleet.end_all()
+        codes = {c.name: c.popen.returncode for c in fleet.children}
+    if codes["world"] != 0:
+        raise LaunchError(f"the world exited with {codes['world']}; see {world.log}")
+    return _aggregate(run, run_dir, cfg, o, endpoint, codes, monitor, time.monotonic() - t0)
+
+
+class _Monitor:
+    """Watches the run over Zenoh (ticks, events, liveliness) until the world exits."""
+
+    def __init__(self, fleet: Fleet, world: Child, run: str, run_dir: Path, endpoint: str,
+                 cfg: Config, o: LaunchOptions, progress) -> None:
+        self.fleet, self.world, self.run, self.run_dir = fleet, world, run, run_dir
+        self.endpoint, self.cfg, self.o, self.progress = endpoint, cfg, o, progress
+        self.tick = 0
+        self.collisions = 0
+        self.alive: set[str] = set()
+        self.lost: list[dict[str, Any]] = []
+        self.replacements = 0
+        self.malformed = 0
+        self._last_report = 0.0
+        self._first_tick: float | None = None
+        self._last_tick = 0.0
+
+    async def supervise(self) -> None:
+        inbox = Inbox()
+        stop = watch_exit(self.world.popen, lambda: inbox.offer(_WORLD_EXITED))
+        try:
+            async with Bus(BusConfig(mode="client", connect=(self.endpoint,), lease_ms=self.o.lease_ms)) as bus:
+                bus.subscribe(wire.tick_key(self.run), inbox)
+                bus.subscribe(wire.event_sub(self.run), inbox)
+                bus.watch_liveliness(wire.alive_sub(self.run, "robot"), inbox)
+                bus.declare_token(wire.alive_key(self.run, "orchestrator", 0))
+                async with asyncio.timeout(self.o.timeout):
+                    while (item := await inbox.get()) is not _WORLD_EXITED:
+                        self._handle(item)
+                agents = [c for c in self.fleet.children if c.name.startswith("agent")]
+                # they leave on the world's end tick; the stragglers are ended by the Fleet
+                await asyncio.gather(*(wait_exited(a.popen, self.o.agent_grace) for a in agents))
+        except TimeoutError:
+            raise LaunchError(f"the run did not finish within {self.o.timeout} s") from None
+        finally:
+            stop()
+        self._report(force=True)
+
+    def _handle(self, item: Sample) -> None:
+        try:
+            key = wire.parse_key(self.run, item.key)
+            if key.kind == "alive":
+                (self.alive.add if item.kind == "put" else self.alive.discard)(key.args[1])
+            elif key.kind == "tick":
+                msg = wire.decode("tick", item.payload)
+                self.tick = msg["t"]
+                self._last_tick = time.monotonic()
+                if self._first_tick is None:
+                    self._first_tick = self._last_tick
+                self._report()
+            elif key.kind == "event":
+                kind = key.args[0]
+                msg = wire.decode(kind, item.payload)
+                if kind == "collision":
+                    self.collisions += 1
+                elif kind == "lost":
+                    self.lost.append(msg)
+                    if self.o.replace_lost and msg["reason"] != "never joined":
+                        self.replacements += 1
+                        self.fleet.start(f"agent-r{self.replacements}", "agent",
+                                         agent_args(self.run, self.endpoint, self.run_dir, self.o.lease_ms))
+        except wire.WireError:
+            self.malformed += 1
+
+    def _report(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if self.progress is None or (not force and now - self._last_report < 0.5):
+            return
+        self._last_report = now
+        span = self._last_tick - (self._first_tick or 0.0)
+        rate = self.tick / span if self._first_tick is not None and span > 0 else 0.0
+        self.progress({"event": "tick", "tick": self.tick, "steps": self.cfg.run.steps,
+                       "collisions": self.collisions, "alive": len(self.alive), "lost": len(self.lost),
+                       "ticks_per_second": round(rate, 1)})
+
+
+def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint: str,
+               codes: dict[str, int], monitor: _Monitor, wall: float) -> dict[str, Any]:
+    world = json.loads((run_dir / "world.json").read_text())
+    agents = [json.loads(p.read_text()) for p in sorted((run_dir / "agents").glob("agent-*.json"))]
+    summary = {
+        "run": run, "method": cfg.run.method, "robots": cfg.run.robots, "obstacles": cfg.obstacles.count,
+        "steps": cfg.run.steps, "seed": cfg.run.seed, "mode": o.mode,
+        "collisions": world["collisions"], "mean_potential": world["mean_potential"],
+        "agents_lost": len(world["lost"]), "agents_replaced": len(world["joined"]),
+        "lost": world["lost"], "ticks_per_second": world["ticks_per_second"], "ticks": world["ticks"],
+        "startup_seconds": world["startup_seconds"], "wall_seconds": round(wall, 2),
+        "router": endpoint, "exit_codes": codes,
+        "malformed": {"world": world["malformed"], "agents": sum(a["malformed"] for a in agents),
+                      "orchestrator": monitor.malformed},
+        "move_misses": world["move_misses"], "pose_timeouts": sum(a["pose_timeouts"] for a in agents),
+        "events": "events.jsonl", "provenance": "provenance.json",
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+# -- command line -----------------------------------------------------------------------
+def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = p or argparse.ArgumentParser(prog="python -m orchestrator.launch", description=__doc__.split("\n")[0])
+    p.add_argument("--robots", "-n", type=int)
+    p.add_argument("--obstacles", "-m", type=int)
+    p.add_argument("--method", choices=METHODS)
+    p.add_argument("--steps", "-T", type=int)
+    p.add_argument("--mode", choices=["lockstep"], default="lockstep")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--router", metavar="tcp/HOST:PORT", help="use this router instead of starting one")
+    p.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
+    p.add_argument("--config", type=Path)
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    p.add_argument("--run-id")
+    p.add_argument("--move-deadline", type=float, default=5.0)
+    p.add_argument("--pose-deadline", type=float, default=2.0)
+    p.add_argument("--replace-lost", action="store_true")
+    p.add_argument("--json", action="store_true", help="progress and summary as JSON lines")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def _overrides(items: list[str] | None) -> dict[str, Any]:
+    import tomllib
+
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected section.key=value")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = raw
+    return out
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    """The `foresight launch` command: parse, run, print. Returns the exit code."""
+    try:
+        cfg = apply_overrides(load_config(getattr(args, "config", None)), _overrides(getattr(args, "set", None)),
+                              "--set")
+        over = {"run__runs": 1}
+        for key, val in (("run__method", args.method), ("run__robots", args.robots),
+                         ("obstacles__count", args.obstacles), ("run__steps", args.steps), ("run__seed", args.seed)):
+            if val is not None:
+                over[key] = val
+        cfg = cfg.replace(**over)
+    except ConfigError as e:
+        print(f"foresight launch: config error: {e}", file=sys.stderr)
+        return 2
+    opts = LaunchOptions(mode=args.mode, router=args.router, out_root=args.out,
+                         run_id=getattr(args, "run_id", None),
+                         move_deadline=getattr(args, "move_deadline", 5.0),
+                         pose_deadline=getattr(args, "pose_deadline", 2.0),
+                         replace_lost=getattr(args, "replace_lost", False))
+    as_json = getattr(args, "json", False)
+
+    def show(info: dict[str, Any]) -> None:
+        if as_json:
+            print(json.dumps(info), flush=True)
+        elif info["event"] == "started":
+            print(f"run {info['run']} via {info['router']}: {len(info['pids'])} processes", file=sys.stderr)
+        else:
+            print(f"\rtick {info['tick']}/{info['steps']}  collisions {info['collisions']}  "
+                  f"alive {info['alive']}  lost {info['lost']}  {info['ticks_per_second']} ticks/s",
+                  end="", file=sys.stderr, flush=True)
+
+    quiet = getattr(args, "no_progress", False) and not as_json
+    try:
+        summary = launch(cfg, opts, None if quiet else show)
+    except LaunchError as e:
+        print(f"\nforesight launch: {e}", file=sys.stderr)
+        return 1
+    except (KeyboardInterrupt, asyncio.CancelledError):
+        print("\nforesight launch: interrupted; every child has been ended", file=sys.stderr)
+        return 130
+    if as_json:
+        print(json.dumps({"event": "summary", **summary}), flush=True)
+    else:
+        print(f"\n{summary['method']} n={summary['robots']} m={summary['obstacles']} T={summary['steps']}: "
+              f"{summary['collisions']} collisions, {summary['agents_lost']} lost, "
+              f"{summary['agents_replaced']} replaced, {summary['ticks_per_second']} ticks/s -> "
+              f"{Path(args.out) / summary['run']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cmd_launch(build_parser().parse_args()))

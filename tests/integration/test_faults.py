@@ -1,0 +1,124 @@
+"""Real processes, real signals, real garbage: the run always finishes and records what happened."""
+
+import json
+import os
+import signal
+
+import pytest
+import zenoh
+
+from core import wire
+from core.bus import BusConfig
+from core.params import Config
+from orchestrator.launch import LaunchOptions, launch
+from tests.procs import wait_gone
+
+BASE = Config().replace(run__runs=1, obstacles__count=2, run__seed=3, run__method="naive")
+
+
+class Injector:
+    """progress callback: on the first tick report, does `action(info, started)` once."""
+
+    def __init__(self, action):
+        self.action, self.started, self.fired_at, self.pids = action, None, None, []
+
+    def __call__(self, info):
+        if info["event"] == "started":
+            self.started = info
+            self.pids = list(info["pids"].values())
+        elif self.fired_at is None and 5 <= info["tick"] < info["steps"] - 20:
+            self.fired_at = info["tick"]
+            self.action(info, self.started)
+
+
+@pytest.mark.timeout(180)
+def test_garbage_on_real_keys_is_counted_and_the_run_completes(tmp_path):
+    cfg = BASE.replace(run__robots=6, run__steps=250)
+    run = "garbage"
+    sessions = []
+
+    def inject(info, started):
+        s = zenoh.open(BusConfig(mode="client", connect=(started["router"],)).zenoh_config())
+        sessions.append(s)
+        junk = b"\xc1 not msgpack"
+        s.put(wire.tick_key(run), junk)
+        for cx in range(-3, 3):
+            for cy in range(-3, 3):
+                s.put(wire.robot_key(run, (cx, cy), 999), junk)
+                s.put(wire.obstacle_key(run, (cx, cy), 1), b"\x81\xa1v\x01")  # {"v": 1} only
+        s.put(wire.move_key(run, 0), junk)
+        s.put(f"swarm/{run}/move/zero", junk)
+        s.put(wire.move_key(run, 1), b"\x84\xa1v\x01\xa3seq\x01\xa4time\xcb\x7f\xf8\x00\x00\x00\x00\x00\x00\xa1t\x00")
+        s.put(wire.event_key(run, "collision"), junk)
+        for rid in range(6):
+            s.put(wire.respawn_key(run, rid), junk)
+        replies = list(s.get(wire.join_key(run), payload=junk, timeout=5.0))
+        assert replies and not wire.decode("join_reply", replies[0].ok.payload.to_bytes())["ok"]
+
+    inj = Injector(inject)
+    try:
+        summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run), progress=inj)
+    finally:
+        for s in sessions:
+            s.close()
+    assert inj.fired_at is not None and inj.fired_at < cfg.run.steps
+    assert summary["ticks"] == cfg.run.steps
+    assert set(summary["exit_codes"].values()) == {0}
+    m = summary["malformed"]
+    assert m["world"] > 0 and m["agents"] > 0 and m["orchestrator"] > 0, m
+    assert wait_gone(inj.pids, 10) == []
+
+
+@pytest.mark.timeout(180)
+def test_a_killed_agent_is_recorded_replaced_and_does_not_stall_the_world(tmp_path):
+    cfg = BASE.replace(run__robots=8, run__steps=250)
+
+    def kill(info, started):
+        os.kill(started["pids"]["agent-3"], signal.SIGKILL)
+
+    inj = Injector(kill)
+    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id="kill", move_deadline=10.0, pose_deadline=4.0,
+                                        replace_lost=True), progress=inj)
+    assert summary["ticks"] == cfg.run.steps  # the run finished
+    (lost,) = summary["lost"]
+    assert lost["reason"] == "liveliness" and 0 < lost["tick"] < cfg.run.steps
+    assert inj.fired_at - 2 <= lost["tick"] <= inj.fired_at + 20  # recorded when it happened
+    # the token vanished at once: nobody waited for the deadline (world) or the pose (agents)
+    assert summary["move_misses"] == 0 and summary["pose_timeouts"] == 0
+    assert summary["exit_codes"]["agent-3"] == -signal.SIGKILL
+    assert {c for n, c in summary["exit_codes"].items() if n != "agent-3"} == {0}
+    assert summary["agents_lost"] == 1 and summary["agents_replaced"] == 1
+    (joined,) = [e for e in map(json.loads, (tmp_path / "kill" / "events.jsonl").read_text().splitlines())
+                 if e["event"] == "joined"]
+    assert joined["robot"] == 8 and lost["tick"] <= joined["tick"] < cfg.run.steps  # a new id, a new robot
+    assert summary["exit_codes"]["agent-r1"] == 0  # the replacement ran to the end
+    assert wait_gone(inj.pids, 10) == []
+
+
+@pytest.mark.timeout(180)
+def test_a_hung_agent_costs_at_most_its_deadlines_then_is_dropped(tmp_path):
+    cfg = BASE.replace(run__robots=6, run__steps=150)
+    deadline = 1.0
+
+    def stop(info, started):
+        os.kill(started["pids"]["agent-2"], signal.SIGSTOP)
+
+    inj = Injector(stop)
+    # a long lease, so the move deadline (not the transport lease) is what catches the hang
+    opts = LaunchOptions(out_root=tmp_path, run_id="hang", move_deadline=deadline, pose_deadline=0.4,
+                         max_missed=2, lease_ms=20000, agent_grace=3.0)
+    try:
+        summary = launch(cfg, opts, progress=inj)
+    finally:
+        for pid in inj.pids:  # a stopped process left behind would never end by itself
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+    assert summary["ticks"] == cfg.run.steps
+    (lost,) = summary["lost"]
+    assert lost["reason"] == "deadline" and 0 < lost["tick"] < cfg.run.steps
+    assert summary["move_misses"] == 2  # held once ("place"), dropped at the second miss
+    world = json.loads((tmp_path / "hang" / "world.json").read_text())
+    assert world["max_tick_seconds"] >= deadline  # it did wait for the deadline, and went on
+    assert wait_gone(inj.pids, 10) == []

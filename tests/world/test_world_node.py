@@ -1,0 +1,105 @@
+"""World protocol logic against a fake bus: joins, move validation, deadlines, respawn orders."""
+
+import asyncio
+
+import numpy as np
+
+from core import wire
+from core.bus import BusConfig, Sample
+from core.params import Config
+from tests.fakes import FakeBus, FakeQuery
+from world.node import WorldNode, WorldOptions
+
+RUN = "w1"
+CFG = Config().replace(run__method="naive", run__robots=3, obstacles__count=2, run__steps=5)
+
+
+def _world(**kw):
+    opts = WorldOptions(run=RUN, bus=BusConfig(connect=("tcp/127.0.0.1:1",)), cfg=CFG, **kw)
+    bus = FakeBus()
+    return WorldNode(opts, bus), bus
+
+
+def _join(node, payload):
+    q = FakeQuery(wire.join_key(RUN), payload)
+    node._dispatch(q)
+    assert q.closed  # always finalized, answered or not
+    return wire.decode("join_reply", q.replies[0][1])
+
+
+def test_join_answers_and_garbage_join_is_refused():
+    node, _ = _world()
+    rep = _join(node, wire.encode("join_request", seq=1, time=0.0, want=None, pid=1, host="h"))
+    assert rep["ok"] and rep["id"] == 0 and rep["m"] == 2
+    np.testing.assert_array_equal(rep["pos"], node.sim.initial[0])
+    assert Config().replace(**{}).to_dict().keys() == rep["config"].keys()
+    bad = _join(node, b"\x00\x01")
+    assert not bad["ok"] and "malformed" in bad["error"] and node.c.malformed == 1
+    taken = _join(node, wire.encode("join_request", seq=2, time=0.0, want=0, pid=1, host="h"))
+    assert not taken["ok"] and "taken" in taken["error"]
+
+
+def _activate_all(node):
+    for _ in range(3):
+        rid, _ = node.sim.join()
+        node._dispatch(Sample(wire.alive_key(RUN, "robot", rid), b"", "put"))
+    node.sim.start()
+
+
+def _move(rid, t, pos, seq):
+    return Sample(wire.move_key(RUN, rid), wire.encode("move", seq=seq, time=0.0, t=t, id=rid, pos=list(pos)))
+
+
+def test_moves_are_validated():
+    node, _ = _world()
+    _activate_all(node)
+    node._dispatch(_move(0, 0, node.sim.pos[0], seq=1))
+    node._dispatch(_move(0, 0, node.sim.pos[0], seq=1))  # replayed
+    node._dispatch(_move(1, 7, node.sim.pos[1], seq=1))  # wrong tick
+    node._dispatch(Sample(wire.move_key(RUN, 2), wire.encode("move", seq=1, time=0.0, t=0, id=1, pos=[0.0, 0.0])))
+    node._dispatch(Sample(wire.move_key(RUN, 2), b"\xc1"))
+    node._dispatch(Sample(f"swarm/{RUN}/move/two", b""))
+    assert list(node.moves) == [0]
+    assert node.c.duplicate == 1 and node.c.stale == 1 and node.c.malformed == 3
+
+
+def test_a_silent_robot_is_held_then_dropped_and_the_tick_goes_on():
+    node, bus = _world(move_deadline=0.3, pose_deadline=0.1, max_missed=2)
+    _activate_all(node)
+
+    async def tick(seq, respawns, place):
+        t = node.sim.t
+        for rid in (0, 1):  # robot 2 says nothing
+            node.inbox.offer(_move(rid, t, node.sim.pos[rid], seq))
+        return await node._tick(respawns, place)
+
+    async def two_ticks():
+        respawns, place = await tick(1, [], [])
+        assert [p[0] for p in place] == [2] and node.missed[2] == 1 and 2 in node.sim.pos
+        held = node.sim.pos[2].copy()
+        await tick(2, respawns, place)
+        return held
+
+    held = asyncio.run(two_ticks())
+    assert 2 not in node.sim.pos
+    assert [e for e in node.events if e["event"] == "lost"] == [
+        {"event": "lost", "tick": 1, "robot": 2, "reason": "deadline"}]
+    ticks = [wire.decode("tick", p) for k, p in bus.puts if k == wire.tick_key(RUN)]
+    assert [t["t"] for t in ticks] == [0, 1]
+    assert ticks[1]["place"] == [(2, float(held[0]), float(held[1]))]  # "you are still here"
+
+
+def test_a_dead_robot_is_removed_without_waiting():
+    node, _ = _world(move_deadline=60.0, pose_deadline=1.0)
+    _activate_all(node)
+
+    async def tick():
+        node.inbox.offer(_move(0, 0, node.sim.pos[0], 1))
+        node.inbox.offer(_move(1, 0, node.sim.pos[1], 1))
+        node.inbox.offer(Sample(wire.alive_key(RUN, "robot", 2), b"", "delete"))
+        async with asyncio.timeout(30):  # far below the 60 s deadline
+            return await node._tick([], [])
+
+    asyncio.run(tick())
+    assert node.sim.t == 1 and 2 not in node.sim.pos
+    assert node.events[-1] == {"event": "lost", "tick": 0, "robot": 2, "reason": "liveliness"}

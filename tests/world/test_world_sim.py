@@ -1,0 +1,100 @@
+"""World logic without a network: seeds, joins, and lockstep == batch simulator in-process."""
+
+import numpy as np
+import pytest
+
+from agent.robot import Robot
+from core import wire
+from core.params import Config
+from orchestrator.batch import run_rngs, simulate
+from world.sim import WorldSim, world_rngs
+
+# A collision radius and obstacle speed that make a few collisions (and so respawns) happen.
+CFG = Config().replace(run__runs=1, run__robots=20, obstacles__count=2, run__steps=300, run__seed=2,
+                       robot__step=0.44, robot__collision_radius=1.0, obstacles__speed_ratio=3.0)
+
+
+def test_world_streams_are_the_batch_streams():
+    for seed in (0, 2, 12345):
+        ours = world_rngs(seed, 0)
+        theirs = run_rngs(seed, 0)
+        for name, g in zip(("obstacles", "robots", "respawn"), theirs, strict=True):
+            np.testing.assert_array_equal(ours[name].random(8), g.random(8))
+        # the join stream is a fourth, independent one
+        assert not np.array_equal(world_rngs(seed)["join"].random(4), run_rngs(seed, 0)[2].random(4))
+
+
+def test_joins_hand_out_initial_ids_then_new_ones():
+    w = WorldSim(CFG.replace(run__robots=3))
+    assert w.join(2)[0] == 2
+    with pytest.raises(ValueError, match="taken"):
+        w.join(2)
+    ids = [w.join()[0], w.join()[0]]
+    assert ids == [0, 1]
+    for i in range(3):
+        assert w.activate(i)
+    np.testing.assert_array_equal(w.pos[1], w.initial[1])
+    w.start()
+    rid, p = w.join()
+    assert rid == 3 and make_inside(w, p)
+    assert w.remove(0) and not w.remove(0)
+    assert sorted(w.pos) == [1, 2]
+    with pytest.raises(ValueError, match="not available"):
+        w.join(0)  # initial ids are handed out before the start only
+
+
+def make_inside(w, p):
+    return bool(w.arena.inside(p))
+
+
+def _lockstep_in_process(cfg, cell_filter):
+    """World + robots driven by direct calls (a perfect bus), optionally delivering each robot
+    only the poses and obstacles of its 3x3 cell block, as the agents receive them."""
+    w = WorldSim(cfg)
+    size = cfg.robot.sensing_range * (1 + 1e-6)
+    robots = {}
+    for _ in range(cfg.run.robots):
+        rid, p = w.join()
+        w.activate(rid)
+        robots[rid] = Robot(rid, p, cfg, cfg.obstacles.count)
+    w.start()
+    frames, events = [w.positions()], []
+    for t in range(cfg.run.steps):
+        obs = {j: w.obstacle_pos[j].copy() for j in range(w.m)}
+        moves = {}
+        for rid, r in robots.items():
+            np.testing.assert_array_equal(r.pos, w.pos[rid])  # the robot's belief is the world's
+            block = set(wire.cells_around(wire.cell_of(r.pos, size)))
+            near = lambda p, b=block: not cell_filter or wire.cell_of(p, size) in b  # noqa: E731
+            moves[rid] = r.step(t, {k: p for k, p in w.pos.items() if near(p)},
+                                {j: p for j, p in obs.items() if near(p)}).copy()
+        for h in w.advance(moves):
+            robots[h.robot].respawn(h.respawn)
+            events.append((h.tick, h.robot, h.obstacle))
+        frames.append(w.positions())
+    return np.stack(frames), events, w
+
+
+@pytest.mark.parametrize("method", ["naive", "pred", "voro"])
+def test_in_process_lockstep_equals_batch_bit_for_bit(method):
+    cfg = CFG.replace(run__method=method)
+    traj = []
+    res = simulate(cfg, trajectory_hook=lambda t, p, o: traj.append(p[0].copy()))
+    assert len(res.events) > 0, "the configuration must exercise respawns"
+    ours, events, w = _lockstep_in_process(cfg, cell_filter=True)
+    np.testing.assert_array_equal(ours, np.stack(traj))
+    assert events == [tuple(e[1:]) for e in res.events.tolist()]
+    # the potential samples agree too (same kernel on the same shapes)
+    np.testing.assert_allclose([v for _, v in w.potential], res.potential["V"][0], rtol=1e-12)
+
+
+def test_a_robot_that_does_not_move_stays_and_others_go_on():
+    cfg = CFG.replace(run__robots=4, run__method="naive")
+    w = WorldSim(cfg)
+    for _ in range(4):
+        w.activate(w.join()[0])
+    w.start()
+    before = {k: v.copy() for k, v in w.pos.items()}
+    w.advance({0: before[0] + 0.1})
+    np.testing.assert_array_equal(w.pos[1], before[1])
+    assert w.t == 1

@@ -1,0 +1,152 @@
+"""The world's lockstep state machine, pure: obstacles, robots' positions, the collision
+judge, respawns and joins. No I/O, no clock: world/node.py drives it from the wire.
+
+It reproduces orchestrator/batch.py's `simulate` for run 0 of a base seed: the same three
+random streams (re-derived here, the world never imports the orchestrator), the obstacles
+stepped online with one `rng.random((m, DRAWS_PER_STEP))` per step, `initial_robots` for
+ids 0..n-1, the swept test with the batch's array shapes, and `respawn_point` drawn in
+ascending robot id for the robots hit in one step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.geometry import make_arena
+from core.metrics import potential_terms, swept_min_distance
+from core.obstacles import DRAWS_PER_STEP, init_obstacles, step_obstacles
+from core.params import Config
+from core.spawn import initial_robots, respawn_point
+
+__all__ = ["STREAMS", "Collision", "WorldSim", "world_rngs"]
+
+# Stream k of run r: SeedSequence(seed, spawn_key=(r, k)). 0-2 as in the batch simulator;
+# 3 is ours (replacement robots joining mid-run), so it never disturbs the other three.
+STREAMS = {"obstacles": 0, "robots": 1, "respawn": 2, "join": 3}
+
+
+def world_rngs(seed: int, run: int = 0) -> dict[str, np.random.Generator]:
+    return {name: np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(run, k)))
+            for name, k in STREAMS.items()}
+
+
+@dataclass(frozen=True)
+class Collision:
+    tick: int  # the step at whose end the hit is judged (t + 1), as in the batch events
+    robot: int
+    obstacle: int  # the nearest obstacle along the step (argmin of the swept distance)
+    respawn: tuple[float, float]  # where the robot's new life starts
+
+
+class WorldSim:
+    """Lockstep world. Positions are float64 arena units; time is in ticks (steps).
+
+    Robots 0..n-1 have reserved initial positions; `join` hands them out (or a requested
+    one), then new ids n, n+1, ... with a fresh spawn pose once the run has started.
+    """
+
+    def __init__(self, cfg: Config, seed: int | None = None, run: int = 0) -> None:
+        self.cfg = cfg
+        self.arena = make_arena(cfg.arena)
+        self.rng = world_rngs(cfg.run.seed if seed is None else seed, run)
+        self.m = cfg.obstacles.count
+        self.n = cfg.run.robots
+        self.obstacles = init_obstacles(self.rng["obstacles"], self.m, self.arena)
+        self.initial = initial_robots(self.rng["robots"], self.n, self.arena, self.obstacles.pos, cfg.spawn)
+        self.t = 0
+        self.pos: dict[int, np.ndarray] = {}  # active robots at tick t
+        self.reserved: dict[int, np.ndarray] = {}  # joined, not yet active
+        self.next_id = self.n
+        self.started = False
+        self.potential: list[tuple[int, float]] = []  # (tick, V) every metric_every ticks
+
+    # -- joining -------------------------------------------------------------------------
+    def join(self, want: int | None = None) -> tuple[int, np.ndarray]:
+        """Assign an id and a spawn pose (2,). Raises ValueError if `want` is not free."""
+        taken = self.pos.keys() | self.reserved.keys()
+        if want is not None:
+            if want in taken:
+                raise ValueError(f"robot id {want} is already taken")
+            if want < self.n and not self.started:
+                rid, p = want, self.initial[want]
+            else:
+                raise ValueError(f"robot id {want} is not available (initial ids are 0..{self.n - 1}, "
+                                 "before the start only)")
+        elif not self.started and (free := [i for i in range(self.n) if i not in taken]):
+            rid, p = free[0], self.initial[free[0]]
+        else:
+            rid, self.next_id = self.next_id, self.next_id + 1
+            p = initial_robots(self.rng["join"], 1, self.arena, self.obstacles.pos, self.cfg.spawn)[0]
+        self.reserved[rid] = np.array(p, dtype=float)
+        return rid, self.reserved[rid]
+
+    def activate(self, rid: int) -> bool:
+        """A joined robot takes part from the current tick on (its token was seen)."""
+        p = self.reserved.pop(rid, None)
+        if p is None:
+            return False
+        self.pos[rid] = p
+        return True
+
+    def remove(self, rid: int) -> bool:
+        """A lost robot leaves the run (its position and any reservation are dropped)."""
+        return self.pos.pop(rid, None) is not None or self.reserved.pop(rid, None) is not None
+
+    def start(self) -> None:
+        self.started = True
+        self._record_potential()
+
+    # -- one tick ------------------------------------------------------------------------
+    @property
+    def obstacle_pos(self) -> np.ndarray:
+        """(m, 2) obstacle positions at tick t."""
+        return self.obstacles.pos
+
+    def advance(self, moves: dict[int, np.ndarray]) -> list[Collision]:
+        """End tick t: every active robot moves to moves[id] (or stays if absent), the
+        obstacles step, hits along the step are judged and the hit robots respawn.
+        Returns the collisions (ascending robot id); afterwards self.t == t + 1.
+        """
+        ids = sorted(self.pos)
+        cur = np.array([self.pos[i] for i in ids], dtype=float).reshape(len(ids), 2)
+        new = np.array([moves.get(i, self.pos[i]) for i in ids], dtype=float).reshape(len(ids), 2)
+        obs = self.obstacles.pos
+        hits: list[Collision] = []
+        if self.m:
+            u = self.rng["obstacles"].random((self.m, DRAWS_PER_STEP))
+            self.obstacles, _ = step_obstacles(self.obstacles, u, self.cfg.obstacles,
+                                               self.cfg.obstacle_speed, self.arena)
+            nxt = self.obstacles.pos
+            # The batch simulator's shapes with R = 1, so the arithmetic is the same.
+            dmin = swept_min_distance(cur[None, :, None, :], new[None, :, None, :],
+                                      obs[None, None, :, :], nxt[None, None, :, :])[0]
+            hit = dmin < self.cfg.robot.collision_radius  # (n, m)
+            for k in np.nonzero(hit.any(axis=-1))[0]:
+                p = respawn_point(self.rng["respawn"], self.arena, nxt, self.cfg.spawn)
+                new[k] = p
+                hits.append(Collision(self.t + 1, ids[k], int(np.argmin(dmin[k])), (float(p[0]), float(p[1]))))
+        self.pos = {i: new[k].copy() for k, i in enumerate(ids)}
+        self.t += 1
+        if self.t % self.cfg.run.metric_every == 0:
+            self._record_potential()
+        return hits
+
+    def _record_potential(self) -> None:
+        if not self.pos:
+            return
+        ids = sorted(self.pos)
+        rob = np.array([self.pos[i] for i in ids])[None]
+        terms = potential_terms(rob, self.obstacles.pos[None], self.arena, self.cfg.potential,
+                                self.cfg.robot.sensing_range)
+        self.potential.append((self.t, float(terms["V"][0])))
+
+    def positions(self, size: int | None = None) -> np.ndarray:
+        """(size, 2) positions by robot id at tick t, NaN for robots not taking part."""
+        size = max(self.next_id, self.n) if size is None else size
+        out = np.full((size, 2), np.nan)
+        for i, p in self.pos.items():
+            if i < size:
+                out[i] = p
+        return out
