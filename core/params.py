@@ -26,6 +26,7 @@ __all__ = [
     "RunParams",
     "SpawnParams",
     "load_config",
+    "parse_set_items",
 ]
 
 Method = Literal["voro", "naive", "pred"]
@@ -268,3 +269,18 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> Config:
     if overrides:
         cfg = cfg.replace(**overrides)
     return cfg
+
+
+def parse_set_items(items: list[str] | None) -> dict[str, Any]:
+    """Command-line ``section.key=value`` items -> {dotted key: value}; the value is read as
+    a TOML value (0.5, 3, "poly", true), or taken as a bare string if it is not one."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep or "." not in key:
+            raise ConfigError(f"--set {item!r}: expected section.key=value")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = raw
+    return out

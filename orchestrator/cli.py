@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from core.params import METHODS, ConfigError, load_config
+from core.params import METHODS, ConfigError, load_config, parse_set_items
 
 __all__ = ["main"]
 
@@ -36,27 +36,11 @@ def _progress_bar(desc: str, enabled: bool):
     return update, close
 
 
-def _parse_set(items: list[str]) -> dict[str, Any]:
-    """--set section.key=value (value parsed as TOML, so 0.5, 3, "poly", true all work)."""
-    import tomllib
-
-    out = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep or "." not in key:
-            raise ConfigError(f"--set {item!r}: expected section.key=value")
-        try:
-            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key.strip()] = raw  # a bare string
-    return out
-
-
 def _load(args) -> Any:
     from core.params import apply_overrides
 
     cfg = load_config(args.config)
-    return apply_overrides(cfg, _parse_set(args.set or []), source="--set")
+    return apply_overrides(cfg, parse_set_items(args.set), source="--set")
 
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
@@ -164,8 +148,17 @@ def cmd_calibrate(args) -> int:
     return calibrate(args)
 
 
+def cmd_launch(args) -> int:
+    from .launch import cmd_launch as run_launch
+
+    return run_launch(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="foresight", description=__doc__.split("\n")[0] if __doc__ else None)
+    ap = argparse.ArgumentParser(
+        prog="foresight",
+        description="Robot swarms that avoid moving obstacles by predicting their traces (Lim & Jung): "
+                    "batch reproduction of the paper and a distributed runtime over Zenoh.")
     sub = ap.add_subparsers(dest="cmd", required=True)
 
     p = sub.add_parser("sim", help="run one configuration in the batch simulator and print its summary")
@@ -212,10 +205,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results/calibration"))
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_calibrate)
+
+    from .launch import build_parser as launch_parser
+
+    p = sub.add_parser("launch", help="run a distributed fleet over Zenoh: router + world + N agent processes")
+    launch_parser(p)
+    p.set_defaults(func=cmd_launch)
+
+    # `foresight agent|world ...` is exec'd as `python -m agent|world ...` by main(), not
+    # imported: the orchestrator never imports the nodes (an import-linter contract).
+    sub.add_parser("agent", help="one robot process (same as python -m agent)", add_help=False)
+    sub.add_parser("world", help="the world process (same as python -m world)", add_help=False)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in ("agent", "world"):  # hand the whole line to the node, --help included
+        os.execv(sys.executable, [sys.executable, "-m", argv[0], *argv[1:]])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

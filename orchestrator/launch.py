@@ -34,7 +34,7 @@ from typing import Any
 from core import wire
 from core.bus import Bus, BusConfig, Inbox, Sample
 from core.bus.proc import PARENT_ENV
-from core.params import METHODS, Config, ConfigError, apply_overrides, load_config
+from core.params import METHODS, Config, ConfigError, apply_overrides, load_config, parse_set_items
 
 from .provenance import provenance
 
@@ -429,25 +429,10 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     return p
 
 
-def _overrides(items: list[str] | None) -> dict[str, Any]:
-    import tomllib
-
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--set {item!r}: expected section.key=value")
-        try:
-            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key.strip()] = raw
-    return out
-
-
 def cmd_launch(args: argparse.Namespace) -> int:
     """The `foresight launch` command: parse, run, print. Returns the exit code."""
     try:
-        cfg = apply_overrides(load_config(getattr(args, "config", None)), _overrides(getattr(args, "set", None)),
+        cfg = apply_overrides(load_config(getattr(args, "config", None)), parse_set_items(getattr(args, "set", None)),
                               "--set")
         over = {"run__runs": 1}
         for key, val in (("run__method", args.method), ("run__robots", args.robots),
