@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from core.obstacles import batch_trajectories
 from core.params import Config
 from core.perception import Perception
 from core.spawn import initial_robots, respawn_point
+
+if TYPE_CHECKING:
+    from .record import StepState
 
 __all__ = ["BatchResult", "run_rngs", "simulate"]
 
@@ -65,11 +69,15 @@ class BatchResult:
 
 def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
              progress: Callable[[int], None] | None = None,
-             trajectory_hook: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> BatchResult:
+             trajectory_hook: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
+             observer: Callable[[int, StepState], None] | None = None) -> BatchResult:
     """Run cfg.run.runs runs (or the given run indices) of cfg.run.steps steps.
 
     progress(k) is called with the number of steps just completed (for a progress bar).
     trajectory_hook(step, robots (R, n, 2), obstacles (R, m, 2)) sees every state.
+    observer(step, state) sees every state as an `orchestrator.record.StepState` (steps 0..T,
+    in order), with the predicted traces for method "pred"; they are computed only when an
+    observer is given, and observing never changes the result.
     """
     t_start = time.perf_counter()
     rp, method = cfg.run, cfg.run.method
@@ -99,6 +107,15 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     record_potential(0, pos, traj[:, 0])
     if trajectory_hook:
         trajectory_hook(0, pos, traj[:, 0])
+    if observer is not None:
+        from .record import StepState, predict_traces
+
+        hits: list[tuple[int, int, int]] = []  # (run index, robot, obstacle) of the last move
+
+        def observe(k: int, p: np.ndarray, o: np.ndarray, preds=None) -> None:
+            v = pot["V"][:, k // rp.metric_every] if k % rp.metric_every == 0 else None
+            observer(k, StepState.build(k, run_ids, p, o, hits, v, preds))
+            hits.clear()
     for t in range(T):
         obs = traj[:, t]  # (R, m, 2)
         sense_kernel(pos, np.ascontiguousarray(obs), sensing2, nbr_mask, sensed)
@@ -106,10 +123,14 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
         if memory is not None:
             memory.update(sensed, np.broadcast_to(obs[:, None], (R, n, m, 2)), float(t), cfg.prediction)
             opos, otime, ocount = memory.records(float(t), cfg.prediction, sensed)
+            if observer is not None:  # the traces this step's controller fits, before it moves
+                observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, float(t), cfg.prediction))
         else:
             opos = np.broadcast_to(obs[:, None, :, None, :], (R, n, m, 1, 2)) if m else empty_obs
             otime = np.full((R, n, m, 1), float(t))
             ocount = sensed.astype(np.int64)
+            if observer is not None:
+                observe(t, pos, obs)
         perc = Perception(pos, np.asarray(float(t)), nbr_pos, nbr_mask, opos, otime, ocount)
         new = arena.project_inside(pos + displacement(velocity(perc, cfg, method), cfg, method))
 
@@ -122,6 +143,8 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
                 for r, i in zip(*np.nonzero(hit_robot), strict=True):
                     j = int(np.argmin(dmin[r, i]))
                     events.append((int(run_ids[r]), t + 1, int(i), j))
+                    if observer is not None:
+                        hits.append((int(r), int(i), j))
                     collisions[r] += 1
                     new[r, i] = respawn_point(rng_resp[r], arena, traj[r, t + 1], cfg.spawn)
                 if memory is not None:
@@ -133,6 +156,8 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             trajectory_hook(t + 1, pos, traj[:, t + 1])
         if progress:
             progress(1)
+    if observer is not None:
+        observe(T, pos, traj[:, T])  # no decision is taken at the last step: no predictions
 
     return BatchResult(
         method=method, run_ids=run_ids, collisions=collisions,
