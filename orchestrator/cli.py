@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,49 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
                    help="override one parameter, e.g. --set robot.collision_radius=0.4 (repeatable)")
 
 
+def _add_view_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--record", type=Path, metavar="FILE.mcap", help="write a Foxglove recording (MCAP)")
+    p.add_argument("--live", action="store_true",
+                   help="serve the run over the Foxglove WebSocket protocol on ws://127.0.0.1:PORT")
+    p.add_argument("--port", type=int, default=8765, help="live server port (0: any free port)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="live pacing, x real time with one step = 0.1 s (0: as fast as it runs)")
+    p.add_argument("--wait", type=float, default=0.0, metavar="SECONDS",
+                   help="with --live: wait up to this long for a viewer to subscribe")
+    p.add_argument("--view-run", type=int, default=0, help="which run index to record / serve")
+    p.add_argument("--view-every", type=int, default=1,
+                   help="record / serve the scene every this many steps (events and V always)")
+    p.add_argument("--sensing-disks", action="store_true", help="also show each robot's sensing disk")
+
+
+def _observers(args, cfg, stack):
+    if not (args.record or args.live):
+        return None
+    if not 0 <= args.view_run < cfg.run.runs:
+        raise ConfigError(f"--view-run {args.view_run}: the run has runs 0..{cfg.run.runs - 1}")
+    obs, view = [], dict(run=args.view_run, every=args.view_every, sensing_disks=args.sensing_disks)
+    if args.record:
+        from .record import McapRecorder
+
+        obs.append(stack.enter_context(McapRecorder(args.record, cfg, **view)))
+    if args.live:
+        from .live import LiveServer
+
+        live = stack.enter_context(LiveServer(cfg, port=args.port, speed=args.speed or None, **view))
+        print(f"live view on {live.url} (Foxglove: Open connection > Foxglove WebSocket)", file=sys.stderr)
+        if args.wait and not live.wait_for_client(args.wait):
+            print(f"no viewer after {args.wait:g} s; running anyway", file=sys.stderr)
+        obs.append(live)
+    if len(obs) == 1:
+        return obs[0]
+
+    def both(step, state):
+        for o in obs:
+            o(step, state)
+
+    return both
+
+
 def cmd_sim(args) -> int:
     from .batch import simulate
 
@@ -70,7 +114,8 @@ def cmd_sim(args) -> int:
             update(done, total)
 
     try:
-        res = simulate(cfg, progress=tick)
+        with ExitStack() as stack:
+            res = simulate(cfg, progress=tick, observer=_observers(args, cfg, stack))
     finally:
         close()
     summary = {
@@ -83,6 +128,9 @@ def cmd_sim(args) -> int:
         "seconds": round(res.seconds, 2),
         "ms_per_run_step": round(1e3 * res.seconds / (cfg.run.runs * cfg.run.steps), 4),
     }
+    if args.record:
+        summary["recording"] = str(args.record)
+        summary["recording_mb"] = round(args.record.stat().st_size / 1e6, 2)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -91,6 +139,9 @@ def cmd_sim(args) -> int:
         print(f"collisions per run: {summary['collisions_per_run']}  (mean {summary['collisions_mean']:.2f})")
         print(f"potential V: time mean {summary['potential_V_mean']:.1f}, final {summary['potential_V_final']:.1f}")
         print(f"{summary['seconds']} s, {summary['ms_per_run_step']} ms per run-step")
+        if args.record:
+            print(f"recording: {summary['recording']} ({summary['recording_mb']} MB); "
+                  f"draw it with: foresight render {summary['recording']} --out run.mp4")
     return 0
 
 
@@ -136,6 +187,27 @@ def _cmd_sensitivity(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    from .render import render, snapshot
+
+    try:
+        if args.out.suffix.lower() == ".png":
+            step = snapshot(args.source, args.out, step=args.stop, dpi=args.dpi)
+            print(f"wrote {args.out}: step {step}")
+            return 0
+        update, close = _progress_bar("render", not args.no_progress)
+        try:
+            st = render(args.source, args.out, fps=args.fps, every=args.every, dpi=args.dpi,
+                        start=args.start, stop=args.stop, progress=update)
+        finally:
+            close()
+    except (FileNotFoundError, ValueError) as e:
+        print(f"foresight render: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}: {st.frames} frames, {st.width}x{st.height}, {st.seconds:.1f} s ({st.fps:.0f} frames/s)")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import bench_sim
 
@@ -170,8 +242,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--no-progress", action="store_true")
+    _add_view_args(p)
     _add_config_args(p)
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("render", help="draw a recording as an animation (.mp4, .gif) or one frame (.png)")
+    p.add_argument("source", type=Path, help="FILE.mcap written by --record, or a run directory holding one")
+    p.add_argument("--out", "-o", type=Path, required=True, help="run.mp4, run.gif or frame.png")
+    p.add_argument("--fps", type=float, default=30)
+    p.add_argument("--every", type=int, default=1, help="one frame per this many recorded frames")
+    p.add_argument("--dpi", type=int, default=100, help="pixels = 6.4 x dpi (100: 640 x 640)")
+    p.add_argument("--start", type=int, default=0, help="first step")
+    p.add_argument("--stop", type=int, help="last step (for .png: the step shown; default the last)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("experiment", help="reproduce one of the paper's experiments (Figs. 5-8)")
     p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8", "sensitivity"])
