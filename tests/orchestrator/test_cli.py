@@ -38,3 +38,21 @@ def test_quick_experiment_writes_every_artifact(tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
     prov = json.loads((tmp_path / "provenance.json").read_text())
     assert prov["seeds"]["base_seed"] == 2012 and "revision" in prov["git"] and len(prov["configs"]) == 9
+
+
+def test_record_then_render_through_the_cli(tmp_path):
+    rec, gif, png = tmp_path / "run.mcap", tmp_path / "run.gif", tmp_path / "frame.png"
+    out = _run("sim", "--method", "pred", "-n", "10", "-m", "2", "-T", "25", "-R", "1", "--record", str(rec),
+               "--json", "--no-progress")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["recording_mb"] > 0 and rec.stat().st_size > 0
+    out = _run("render", str(rec), "--out", str(gif), "--no-progress", "--dpi", "40")
+    assert out.returncode == 0, out.stderr
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    assert _run("render", str(rec), "--out", str(png), "--stop", "10").returncode == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_render_missing_file_is_a_clear_error(tmp_path):
+    out = _run("render", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "x.mp4"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
