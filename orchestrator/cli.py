@@ -191,6 +191,10 @@ def cmd_render(args) -> int:
     from .render import render, snapshot
 
     try:
+        if args.source.is_dir() and not any(args.source.glob("*.mcap")):
+            from .replay import record_run  # a fleet run directory: replay it into a recording first
+
+            record_run(args.source, args.source / "recording.mcap")
         if args.out.suffix.lower() == ".png":
             step = snapshot(args.source, args.out, step=args.stop, dpi=args.dpi)
             print(f"wrote {args.out}: step {step}")
@@ -223,7 +227,19 @@ def cmd_calibrate(args) -> int:
 def cmd_launch(args) -> int:
     from .launch import cmd_launch as run_launch
 
-    return run_launch(args)
+    if args.record and not args.run_id:  # the recording is replayed from the run directory
+        import secrets
+        import time
+
+        args.run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{args.method or 'run'}-{secrets.token_hex(2)}"
+    code = run_launch(args)
+    if code == 0 and args.record:
+        from .replay import record_run
+
+        path = record_run(Path(args.out) / args.run_id, args.record, sensing_disks=args.sensing_disks)
+        print(f"recording: {path} ({path.stat().st_size / 1e6:.2f} MB), replayed from {Path(args.out) / args.run_id}",
+              file=sys.stderr)
+    return code
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -247,7 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("render", help="draw a recording as an animation (.mp4, .gif) or one frame (.png)")
-    p.add_argument("source", type=Path, help="FILE.mcap written by --record, or a run directory holding one")
+    p.add_argument("source", type=Path,
+                   help="FILE.mcap written by --record, or a run directory (of foresight launch, or holding a .mcap)")
     p.add_argument("--out", "-o", type=Path, required=True, help="run.mp4, run.gif or frame.png")
     p.add_argument("--fps", type=float, default=30)
     p.add_argument("--every", type=int, default=1, help="one frame per this many recorded frames")
@@ -294,6 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("launch", help="run a distributed fleet over Zenoh: router + world + N agent processes")
     launch_parser(p)
+    p.add_argument("--record", type=Path, metavar="FILE.mcap",
+                   help="after the run, write its Foxglove recording (replayed exactly from the run directory)")
+    p.add_argument("--sensing-disks", action="store_true", help="with --record: also show each sensing disk")
     p.set_defaults(func=cmd_launch)
 
     # `foresight agent|world ...` is exec'd as `python -m agent|world ...` by main(), not
