@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import logging
 import sys
 from pathlib import Path
@@ -21,10 +22,19 @@ from core.bus import (
     exit_now,
     install_stop_signals,
 )
+from core.bus.faults import FaultyBus, windows_from_json
+from core.bus.proc import profiled
 
 from .node import AgentNode, AgentOptions, JoinError, WorldGone
 
 _CODES = {"end": 0, "removed": 4, "idle timeout": 5}
+
+
+def _faults(text: str):
+    try:
+        return windows_from_json(json.loads(text))
+    except (ValueError, TypeError) as e:
+        raise argparse.ArgumentTypeError(f"bad fault spec: {e}") from None
 
 
 def parse(argv: list[str] | None) -> argparse.Namespace:
@@ -34,6 +44,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--stats-dir", type=Path, help="write agent-<id>.json with counters on exit")
     ap.add_argument("--join-timeout", type=float, default=60.0)
     ap.add_argument("--idle-timeout", type=float, default=120.0)
+    ap.add_argument("--faults-json", metavar="JSON", type=_faults,
+                    help='message faults to inject into our own bus: {"seed": S, "windows": [{"from": tick, '
+                         '"until": tick, "drop_out": p, "drop_in": p, "delay_out": s, "delay_in": s}]}')
     add_bus_args(ap)
     return ap.parse_args(argv)
 
@@ -42,8 +55,12 @@ async def amain(args: argparse.Namespace) -> int:
     opts = AgentOptions(run=args.run, want_id=args.id, join_timeout=args.join_timeout,
                         idle_timeout=args.idle_timeout, stats_dir=args.stats_dir)
     install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
+    windows, seed = args.faults_json or ([], 0)
     async with Bus(bus_config_from_args(args)) as bus:
         node = AgentNode(opts, bus)
+        if windows:
+            node.bus = FaultyBus(bus, windows, seed, lambda: node.floor_t)
+            node.faults = node.bus.counters
         reason = "stopped"
         try:
             reason = await node.run()
@@ -66,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        return asyncio.run(amain(args))
+        return profiled(lambda: asyncio.run(amain(args)), "agent")
     except BusError as e:
         print(f"agent: {e}", file=sys.stderr)
         return 2

@@ -1,35 +1,41 @@
 """One robot as an asyncio process: join, sense through cell keys, decide, move.
 
-Everything that arrives (ticks, poses, obstacle states, respawn orders, liveliness) lands
-in one inbox and is handled by one task, so the robot's state needs no locks. The
-protocol is in docs/protocol.md; the decision itself is agent/robot.py.
+Ticks, respawn orders and the world's liveliness land in one inbox and are handled by one
+task, so the robot's state needs no locks. The world's cell states wait in one Zenoh ring
+channel per subscribed cell and are drained when a tick arrives: they were sent before it
+on the same path, so they are already there (docs/protocol.md, section 8) and the robot is
+woken once per tick, not once per message. The protocol is in docs/protocol.md; the
+decision itself is agent/robot.py.
 """
 
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import logging
+import math
+import operator
 import os
 import socket
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from core import wire
-from core.bus import Bus, Inbox, Sample
+from core.bus import Inbox, Sample
 from core.params import ConfigError, config_from_mapping
 
 from .robot import Robot, warm_up
 
-__all__ = ["AgentNode", "AgentOptions", "JoinError", "WorldGone"]
+__all__ = ["AgentNode", "AgentOptions", "AgentStats", "JoinError", "WorldGone"]
 
 log = logging.getLogger("agent")
-_WINDOW = 3  # accept poses/obstacles for ticks t .. t + _WINDOW (others are stale)
+_WINDOW = 3  # keep cell states for ticks t .. t + _WINDOW (others are stale)
+_POLL = (0.0005, 0.008)  # first and longest re-check interval while a cell state is late
 
 
 class JoinError(RuntimeError):
@@ -56,27 +62,33 @@ class AgentStats:
     pid: int = 0
     ticks: int = 0  # ticks we moved in
     skipped: int = 0  # ticks abandoned because a newer tick arrived
-    pose_timeouts: int = 0  # ticks where some expected pose/obstacle never came
+    pose_timeouts: int = 0  # ticks where some expected cell state never came
     malformed: int = 0
     stale: int = 0
     duplicate: int = 0
     lives: int = 1
     exit: str = ""
     inbox_overflow: int = 0
-
-
-class _Frame:
-    """What arrived for one tick: robot and obstacle positions by id."""
-
-    __slots__ = ("obstacles", "robots")
-
-    def __init__(self) -> None:
-        self.robots: dict[int, np.ndarray] = {}
-        self.obstacles: dict[int, np.ndarray] = {}
+    deliveries: int = 0  # samples received (ticks, cell states, orders)
+    first_tick: int = -1
+    last_tick: int = -1
+    # robot id -> [first tick, last tick] it was within range (in our perception)
+    sensed: dict[str, list[int]] = field(default_factory=dict)
+    # CPU seconds: whole process, and the loop thread's share in each phase of a tick
+    cpu: dict[str, float] = field(default_factory=dict)
+    # the realtime clock: achieved control rate, age of the data decided on (now - sample
+    # time), a thinned sample of those ages, neighbours forgotten, and robot id -> the
+    # last wall-clock time its pose was used
+    control_rate_hz: float | None = None
+    data_age_ms: dict[str, float] = field(default_factory=dict)
+    data_age_sample: list[float] = field(default_factory=list)
+    expired: int = 0
+    sensed_time: dict[str, float] = field(default_factory=dict)
+    faults: dict[str, int] = field(default_factory=dict)  # injected message faults (core.bus.faults)
 
 
 class AgentNode:
-    def __init__(self, opts: AgentOptions, bus: Bus) -> None:
+    def __init__(self, opts: AgentOptions, bus) -> None:
         self.o = opts
         self.bus = bus
         self.run_id = wire.check_run_id(opts.run)
@@ -84,20 +96,23 @@ class AgentNode:
         self.stats = AgentStats(pid=os.getpid())
         self.seq = 0
         self.robot: Robot | None = None
-        self.frames: dict[int, _Frame] = {}
-        self.floor_t = 0  # messages for ticks below this are stale
+        self.snaps: dict[int, dict[tuple[int, int], dict[str, Any]]] = {}  # t -> cell -> state
+        self.floor_t = 0  # cell states for ticks below this are stale
         self.latest_tick: dict[str, Any] | None = None
         self.respawned_at: int | None = None
-        self.dead: set[int] = set()
         self.world_gone_since: float | None = None
-        self.cells: dict[tuple[int, int], tuple[Any, Any]] = {}
+        self.rings: dict[tuple[str, tuple[int, int]], Any] = {}  # ("cell" | "pose", cell) -> ring
         self.was_member = False
         self._logged: set[str] = set()
+        self.keys = wire.KeyCache(self.run_id)
+        self.faults = None  # counters of a FaultyBus, when faults are injected
+        self.clock = "lockstep"
+        self.realtime = None  # the realtime loop's state (agent/realtime.py)
 
     # -- helpers ---------------------------------------------------------------------
-    def _send(self, key: str, kind: str, **fields: Any) -> None:
+    def _send(self, key: str, kind: str, drop: bool = False, **fields: Any) -> None:
         self.seq += 1
-        self.bus.put(key, wire.encode(kind, seq=self.seq, time=time.time(), **fields))
+        self.bus.put(key, wire.encode(kind, seq=self.seq, time=time.time(), **fields), drop)
 
     def _bad(self, what: str, err: Exception) -> None:
         self.stats.malformed += 1
@@ -106,34 +121,27 @@ class AgentNode:
             log.warning("dropped a malformed %s message (counting further ones silently): %s", what, err)
 
     def _focus(self, pos: np.ndarray) -> None:
-        """Subscribe to the 3x3 block of cells around pos, release the others.
+        """Subscribe to the cells within sensing range + one step of pos, release the others.
 
-        Called before the move is sent: the router handles our declarations before our
-        move, so before any tick-(t+1) pose another robot can publish (protocol.md).
+        Called before the move (or the ready, or the token) is sent: wherever the world puts
+        us next (our move, or where we are if the move is not accepted) is within one step,
+        so the next tick's cells within sensing range are all among these, and the router
+        handles our declarations before our move, so before the next tick's cell states
+        (protocol.md, section 8). New cells are declared before old ones are released.
         """
-        want = set(wire.cells_around(wire.cell_of(pos, self.cell_size)))
-        for c in list(self.cells):
-            if c not in want:
-                for h in self.cells.pop(c):
-                    h.undeclare()
-        for c in want - self.cells.keys():
-            self.cells[c] = (self.bus.subscribe(wire.robot_cell_sub(self.run_id, c), self.inbox),
-                             self.bus.subscribe(wire.obstacle_cell_sub(self.run_id, c), self.inbox))
-
-    async def _pump(self, done: Callable[[], bool], deadline: float) -> bool:
-        loop = asyncio.get_running_loop()
-        while not done():
-            self._check_world()
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                return False
-            try:
-                async with asyncio.timeout(min(remaining, 1.0)):  # wake up to check the world
-                    item = await self.inbox.get()
-            except TimeoutError:
-                continue
-            self._dispatch(item)
-        return True
+        cells = wire.cells_covering(pos, self.focus_radius, self.cell_size)
+        want = {("cell", c) for c in cells}
+        if self.clock == "realtime":  # the other robots publish their own poses, per cell
+            want |= {("pose", c) for c in cells}
+        for k in want - self.rings.keys():
+            kind, c = k
+            key = wire.cell_key(self.run_id, c) if kind == "cell" else wire.pose_sub(self.run_id, c)
+            self.rings[k] = self.bus.ring(key)
+        gone = [k for k in self.rings if k not in want]
+        if gone:
+            self.collect()  # keep what already arrived through them
+        for k in gone:
+            self.rings.pop(k).undeclare()
 
     def _check_world(self) -> None:
         since = self.world_gone_since
@@ -173,23 +181,27 @@ class AgentNode:
         self.robot = Robot(rep["id"], rep["pos"], cfg, rep["m"])
         self.stats.id = rep["id"]
         self.cell_size = rep["cell_size"]
+        self.sensing_range = cfg.robot.sensing_range
+        self.focus_radius = cfg.robot.sensing_range + cfg.robot.step * (1.0 + 1e-6)
         self.pose_deadline = rep["pose_deadline"]
         self.floor_t = rep["t"]
+        self.clock = rep.get("clock", "lockstep")
+        self.rate = rep.get("rate", 10.0)
+        self.expire = rep.get("expire", 0.5)
         log.info("joined as robot %d at %s, method %s, m=%d", rep["id"], rep["pos"], cfg.run.method, rep["m"])
         warm_up(cfg)
 
     # -- inbound ---------------------------------------------------------------------
     def _dispatch(self, item: Sample) -> None:
+        self.stats.deliveries += 1
         try:
-            key = wire.parse_key(self.run_id, item.key)
+            key = self.keys.parse(item.key)
         except wire.WireError as e:
             self._bad("key", e)
             return
         try:
             if key.kind == "alive":
                 self._liveliness(key, item.kind == "put")
-            elif key.kind in ("robot", "obstacle"):
-                self._state(key, wire.decode("pose" if key.kind == "robot" else "obstacle", item.payload))
             elif key.kind == "tick":
                 msg = wire.decode("tick", item.payload)
                 if self.latest_tick is None or msg["t"] > self.latest_tick["t"] or msg["end"]:
@@ -198,30 +210,60 @@ class AgentNode:
                     self.stats.stale += 1
             elif key.kind == "respawn":
                 self._respawn_order(wire.decode("respawn", item.payload))
+            elif key.kind == "cell":
+                self._cell(key.args, wire.decode("cell", item.payload))
         except wire.WireError as e:
             self._bad(key.kind, e)
 
-    def _liveliness(self, key: wire.Key, alive: bool) -> None:
-        role, ident = key.args
-        if role == "world":
-            self.world_gone_since = None if alive else time.monotonic()
-        elif role == "robot" and ident.isdigit():
-            (self.dead.discard if alive else self.dead.add)(int(ident))
+    def collect(self) -> None:
+        """Take every cell state waiting in the rings."""
+        for ring in list(self.rings.values()):
+            for s in ring.drain():
+                self.stats.deliveries += 1
+                try:
+                    k = self.keys.parse(s.key)
+                    if k.kind not in ("cell", "pose") or (k.kind == "pose" and self.realtime is None):
+                        raise wire.WireError(f"not a key we subscribed to: {s.key!r}")
+                except wire.WireError as e:
+                    self._bad("key", e)
+                    continue
+                try:
+                    msg = wire.decode(k.kind, s.payload)
+                    if k.kind == "pose":
+                        if wire.cell_of(msg["pos"], self.cell_size) != k.args[:2]:
+                            raise wire.WireError(f"pose at {msg['pos']} on the key of cell {k.args[:2]}")
+                        self.realtime.take("pose", k.args, msg)
+                    else:
+                        self._cell(k.args, msg)
+                except wire.WireError as e:
+                    self._bad(k.kind, e)
 
-    def _state(self, key: wire.Key, msg: dict[str, Any]) -> None:
-        cx, cy, ident = key.args
-        if msg["id"] != ident or wire.cell_of(msg["pos"], self.cell_size) != (cx, cy):
-            raise wire.WireError(f"{key.kind} payload does not match its key {key}")
+    def _cell(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
+        cx, cy = cell
+        if (msg["cx"], msg["cy"]) != (cx, cy):
+            raise wire.WireError(f"cell state for {(msg['cx'], msg['cy'])} on the key of cell {cell}")
+        size = itertools.repeat(self.cell_size)
+        for xy in (msg["robot_xy"], msg["obstacle_xy"]):
+            if xy and (set(map(math.floor, map(operator.truediv, xy[0::2], size))) != {cx}
+                       or set(map(math.floor, map(operator.truediv, xy[1::2], size))) != {cy}):
+                raise wire.WireError(f"cell {cell}: positions outside the cell in {xy!r:.80}")
+        if self.realtime is not None:
+            self.realtime.take("cell", cell, msg)
+            return
         t = msg["t"]
         if not self.floor_t <= t <= self.floor_t + _WINDOW:
             self.stats.stale += 1
             return
-        frame = self.frames.setdefault(t, _Frame())
-        store = frame.robots if key.kind == "robot" else frame.obstacles
-        if ident in store:
+        frame = self.snaps.setdefault(t, {})
+        if cell in frame:
             self.stats.duplicate += 1
             return
-        store[ident] = np.array(msg["pos"], dtype=float)
+        frame[cell] = msg
+
+    def _liveliness(self, key: wire.Key, alive: bool) -> None:
+        role, _ = key.args
+        if role == "world":
+            self.world_gone_since = None if alive else time.monotonic()
 
     def _respawn_order(self, msg: dict[str, Any]) -> None:
         if msg["id"] != self.robot.id:
@@ -237,6 +279,30 @@ class AgentNode:
         self.stats.lives += 1
         self._focus(self.robot.pos)
 
+    # -- waiting ---------------------------------------------------------------------
+    def _newer(self, t: int) -> bool:
+        tick = self.latest_tick
+        return tick["t"] > t or tick["end"]
+
+    async def _until(self, done, deadline: float, poll: bool) -> bool:
+        """Handle inbox items (and, with poll, re-drain the rings with a short backoff)
+        until done() or the loop clock passes deadline."""
+        loop = asyncio.get_running_loop()
+        step = _POLL[0]
+        while not done():
+            self._check_world()
+            now = loop.time()
+            if now >= deadline:
+                return False
+            until = min(deadline, now + (step if poll else 1.0))  # wake up to check the world
+            await self.inbox.wait(until)
+            for item in self.inbox.drain():
+                self._dispatch(item)
+            if poll:
+                self.collect()
+                step = min(2 * step, _POLL[1])
+        return True
+
     # -- the run ---------------------------------------------------------------------
     async def run(self) -> str:
         """Join, then follow the world's ticks until the end. Returns the exit reason."""
@@ -244,12 +310,16 @@ class AgentNode:
         bus.watch_liveliness(wire.alive_sub(run, "world"), self.inbox)
         await self.join()
         rid = self.robot.id
-        bus.subscribe(wire.tick_key(run), self.inbox)
+        # realtime: only the tick's `end` matters, read once per period (no wake-up per tick)
+        bus.subscribe(wire.tick_key(run), self.inbox, urgent=self.clock == "lockstep")
         bus.subscribe(wire.respawn_key(run, rid), self.inbox)
-        bus.watch_liveliness(wire.alive_sub(run, "robot"), self.inbox)
         self._focus(self.robot.pos)
         # Declared last: when the world sees it, our subscriptions are already in place.
         bus.declare_token(wire.alive_key(run, "robot", rid))
+        if self.clock == "realtime":
+            from .realtime import run_realtime
+
+            return await run_realtime(self)
         loop = asyncio.get_running_loop()
         done_t = -1
 
@@ -258,7 +328,7 @@ class AgentNode:
             return tick is not None and (tick["t"] > done_t or tick["end"])
 
         while True:
-            if not await self._pump(new_tick, loop.time() + self.o.idle_timeout):
+            if not await self._until(new_tick, loop.time() + self.o.idle_timeout, poll=False):
                 return "idle timeout"
             tick = self.latest_tick
             if tick["end"]:
@@ -270,51 +340,103 @@ class AgentNode:
     async def _tick(self, tick: dict[str, Any]) -> bool:
         """One tick; False when the world no longer counts us."""
         r, t, loop = self.robot, tick["t"], asyncio.get_running_loop()
+        self._tick_c0 = time.thread_time()
+        if self.stats.first_tick < 0:
+            self._cpu_start = (time.process_time(), time.thread_time())
         self.floor_t = t
-        for k in [k for k in self.frames if k < t]:
-            del self.frames[k]
-        for rid, x, y in tick["place"]:
-            if rid == r.id:
-                r.place((x, y))
-                self._focus(r.pos)
+        for k in [k for k in self.snaps if k < t]:
+            del self.snaps[k]
         for rid, x, y in tick["respawns"]:
-            if rid == r.id:
+            if rid == r.id:  # normally done already, on the respawn order
                 self._apply_respawn(t, (x, y))
-        cells = {(cx, cy): (rob, obs) for cx, cy, rob, obs in tick["cells"]}
-        mine = wire.cell_of(r.pos, self.cell_size)
-        if r.id not in cells.get(mine, ((), ()))[0]:
+        occupied: dict[tuple[int, int], tuple[list[int], list[int]]] = {}
+        mine = None
+        for cx, cy, rob, obs in tick["cells"]:
+            occupied[(cx, cy)] = (rob, obs)
+            if mine is None and r.id in rob:
+                mine = (cx, cy)
+        if mine is None:
             if self.was_member:
                 log.warning("tick %d: the world no longer counts robot %d", t, r.id)
                 return False
             return True  # joined mid-run, not active yet
         self.was_member = True
-        self._send(wire.robot_key(self.run_id, mine, r.id), "pose", t=t, id=r.id, pos=[float(r.pos[0]), float(r.pos[1])])
-        want_rob: set[int] = set()
-        want_obs: set[int] = set()
-        for c in wire.cells_around(mine):
-            rob, obs = cells.get(c, ((), ()))
-            want_rob.update(rob)
-            want_obs.update(obs)
-        want_rob.discard(r.id)
-        frame = self.frames.setdefault(t, _Frame())
-
-        def complete() -> bool:
-            newer = self.latest_tick["t"] > t or self.latest_tick["end"]
-            return newer or ((want_rob - self.dead) <= frame.robots.keys() and want_obs <= frame.obstacles.keys())
-
-        if not await self._pump(complete, loop.time() + self.pose_deadline):
+        self.collect()
+        frame = self.snaps.setdefault(t, {})
+        deadline = loop.time() + self.pose_deadline
+        # where the world says we are (our move, or where we were if it was not accepted)
+        if not await self._until(lambda: mine in frame or self._newer(t), deadline, poll=True):
             self.stats.pose_timeouts += 1
-        if self.latest_tick["t"] > t or self.latest_tick["end"]:
+            return True  # we do not know where we are: sit this tick out (the world holds us)
+        if self._newer(t):
             self.stats.skipped += 1  # the world moved on without us; follow it
             return True
-        new = r.step(t, frame.robots, frame.obstacles)
-        self._focus(new)
+        state = frame[mine]
+        k = state["robots"].index(r.id) if r.id in state["robots"] else None
+        if k is None:  # the tick puts us in this cell, its state does not: garbage
+            self._bad("cell", wire.WireError(f"tick {t}: robot {r.id} missing from the state of cell {mine}"))
+            self.stats.pose_timeouts += 1
+            return True
+        r.place(state["robot_xy"][2 * k:2 * k + 2])
+        need = [c for c in wire.cells_covering(r.pos, self.sensing_range, self.cell_size) if c in occupied]
+        if not await self._until(lambda: all(c in frame for c in need) or self._newer(t), deadline, poll=True):
+            self.stats.pose_timeouts += 1  # go on with what arrived
+        if self._newer(t):
+            self.stats.skipped += 1
+            return True
+        ids: list[int] = []
+        xy: list[float] = []
+        oids: list[int] = []
+        oxy: list[float] = []
+        for c in need:
+            msg = frame.get(c)
+            if msg is not None:
+                ids += msg["robots"]
+                xy += msg["robot_xy"]
+                oids += msg["obstacles"]
+                oxy += msg["obstacle_xy"]
+        c0 = time.thread_time()
+        new = r.step_flat(t, ids, xy, oids, oxy)
+        c1 = time.thread_time()
+        self._note_sensed(t)
+        if self.stats.first_tick < 0:
+            self.stats.first_tick = t
+        self.stats.last_tick = t
+        self._focus(r.last_pos)
+        c2 = time.thread_time()
         self._send(wire.move_key(self.run_id, r.id), "move", t=t, id=r.id, pos=[float(new[0]), float(new[1])])
+        c3 = time.thread_time()
+        cpu = self.stats.cpu
+        cpu["step"] = cpu.get("step", 0.0) + c1 - c0
+        cpu["focus"] = cpu.get("focus", 0.0) + c2 - c1
+        cpu["send"] = cpu.get("send", 0.0) + c3 - c2
+        cpu["tick_before_step"] = cpu.get("tick_before_step", 0.0) + c0 - self._tick_c0
         self.stats.ticks += 1
         return True
 
+    def note_sensed_at(self, now: float, ids) -> None:
+        """Realtime: when (wall clock) each robot's pose was last used."""
+        for rid in ids:
+            self.stats.sensed_time[str(rid)] = round(now, 4)
+
+    def _note_sensed(self, t: int) -> None:
+        sensed = self.stats.sensed
+        for rid in self.robot.last_sensed:
+            k = str(rid)
+            span = sensed.get(k)
+            if span is None:
+                sensed[k] = [t, t]
+            else:
+                span[1] = t
+
     def write_stats(self, reason: str) -> None:
         self.stats.exit = reason
+        if self.faults is not None:
+            self.stats.faults = self.faults.as_dict()
+        if getattr(self, "_cpu_start", None) is not None:
+            self.stats.cpu["process"] = time.process_time() - self._cpu_start[0]
+            self.stats.cpu["loop_thread"] = time.thread_time() - self._cpu_start[1]
+        self.stats.cpu = {k: round(v, 4) for k, v in self.stats.cpu.items()}
         self.stats.inbox_overflow = self.inbox.overflow
         if self.o.stats_dir is not None and self.stats.id >= 0:
             self.o.stats_dir.mkdir(parents=True, exist_ok=True)

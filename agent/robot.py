@@ -10,7 +10,7 @@ sums robots and obstacles in index order and skips masked entries).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -36,10 +36,17 @@ class Robot:
         self.sensing2 = cfg.robot.sensing_range**2
         self.memory = ObstacleMemory.empty((), self.m, cfg.prediction) if self.method == "pred" else None
         self.lives = 1
+        self.last_pos = self.pos  # position at the last decided tick (before its move)
+        self.last_sensed: list[int] = []  # ids of the robots within range at that tick
+        # realtime: the last obstacle sample (`observe`): which ones are in range, where, when
+        self.seen = np.zeros(self.m, dtype=bool)
+        self.seen_pos = np.zeros((self.m, 2))
+        self.seen_t: float | None = None
 
     def respawn(self, pos) -> None:
         """A new life at `pos`: the records of the old one are forgotten."""
         self.pos = np.array(pos, dtype=float).reshape(2)
+        self.seen = np.zeros(self.m, dtype=bool)
         if self.memory is not None:
             self.memory.reset(np.ones((), dtype=bool))
         self.lives += 1
@@ -58,15 +65,37 @@ class Robot:
         """
         ids = sorted(k for k in robots if k != self.id)
         nbr = np.array([robots[k] for k in ids], dtype=float).reshape(len(ids), 2)
-        # squared distance written as dx*dx + dy*dy, exactly as the batch's sense kernel
-        dx, dy = self.pos[0] - nbr[:, 0], self.pos[1] - nbr[:, 1]
-        nbr_mask = dx * dx + dy * dy <= self.sensing2
         obs = np.zeros((self.m, 2))
         present = np.zeros(self.m, dtype=bool)
         for j, p in obstacles.items():
             if 0 <= j < self.m:
                 obs[j] = p
                 present[j] = True
+        return self._perceive(t, ids, nbr, obs, present)
+
+    def perceive_flat(self, t: int, ids: Sequence[int], xy: Sequence[float], obs_ids: Sequence[int],
+                      obs_xy: Sequence[float]) -> Perception:
+        """The same from flat lists, as the world's cell states carry them: robot ids (any
+        order, unique) with positions [x0, y0, x1, y1, ...], and obstacles alike (self and
+        obstacle ids outside 0..m-1 are ignored)."""
+        pos = np.array(xy, dtype=float).reshape(len(ids), 2)
+        order = sorted((i, k) for k, i in enumerate(ids) if i != self.id)
+        nbr = pos[[k for _, k in order]].reshape(len(order), 2)
+        obs = np.zeros((self.m, 2))
+        present = np.zeros(self.m, dtype=bool)
+        for k, j in enumerate(obs_ids):
+            if 0 <= j < self.m:
+                obs[j] = obs_xy[2 * k:2 * k + 2]
+                present[j] = True
+        return self._perceive(t, [i for i, _ in order], nbr, obs, present)
+
+    def _perceive(self, t: int, ids: list[int], nbr: np.ndarray, obs: np.ndarray,
+                  present: np.ndarray) -> Perception:
+        """nbr (K, 2) other robots sorted by id; obs (m, 2) at their id index, present (m,)."""
+        # squared distance written as dx*dx + dy*dy, exactly as the batch's sense kernel
+        dx, dy = self.pos[0] - nbr[:, 0], self.pos[1] - nbr[:, 1]
+        nbr_mask = dx * dx + dy * dy <= self.sensing2
+        self.last_sensed = [i for i, ok in zip(ids, nbr_mask.tolist(), strict=True) if ok]
         dx, dy = self.pos[0] - obs[:, 0], self.pos[1] - obs[:, 1]
         sensed = present & (dx * dx + dy * dy <= self.sensing2)
         now = float(t)
@@ -79,13 +108,46 @@ class Robot:
             ocount = sensed.astype(np.int64)
         return Perception(self.pos, np.asarray(now), nbr, nbr_mask, opos, otime, ocount)
 
+    # -- the realtime clock: sensing and deciding happen at different, irregular times ----
+    def observe(self, t: float, obs: np.ndarray, present: np.ndarray) -> None:
+        """Obstacle states (m, 2) sampled at time t (steps; `present`: which ones came):
+        record those within range (a new sample, not a re-read of an old one)."""
+        dx, dy = self.pos[0] - obs[:, 0], self.pos[1] - obs[:, 1]
+        self.seen = present & (dx * dx + dy * dy <= self.sensing2)
+        self.seen_pos = obs
+        self.seen_t = float(t)
+        if self.memory is not None:
+            self.memory.update(self.seen, obs, float(t), self.cfg.prediction)
+
+    def decide(self, now: float, ids: list[int], nbr: np.ndarray) -> np.ndarray:
+        """Move at time `now` (steps) from the last `observe` and the neighbours' latest
+        poses nbr (K, 2), sorted by id. Returns (and adopts) the new position."""
+        dx, dy = self.pos[0] - nbr[:, 0], self.pos[1] - nbr[:, 1]
+        nbr_mask = dx * dx + dy * dy <= self.sensing2
+        self.last_sensed = [i for i, ok in zip(ids, nbr_mask.tolist(), strict=True) if ok]
+        if self.memory is not None:
+            opos, otime, ocount = self.memory.records(now, self.cfg.prediction, self.seen)
+        else:
+            opos = self.seen_pos[:, None, :]
+            otime = np.full((self.m, 1), now if self.seen_t is None else self.seen_t)
+            ocount = self.seen.astype(np.int64)
+        return self._move(Perception(self.pos, np.asarray(float(now)), nbr, nbr_mask, opos, otime, ocount))
+
+    def _move(self, perc: Perception) -> np.ndarray:
+        v = velocity(perc, self.cfg, self.method)
+        self.last_pos = self.pos
+        self.pos = self.arena.project_inside(self.pos + displacement(v, self.cfg, self.method))
+        return self.pos
+
     def step(self, t: int, robots: Mapping[int, np.ndarray],
              obstacles: Mapping[int, np.ndarray]) -> np.ndarray:
         """Decide and move: returns (and adopts) the position for tick t + 1."""
-        perc = self.perceive(t, robots, obstacles)
-        v = velocity(perc, self.cfg, self.method)
-        self.pos = self.arena.project_inside(self.pos + displacement(v, self.cfg, self.method))
-        return self.pos
+        return self._move(self.perceive(t, robots, obstacles))
+
+    def step_flat(self, t: int, ids: Sequence[int], xy: Sequence[float], obs_ids: Sequence[int],
+                  obs_xy: Sequence[float]) -> np.ndarray:
+        """`step` from flat lists (see `perceive_flat`)."""
+        return self._move(self.perceive_flat(t, ids, xy, obs_ids, obs_xy))
 
 
 def warm_up(cfg: Config) -> None:

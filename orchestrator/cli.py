@@ -213,6 +213,10 @@ def cmd_render(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    if args.what == "fleet":
+        from .bench_fleet import bench_fleet
+
+        return bench_fleet(args)
     from .bench import bench_sim
 
     return bench_sim(args)
@@ -286,13 +290,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.set_defaults(func=cmd_experiment)
 
-    p = sub.add_parser("bench", help="performance benchmarks")
-    p.add_argument("what", choices=["sim"])
+    p = sub.add_parser("bench", help="performance benchmarks (sim: batch simulator; fleet: Zenoh fleet)")
+    bench = p.add_subparsers(dest="what", required=True)
+    p = bench.add_parser("sim", help="ms per run-step per method; --full times the whole Fig. 5 protocol")
     p.add_argument("--steps", type=int, default=300, help="steps per timed batch")
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--full", action="store_true", help="also time the full Fig. 5 protocol (minutes)")
     p.add_argument("--workers", "-j", type=int, default=2)
     p.add_argument("--out", type=Path, help="write the results as JSON here")
+    p.set_defaults(func=cmd_bench)
+    p = bench.add_parser("fleet", help="lockstep fleet ticks/s, latency, memory, start-up, against a bare barrier")
+    from .bench_fleet import add_arguments as fleet_arguments
+
+    fleet_arguments(p)
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("calibrate", help="fit the paper's open parameters on the two baselines only")

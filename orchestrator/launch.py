@@ -34,6 +34,7 @@ from typing import Any
 from core import wire
 from core.bus import Bus, BusConfig, Inbox, Sample
 from core.bus.proc import PARENT_ENV
+from core.bus.spawn import ForkedProcess, SpawnerClient, SpawnerError
 from core.params import METHODS, Config, ConfigError, apply_overrides, load_config, parse_set_items
 
 from .provenance import provenance
@@ -69,6 +70,16 @@ class LaunchOptions:
     agent_grace: float = 30.0  # after the world ends, agents get this long to exit
     timeout: float | None = None
     python: str = sys.executable
+    # "fork": agents are forked from one warm zygote (python -m agent.spawner): start-up
+    # and memory paid once. "exec": one `python -m agent` per robot (what compose runs).
+    spawn: str = "fork"
+    cell_size: float | None = None  # the world's cell size (None: its default, the sensing range)
+    # the realtime clock (mode="realtime"): every node's period, and how long a robot's pose
+    # stays valid for its neighbours / for the world
+    rate: float = 10.0
+    expire: float = 0.5
+    silent_timeout: float = 2.0
+    faults: Any = None  # an orchestrator.faults.FaultPlan, or None
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -80,7 +91,7 @@ def free_port(host: str = "127.0.0.1") -> int:
 @dataclass
 class Child:
     name: str
-    popen: subprocess.Popen
+    popen: subprocess.Popen | ForkedProcess
     log: Path
 
     @property
@@ -89,7 +100,12 @@ class Child:
 
     @property
     def alive(self) -> bool:
-        return self.popen.poll() is None
+        return self.popen.poll() is None and not getattr(self.popen, "gone", False)
+
+
+# Every node: one BLAS / OpenMP thread (a robot's arrays are tiny; 80 idle thread pools
+# on 2 cores only cost memory and wake-ups).
+_NODE_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 class Fleet:
@@ -108,19 +124,45 @@ class Fleet:
     def __exit__(self, *exc: object) -> None:
         self.end_all()
 
-    def start(self, name: str, module: str, args: list[str], capture_stdout: bool = False) -> Child:
-        log = self.run_dir / "logs" / f"{name}.log"
+    def start(self, name: str, module: str, args: list[str], capture_stdout: bool = False,
+              pipe_stdin: bool = False) -> Child:
+        log = self.log_path(name)
         env = dict(os.environ)
         env[PARENT_ENV] = str(os.getpid())
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
         env.setdefault("PYTHONUNBUFFERED", "1")
+        for k, v in _NODE_ENV.items():
+            env.setdefault(k, v)
         with _INTERRUPTS.deferred(), open(log, "wb") as fh:  # started => recorded
-            p = subprocess.Popen([self.python, "-m", module, *args], stdin=subprocess.DEVNULL,
+            p = subprocess.Popen([self.python, "-m", module, *args],
+                                 stdin=subprocess.PIPE if pipe_stdin else subprocess.DEVNULL,
                                  stdout=subprocess.PIPE if capture_stdout else fh, stderr=fh,
                                  cwd=REPO_ROOT, env=env, start_new_session=True)
             child = Child(name, p, log)
             self.children.append(child)
         return child
+
+    def log_path(self, name: str) -> Path:
+        return self.run_dir / "logs" / f"{name}.log"
+
+    def start_spawner(self, timeout: float = 120.0) -> SpawnerClient:
+        """The agents' zygote (agent/spawner.py), ready to fork agents."""
+        child = self.start("spawner", "agent.spawner", [], capture_stdout=True, pipe_stdin=True)
+        try:
+            return SpawnerClient(child.popen, timeout)
+        except SpawnerError as e:
+            raise LaunchError(f"{e}; see {child.log}") from None
+
+    def fork_agents(self, spawner: SpawnerClient, jobs: list[tuple[str, list[str]]]) -> list[Child]:
+        """Fork agents (name, argv) from the spawner; recorded like any child."""
+        with _INTERRUPTS.deferred():  # forked => recorded
+            try:
+                procs = spawner.spawn([(n, a, str(self.log_path(n))) for n, a in jobs])
+            except SpawnerError as e:
+                raise LaunchError(str(e)) from None
+            out = [Child(n, procs[n], self.log_path(n)) for n, _ in jobs]
+            self.children.extend(out)
+        return out
 
     def start_router(self, host: str = "127.0.0.1", timeout: float = 30.0, attempts: int = 3) -> str:
         """A Python router on a free port; returns its endpoint once it prints READY."""
@@ -265,13 +307,24 @@ def _world_args(run: str, endpoint: str, run_dir: Path, o: LaunchOptions) -> lis
             "--move-deadline", str(o.move_deadline), "--pose-deadline", str(o.pose_deadline),
             "--ready-deadline", str(o.ready_deadline), "--startup-timeout", str(o.startup_timeout),
             "--max-missed", str(o.max_missed),
-            "--refill-timeout", str(o.refill_timeout if o.replace_lost else 0.0)]
+            "--refill-timeout", str(o.refill_timeout if o.replace_lost else 0.0),
+            *(["--cell-size", repr(o.cell_size)] if o.cell_size else []),
+            *(["--clock", "realtime", "--rate", repr(o.rate), "--expire", repr(o.expire),
+               "--silent-timeout", repr(o.silent_timeout)] if o.mode == "realtime" else [])]
 
 
-def agent_args(run: str, endpoint: str, run_dir: Path, lease_ms: int, want_id: int | None = None) -> list[str]:
+def agent_args(run: str, endpoint: str, run_dir: Path, lease_ms: int, want_id: int | None = None,
+               faults: str | None = None) -> list[str]:
     args = ["--run", run, "--connect", endpoint, "--lease-ms", str(lease_ms),
             "--stats-dir", str(run_dir / "agents")]
+    if faults:
+        args += ["--faults-json", faults]
     return args + (["--id", str(want_id)] if want_id is not None else [])
+
+
+def _agent_faults(o: LaunchOptions, rid: int) -> str | None:
+    """The message faults (drop / delay) robot rid applies to itself, as JSON (or None)."""
+    return o.faults.agent_json(rid) if o.faults is not None else None
 
 
 def launch(cfg: Config, opts: LaunchOptions | None = None,
@@ -284,8 +337,10 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     Must be called from the main thread (children die with the thread that forked them).
     """
     o = opts or LaunchOptions()
-    if o.mode != "lockstep":
-        raise LaunchError(f"mode {o.mode!r} is not implemented yet (only lockstep)")
+    if o.mode not in ("lockstep", "realtime"):
+        raise LaunchError(f"mode must be lockstep or realtime, got {o.mode!r}")
+    if o.spawn not in ("fork", "exec"):
+        raise LaunchError(f"spawn must be 'fork' or 'exec', got {o.spawn!r}")
     run = wire.check_run_id(o.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}"
                                          f"-n{cfg.run.robots}-{secrets.token_hex(2)}")
     run_dir = Path(o.out_root) / run
@@ -296,15 +351,25 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     with _INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
         endpoint = o.router or fleet.start_router()
         world = fleet.start("world", "world", _world_args(run, endpoint, run_dir, o))
-        for i in range(cfg.run.robots):
-            fleet.start(f"agent-{i}", "agent", agent_args(run, endpoint, run_dir, o.lease_ms))
+        # agent-i asks for robot id i: the fault plan's robot ids name these processes
+        jobs = [(f"agent-{i}", agent_args(run, endpoint, run_dir, o.lease_ms, i, _agent_faults(o, i)))
+                for i in range(cfg.run.robots)]
+        spawner = None
+        if o.spawn == "fork":
+            spawner = fleet.start_spawner()
+            fleet.fork_agents(spawner, jobs)
+        else:
+            for name, args in jobs:
+                fleet.start(name, "agent", args)
         if progress:
             progress({"event": "started", "run": run, "router": endpoint,
                       "pids": {c.name: c.pid for c in fleet.children}})
-        monitor = _Monitor(fleet, world, run, run_dir, endpoint, cfg, o, progress)
+        monitor = _Monitor(fleet, world, run, run_dir, endpoint, cfg, o, progress, spawner, t0)
         asyncio.run(monitor.supervise())
         fleet.end_all()
-        codes = {c.name: c.popen.returncode for c in fleet.children}
+        if spawner is not None:
+            spawner.join(10.0)
+        codes = {c.name: c.popen.returncode for c in fleet.children if c.name != "spawner"}
     if codes["world"] != 0:
         raise LaunchError(f"the world exited with {codes['world']}; see {world.log}")
     return _aggregate(run, run_dir, cfg, o, endpoint, codes, monitor, time.monotonic() - t0)
@@ -314,11 +379,18 @@ class _Monitor:
     """Watches the run over Zenoh (ticks, events, liveliness) until the world exits."""
 
     def __init__(self, fleet: Fleet, world: Child, run: str, run_dir: Path, endpoint: str,
-                 cfg: Config, o: LaunchOptions, progress) -> None:
+                 cfg: Config, o: LaunchOptions, progress, spawner: SpawnerClient | None = None,
+                 t0: float | None = None) -> None:
         self.fleet, self.world, self.run, self.run_dir = fleet, world, run, run_dir
         self.endpoint, self.cfg, self.o, self.progress = endpoint, cfg, o, progress
+        self.spawner = spawner
+        self.t0 = time.monotonic() if t0 is None else t0
+        self.fleet_up: float | None = None  # seconds from the launch to the first tick seen
+        self.faults = o.faults.runner(self._pids) if o.faults is not None else None
         self.tick = 0
         self.collisions = 0
+        self.collision_keys: set[tuple[int, int]] = set()  # (tick, robot): a duplicate shows up
+        self.ended = False  # the world's end tick was seen
         self.alive: set[str] = set()
         self.lost: list[dict[str, Any]] = []
         self.replacements = 0
@@ -339,6 +411,14 @@ class _Monitor:
                 async with asyncio.timeout(self.o.timeout):
                     while (item := await inbox.get()) is not _WORLD_EXITED:
                         self._handle(item)
+                # the process may be seen gone before its last messages (events, the end
+                # tick) have come through the router: take them, briefly
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(3.0 if self.world.popen.returncode == 0 else 0.5):
+                        while not self.ended:
+                            self._handle(await inbox.get())
+                for item in inbox.drain():
+                    self._handle(item)
                 agents = [c for c in self.fleet.children if c.name.startswith("agent")]
                 # they leave on the world's end tick; the stragglers are ended by the Fleet
                 await asyncio.gather(*(wait_exited(a.popen, self.o.agent_grace) for a in agents))
@@ -356,23 +436,35 @@ class _Monitor:
             elif key.kind == "tick":
                 msg = wire.decode("tick", item.payload)
                 self.tick = msg["t"]
+                self.ended = self.ended or msg["end"]
                 self._last_tick = time.monotonic()
                 if self._first_tick is None:
                     self._first_tick = self._last_tick
+                    self.fleet_up = self._first_tick - self.t0
+                if self.faults is not None and not msg["end"]:
+                    self.faults.on_tick(msg["t"], self._last_tick - self._first_tick)
                 self._report()
             elif key.kind == "event":
                 kind = key.args[0]
                 msg = wire.decode(kind, item.payload)
                 if kind == "collision":
                     self.collisions += 1
+                    self.collision_keys.add((msg["tick"], msg["robot"]))
                 elif kind == "lost":
                     self.lost.append(msg)
                     if self.o.replace_lost and msg["reason"] != "never joined":
                         self.replacements += 1
-                        self.fleet.start(f"agent-r{self.replacements}", "agent",
-                                         agent_args(self.run, self.endpoint, self.run_dir, self.o.lease_ms))
+                        job = (f"agent-r{self.replacements}",
+                               agent_args(self.run, self.endpoint, self.run_dir, self.o.lease_ms))
+                        if self.spawner is not None:
+                            self.fleet.fork_agents(self.spawner, [job])
+                        else:
+                            self.fleet.start(job[0], "agent", job[1])
         except wire.WireError:
             self.malformed += 1
+
+    def _pids(self) -> dict[str, Child]:
+        return {c.name: c for c in self.fleet.children}
 
     def _report(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -394,6 +486,8 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
         "run": run, "method": cfg.run.method, "robots": cfg.run.robots, "obstacles": cfg.obstacles.count,
         "steps": cfg.run.steps, "seed": cfg.run.seed, "mode": o.mode,
         "collisions": world["collisions"], "mean_potential": world["mean_potential"],
+        # what the orchestrator heard on the bus: messages, and distinct (tick, robot)
+        "collisions_heard": monitor.collisions, "collisions_heard_distinct": len(monitor.collision_keys),
         "agents_lost": len(world["lost"]), "agents_replaced": len(world["joined"]),
         "lost": world["lost"], "ticks_per_second": world["ticks_per_second"], "ticks": world["ticks"],
         "startup_seconds": world["startup_seconds"], "wall_seconds": round(wall, 2),
@@ -401,10 +495,33 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
         "malformed": {"world": world["malformed"], "agents": sum(a["malformed"] for a in agents),
                       "orchestrator": monitor.malformed},
         "move_misses": world["move_misses"], "pose_timeouts": sum(a["pose_timeouts"] for a in agents),
+        "fleet_up_seconds": round(monitor.fleet_up, 3) if monitor.fleet_up is not None else None,
+        "tick_p50_ms": world.get("tick_p50_ms"), "tick_p99_ms": world.get("tick_p99_ms"),
+        "max_tick_gap_seconds": world.get("max_tick_gap_seconds"),
+        "deliveries_per_agent_tick": (round(sum(a["deliveries"] for a in agents) / ticks, 2)
+                                      if (ticks := sum(a["ticks"] for a in agents)) else None),
+        "spawn": o.spawn,
+        **(_realtime_figures(agents, world) if o.mode == "realtime" else {}),
+        "faults": monitor.faults.record if monitor.faults is not None else [],
         "events": "events.jsonl", "provenance": "provenance.json",
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def _realtime_figures(agents: list[dict[str, Any]], world: dict[str, Any]) -> dict[str, Any]:
+    """The realtime clock's report: achieved control rate, age of the sensed data."""
+    rates = [a["control_rate_hz"] for a in agents if a.get("control_rate_hz")]
+    ages = sorted(x for a in agents for x in a.get("data_age_sample", []))
+
+    def pct(q: float) -> float | None:
+        return round(1e3 * ages[min(len(ages) - 1, int(q * len(ages)))], 3) if ages else None
+
+    return {"control_rate_hz": {"mean": round(sum(rates) / len(rates), 3) if rates else None,
+                                "min": min(rates) if rates else None},
+            "data_age_ms": {"p50": pct(0.5), "p99": pct(0.99)},
+            "neighbours_expired": sum(a.get("expired", 0) for a in agents),
+            "world_lateness_ms_p99": world.get("world_lateness_ms_p99")}
 
 
 # -- command line -----------------------------------------------------------------------
@@ -414,7 +531,8 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--obstacles", "-m", type=int)
     p.add_argument("--method", choices=METHODS)
     p.add_argument("--steps", "-T", type=int)
-    p.add_argument("--mode", choices=["lockstep"], default="lockstep")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--rate", type=float, default=10.0, help="realtime: every node's period, Hz")
     p.add_argument("--seed", type=int)
     p.add_argument("--router", metavar="tcp/HOST:PORT", help="use this router instead of starting one")
     p.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
@@ -423,7 +541,12 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--run-id")
     p.add_argument("--move-deadline", type=float, default=5.0)
     p.add_argument("--pose-deadline", type=float, default=2.0)
-    p.add_argument("--replace-lost", action="store_true")
+    p.add_argument("--replace-lost", action="store_true", help="start a new agent for every lost one")
+    p.add_argument("--faults", type=Path, metavar="PLAN.toml",
+                   help="a fault plan: kill / stop / cont / drop / delay at chosen ticks (orchestrator/faults.py)")
+    p.add_argument("--spawn", choices=["fork", "exec"], default="fork",
+                   help="fork agents from one warm zygote (default) or exec one python per agent")
+    p.add_argument("--cell-size", type=float, help="the world's cell size (default: the sensing range)")
     p.add_argument("--json", action="store_true", help="progress and summary as JSON lines")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -443,11 +566,23 @@ def cmd_launch(args: argparse.Namespace) -> int:
     except ConfigError as e:
         print(f"foresight launch: config error: {e}", file=sys.stderr)
         return 2
+    plan = None
+    if getattr(args, "faults", None) is not None:
+        from .faults import FaultPlanError, load_plan
+
+        try:
+            plan = load_plan(args.faults).resolve(cfg.run.robots, args.mode)
+        except FaultPlanError as e:
+            print(f"foresight launch: {e}", file=sys.stderr)
+            return 2
     opts = LaunchOptions(mode=args.mode, router=args.router, out_root=args.out,
                          run_id=getattr(args, "run_id", None),
                          move_deadline=getattr(args, "move_deadline", 5.0),
                          pose_deadline=getattr(args, "pose_deadline", 2.0),
-                         replace_lost=getattr(args, "replace_lost", False))
+                         replace_lost=getattr(args, "replace_lost", False),
+                         spawn=getattr(args, "spawn", "fork"), cell_size=getattr(args, "cell_size", None),
+                         rate=getattr(args, "rate", 10.0),
+                         faults=plan)
     as_json = getattr(args, "json", False)
 
     def show(info: dict[str, Any]) -> None:

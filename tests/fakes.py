@@ -1,4 +1,5 @@
-"""A stand-in for core.bus.Bus: records what a node declares and puts, delivers nothing."""
+"""A stand-in for core.bus.Bus: records what a node declares and puts; delivers only what a
+test queues in a ring (`FakeBus.deliver`)."""
 
 from __future__ import annotations
 
@@ -14,13 +15,34 @@ class FakeHandle:
         self.bus.declared.remove((self.kind, self.key))
 
 
+class FakeRing(FakeHandle):
+    """A ring subscription: tests append Samples to `queued`; drain() takes them."""
+
+    def __init__(self, bus, key):
+        super().__init__(bus, "ring", key)
+        self.queued = []
+
+    def drain(self):
+        out, self.queued = self.queued, []
+        return out
+
+
 class FakeBus:
     def __init__(self):
         self.declared: list[tuple[str, str]] = []
         self.puts: list[tuple[str, bytes]] = []
+        self.rings: dict[str, FakeRing] = {}
 
-    def subscribe(self, keyexpr, inbox):
+    def subscribe(self, keyexpr, inbox, urgent=True):
         return FakeHandle(self, "sub", keyexpr)
+
+    def ring(self, keyexpr, capacity=64):
+        ring = self.rings[keyexpr] = FakeRing(self, keyexpr)
+        return ring
+
+    def deliver(self, sample):
+        """Queue a sample in the ring whose key it is (as the router would)."""
+        self.rings[sample.key].queued.append(sample)
 
     def queryable(self, keyexpr, inbox):
         return FakeHandle(self, "queryable", keyexpr)
@@ -31,11 +53,11 @@ class FakeBus:
     def declare_token(self, key):
         return FakeHandle(self, "token", key)
 
-    def put(self, key, payload):
+    def put(self, key, payload, drop=False):
         self.puts.append((key, bytes(payload)))
 
-    def subs(self):
-        return sorted(k for kind, k in self.declared if kind == "sub")
+    def subs(self, kind="sub"):
+        return sorted(k for kd, k in self.declared if kd == kind)
 
 
 class FakeQuery(IncomingQuery):

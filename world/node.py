@@ -3,6 +3,10 @@
 One asyncio task drives everything from one inbox (moves, readies, liveliness, join
 queries all land there), so the state machine has no locks. The arithmetic lives in
 world/sim.py; this file is the protocol (docs/protocol.md, "The tick").
+
+Per tick the world sends one message per occupied cell (the poses of the robots and the
+states of the obstacles in it) and then the tick; it wakes once the expected moves are in
+(`Inbox.wait(want=...)`), not once per move.
 """
 
 from __future__ import annotations
@@ -76,6 +80,7 @@ class WorldNode:
         self.inbox = Inbox()
         self.c = Counters()
         self.seqs = wire.SeqTracker()
+        self.keys = wire.KeyCache(self.run_id)
         self.seq = 0
         self.moves: dict[int, np.ndarray] = {}
         self.readies: set[int] = set()
@@ -85,12 +90,16 @@ class WorldNode:
         self.events: list[dict[str, Any]] = []
         self.frames: list[np.ndarray] = []
         self.tick_seconds: list[float] = []
+        self.tick_starts: list[float] = []  # loop clock when each tick was published
+        self.mode = "lockstep"
+        self.summary_extra: dict[str, Any] = {}  # more fields for world.json (the realtime clock's)
+        self.reply_extra: dict[str, Any] = {}  # optional join-reply fields (the realtime clock's)
         self._events_file = None
 
     # -- helpers ---------------------------------------------------------------------
-    def _send(self, key: str, kind: str, **fields: Any) -> None:
+    def _send(self, key: str, kind: str, drop: bool = False, **fields: Any) -> None:
         self.seq += 1
-        self.bus.put(key, wire.encode(kind, seq=self.seq, time=time.time(), **fields))
+        self.bus.put(key, wire.encode(kind, seq=self.seq, time=time.time(), **fields), drop)
 
     def _bad(self, what: str, err: Exception) -> None:
         self.c.malformed += 1
@@ -106,19 +115,18 @@ class WorldNode:
             self._events_file.write(json.dumps(rec) + "\n")
             self._events_file.flush()
 
-    async def _pump(self, done: Callable[[], bool], deadline: float) -> bool:
-        """Handle inbox items until done() or the loop clock passes `deadline`."""
-        loop = asyncio.get_running_loop()
+    async def _pump(self, done: Callable[[], bool], deadline: float,
+                    want: Callable[[], int] = lambda: 1) -> bool:
+        """Handle inbox items until done() or the loop clock passes `deadline`. want(): how
+        many more items can make done() true (the loop sleeps until that many are queued,
+        or an urgent one arrives: liveliness, a join)."""
+        inbox = self.inbox
         while not done():
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                return False
-            try:
-                async with asyncio.timeout(remaining):
-                    item = await self.inbox.get()
-            except TimeoutError:
+            in_time = await inbox.wait(deadline, want())
+            for item in inbox.drain():  # at the deadline too: what came in counts
+                self._dispatch(item)
+            if not in_time:
                 return done()
-            self._dispatch(item)
         return True
 
     # -- inbound ---------------------------------------------------------------------
@@ -131,7 +139,7 @@ class WorldNode:
             return
         assert isinstance(item, Sample)
         try:
-            key = wire.parse_key(self.run_id, item.key)
+            key = self.keys.parse(item.key)
         except wire.WireError as e:
             self._bad("key", e)
             return
@@ -194,7 +202,7 @@ class WorldNode:
                 "join_reply", seq=self.seq, time=time.time(), ok=ok, error=error, id=rid,
                 pos=[float(pos[0]), float(pos[1])], t=self.sim.t + int(self.sim.started),
                 m=self.sim.m, cell_size=self.cell_size, config=self.cfg.to_dict(),
-                pose_deadline=self.o.pose_deadline, steps=self.cfg.run.steps))
+                pose_deadline=self.o.pose_deadline, steps=self.cfg.run.steps, **self.reply_extra))
         try:
             req = wire.decode("join_request", q.payload)
         except wire.WireError as e:
@@ -217,8 +225,8 @@ class WorldNode:
             o.out.mkdir(parents=True, exist_ok=True)
             self._events_file = open(o.out / "events.jsonl", "w")  # closed in the finally below
         try:
-            bus.subscribe(wire.move_sub(run), self.inbox)
-            bus.subscribe(wire.ready_sub(run), self.inbox)
+            bus.subscribe(wire.move_sub(run), self.inbox, urgent=False)
+            bus.subscribe(wire.ready_sub(run), self.inbox, urgent=False)
             bus.watch_liveliness(wire.alive_sub(run, "robot"), self.inbox)
             bus.queryable(wire.join_key(run), self.inbox)
             bus.declare_token(wire.alive_key(run, "world", 0))
@@ -237,19 +245,19 @@ class WorldNode:
             self.frames.append(self.sim.positions(n))
             t_run = loop.time()
             respawns: list[list[float]] = []
-            place: list[list[float]] = []
             for _ in range(self.cfg.run.steps):
                 ts = loop.time()
-                respawns, place = await self._tick(respawns, place)
+                respawns = await self._tick(respawns)
                 self.tick_seconds.append(loop.time() - ts)
             run_seconds = loop.time() - t_run
-            self._send(wire.tick_key(run), "tick", t=self.sim.t, end=True, cells=[], respawns=[], place=[])
+            self._send(wire.tick_key(run), "tick", t=self.sim.t, end=True, cells=[], respawns=[])
             return self._summary(startup, run_seconds)
         finally:
             if self._events_file is not None:
                 self._events_file.close()
 
-    async def _tick(self, respawns: list, place: list) -> tuple[list, list]:
+    async def _tick(self, respawns: list) -> list:
+        """One tick; returns the respawns decided at its end ([id, x, y], ascending id)."""
         o, sim, run = self.o, self.sim, self.run_id
         loop = asyncio.get_running_loop()
         t = sim.t
@@ -260,28 +268,21 @@ class WorldNode:
             if sim.activate(rid):
                 self._event("joined", tick=t, robot=rid, pos=[float(v) for v in sim.pos[rid]])
         self.pending_activation.clear()
-        # 1. obstacles at t, then the tick (agents count what they must wait for)
-        cells: dict[tuple[int, int], tuple[list[int], list[int]]] = {}
-        for j, p in enumerate(sim.obstacle_pos):
-            c = wire.cell_of(p, self.cell_size)
-            cells.setdefault(c, ([], []))[1].append(j)
-            self._send(wire.obstacle_key(run, c, j), "obstacle", t=t, id=j, pos=[float(p[0]), float(p[1])])
-        for rid in sorted(sim.pos):
-            cells.setdefault(wire.cell_of(sim.pos[rid], self.cell_size), ([], []))[0].append(rid)
+        # 1. the state at t, cell by cell, then the tick (it tells robots which cells to expect)
+        cells = self._publish_cells(t)
         self.moves = {}
-        self._send(wire.tick_key(run), "tick", t=t, end=False, respawns=respawns, place=place,
-                   cells=[[cx, cy, r, ob] for (cx, cy), (r, ob) in sorted(cells.items())])
+        self.tick_starts.append(loop.time())
+        self._send(wire.tick_key(run), "tick", t=t, end=False, respawns=respawns, cells=cells)
         # 2. every robot's move for t, or the deadline (a dead robot is removed at once)
-        await self._pump(lambda: sim.pos.keys() <= self.moves.keys(), loop.time() + o.move_deadline)
-        place = []
+        await self._pump(lambda: sim.pos.keys() <= self.moves.keys(), loop.time() + o.move_deadline,
+                         lambda: len(sim.pos.keys() - self.moves.keys()))
         for rid in sorted(sim.pos.keys() - self.moves.keys()):
             self.c.move_misses += 1
             self.missed[rid] = self.missed.get(rid, 0) + 1
             if self.missed[rid] >= o.max_missed:
                 self._lose(rid, "deadline")
-            else:
+            else:  # it stays where it was: the next cell states say so
                 log.warning("robot %d missed the move deadline at tick %d", rid, t)
-                place.append([rid, *map(float, sim.pos[rid])])
         for rid in self.moves:
             self.missed[rid] = 0
         # 3. judge, step the obstacles, respawn the hit robots
@@ -289,17 +290,49 @@ class WorldNode:
         for h in hits:
             self._event("collision", tick=h.tick, robot=h.robot, obstacle=h.obstacle, pos=list(h.respawn))
         respawns = [[h.robot, *h.respawn] for h in hits if h.robot in sim.pos]
-        hit_ids = {h.robot for h in hits}
-        place = [p for p in place if p[0] not in hit_ids and p[0] in sim.pos]
         if respawns:
             # the new life must have re-subscribed to its new cells before tick t + 1
             self.readies = set()
             for rid, x, y in respawns:
                 self._send(wire.respawn_key(run, rid), "respawn", t=sim.t, id=rid, pos=[x, y])
             want = {r[0] for r in respawns}
-            await self._pump(lambda: want & sim.pos.keys() <= self.readies, loop.time() + o.ready_deadline)
+            await self._pump(lambda: want & sim.pos.keys() <= self.readies, loop.time() + o.ready_deadline,
+                             lambda: len((want & sim.pos.keys()) - self.readies))
         self.frames.append(sim.positions(max(sim.n, sim.next_id)))
-        return respawns, place
+        return respawns
+
+    def _publish_cells(self, t: int, robots: bool = True, drop: bool = False) -> list[list]:
+        """Put one `cell` message per occupied cell (ascending (cx, cy)); returns the tick's
+        `cells` list [[cx, cy, robot ids, obstacle ids], ...]. robots=False (the realtime
+        clock, where robots publish their own poses): the messages carry the obstacles only,
+        and only cells with obstacles get one; the returned list still has the robots."""
+        sim, size = self.sim, self.cell_size
+        by_cell: dict[tuple[int, int], tuple[list, list, list, list]] = {}
+        ids = sorted(sim.pos)
+        if ids:
+            pos = np.array([sim.pos[i] for i in ids], dtype=float)
+            cxy = np.floor(pos / size).astype(np.int64).tolist()  # == wire.cell_of, vectorized
+            for rid, (x, y), (cx, cy) in zip(ids, pos.tolist(), cxy, strict=True):
+                c = by_cell.get((cx, cy)) or by_cell.setdefault((cx, cy), ([], [], [], []))
+                c[0].append(rid)
+                c[1].extend((x, y))
+        if sim.m:
+            obs = np.asarray(sim.obstacle_pos, dtype=float)
+            cxy = np.floor(obs / size).astype(np.int64).tolist()
+            for j, ((x, y), (cx, cy)) in enumerate(zip(obs.tolist(), cxy, strict=True)):
+                c = by_cell.get((cx, cy)) or by_cell.setdefault((cx, cy), ([], [], [], []))
+                c[2].append(j)
+                c[3].extend((x, y))
+        out = []
+        for (cx, cy), (rob, rxy, obs_, oxy) in sorted(by_cell.items()):
+            if robots:
+                self._send(wire.cell_key(self.run_id, (cx, cy)), "cell", t=t, cx=cx, cy=cy,
+                           robots=rob, robot_xy=rxy, obstacles=obs_, obstacle_xy=oxy)
+            elif obs_:
+                self._send(wire.cell_key(self.run_id, (cx, cy)), "cell", drop=drop, t=t, cx=cx, cy=cy,
+                           robots=[], robot_xy=[], obstacles=obs_, obstacle_xy=oxy)
+            out.append([cx, cy, rob, obs_])
+        return out
 
     def _summary(self, startup: float, run_seconds: float) -> dict[str, Any]:
         sim = self.sim
@@ -310,7 +343,7 @@ class WorldNode:
         collisions = [e for e in self.events if e["event"] == "collision"]
         summary = {
             "run": self.run_id, "method": self.cfg.run.method, "robots": sim.n, "obstacles": sim.m,
-            "steps": self.cfg.run.steps, "seed": self.cfg.run.seed, "mode": "lockstep",
+            "steps": self.cfg.run.steps, "seed": self.cfg.run.seed, "mode": self.mode,
             "ticks": sim.t, "collisions": len(collisions),
             "mean_potential": float(np.mean([v for _, v in sim.potential])) if sim.potential else None,
             "lost": [e for e in self.events if e["event"] == "lost"],
@@ -318,13 +351,26 @@ class WorldNode:
             "startup_seconds": round(startup, 3), "run_seconds": round(run_seconds, 3),
             "ticks_per_second": round(sim.t / run_seconds, 2) if run_seconds > 0 else None,
             "max_tick_seconds": round(max(self.tick_seconds), 4) if self.tick_seconds else None,
+            "tick_p50_ms": _pct_ms(self.tick_seconds, 0.50), "tick_p99_ms": _pct_ms(self.tick_seconds, 0.99),
+            "max_tick_gap_seconds": (round(float(np.max(np.diff(self.tick_starts))), 4)
+                                     if len(self.tick_starts) > 1 else None),
+            "cell_size": self.cell_size,
             "move_deadline": self.o.move_deadline, "pose_deadline": self.o.pose_deadline,
             "malformed": self.c.malformed, "stale": self.c.stale, "duplicate": self.c.duplicate,
             "unexpected": self.c.unexpected, "move_misses": self.c.move_misses,
-            "inbox_overflow": self.inbox.overflow, "pid": os.getpid(),
+            "inbox_overflow": self.inbox.overflow, "pid": os.getpid(), **self.summary_extra,
         }
         if self.o.out is not None:
             np.savez(self.o.out / "trajectory.npz", robots=traj,
-                     potential=np.array(sim.potential, dtype=float).reshape(-1, 2))
+                     potential=np.array(sim.potential, dtype=float).reshape(-1, 2),
+                     tick_starts=np.array(self.tick_starts) - (self.tick_starts[0] if self.tick_starts else 0.0),
+                     tick_seconds=np.array(self.tick_seconds))
             (self.o.out / "world.json").write_text(json.dumps(summary, indent=1))
         return summary
+
+
+def _pct_ms(xs: list[float], q: float) -> float | None:
+    if not xs:
+        return None
+    ys = sorted(xs)
+    return round(1e3 * ys[min(len(ys) - 1, int(q * len(ys)))], 3)

@@ -133,6 +133,32 @@ class WorldSim:
             self._record_potential()
         return hits
 
+    # -- the realtime clock ----------------------------------------------------------------
+    def step_obstacles(self) -> tuple[np.ndarray, np.ndarray]:
+        """One world period without robots' moves (realtime: robots move on their own clock).
+        Returns the obstacles' (m, 2) positions before and after; self.t advances."""
+        before = self.obstacles.pos.copy()
+        if self.m:
+            u = self.rng["obstacles"].random((self.m, DRAWS_PER_STEP))
+            self.obstacles, _ = step_obstacles(self.obstacles, u, self.cfg.obstacles, self.cfg.obstacle_speed,
+                                               self.arena)
+        self.t += 1
+        if self.t % self.cfg.run.metric_every == 0:
+            self._record_potential()
+        return before, self.obstacles.pos
+
+    def judge(self, rid: int, a: np.ndarray, b: np.ndarray, before: np.ndarray, after: np.ndarray) -> Collision | None:
+        """Did robot rid, going a -> b while the obstacles went before -> after, come within
+        the collision radius? Then it respawns: the Collision carries its new position."""
+        if not self.m:
+            return None
+        dmin = swept_min_distance(a[None, :], b[None, :], before, after)  # (m,)
+        if not (dmin < self.cfg.robot.collision_radius).any():
+            return None
+        p = respawn_point(self.rng["respawn"], self.arena, after, self.cfg.spawn)
+        self.pos[rid] = np.array(p, dtype=float)
+        return Collision(self.t, rid, int(np.argmin(dmin)), (float(p[0]), float(p[1])))
+
     def _record_potential(self) -> None:
         if not self.pos:
             return

@@ -1,7 +1,7 @@
 """The only package that imports zenoh: session config, the callback -> asyncio bridge,
 liveliness, process hygiene. See docs/protocol.md for what travels over it."""
 
-from .bus import Bus, BusError, Inbox, IncomingQuery, Sample
+from .bus import Bus, BusError, Inbox, IncomingQuery, Ring, Sample
 from .config import BusConfig, BusConfigError, add_bus_args, bus_config_from_args
 from .proc import die_with_parent, exit_now, install_stop_signals
 
@@ -12,6 +12,7 @@ __all__ = [
     "BusError",
     "Inbox",
     "IncomingQuery",
+    "Ring",
     "Sample",
     "add_bus_args",
     "bus_config_from_args",

@@ -1,9 +1,18 @@
 """The callback -> asyncio bridge: one Zenoh session per process, used from one event loop.
 
 Zenoh runs callbacks on its own threads. Ours only hand off: they copy the key and the
-payload bytes out of the sample and `loop.call_soon_threadsafe(inbox.offer, item)`;
-no Zenoh call, no blocking, no decoding there. Everything else (put, get, declarations,
-replies) happens on the loop thread.
+payload bytes out of the sample and `Inbox.push` them (a deque append); no Zenoh call, no
+blocking, no decoding there. The loop is woken (`call_soon_threadsafe`) only when its
+consumer waits for what just arrived: an *urgent* item (a tick, a liveliness change, a
+query), or the n-th item of a batch it asked for. A fleet tick is a burst of messages per
+process; waking the loop once per burst instead of once per message is most of the cost of
+a message on a loaded 2-core machine. Everything else (put, get, declarations, replies)
+happens on the loop thread.
+
+`Bus.ring` subscriptions go further: their samples stay in a Zenoh ring channel (Rust side,
+no Python on the receive thread at all) until the loop drains them. The lockstep protocol
+uses them for the world's cell states, which always arrive before the tick that wakes the
+robot (docs/protocol.md, section 8).
 
 Queries: a `Query` stays valid while we hold it, so it is handed to the loop like a
 sample and answered there (`IncomingQuery.reply`), then dropped (finalized) so the
@@ -13,6 +22,7 @@ querier is not left hanging; an unanswered query is dropped when the bus closes.
 from __future__ import annotations
 
 import asyncio
+import collections
 import logging
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -21,9 +31,10 @@ import zenoh
 
 from .config import BusConfig
 
-__all__ = ["Bus", "BusError", "Inbox", "IncomingQuery", "Sample"]
+__all__ = ["Bus", "BusError", "Inbox", "IncomingQuery", "Ring", "Sample"]
 
 log = logging.getLogger(__name__)
+_BLOCK, _DROP = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
 
 
 class BusError(RuntimeError):
@@ -56,62 +67,166 @@ class IncomingQuery:
             q.drop()
 
 
+def _release(fut: asyncio.Future) -> None:
+    if not fut.done():
+        fut.set_result(None)
+
+
 class Inbox:
-    """An asyncio.Queue fed from Zenoh threads. Bounded: overflow is counted and dropped
-    (a stalled consumer must not grow memory without limit)."""
+    """Items handed over from Zenoh threads (`push`) or the loop (`offer`), consumed on the
+    loop with `wait` + `drain` (batches) or `get` (one at a time). Bounded: overflow is
+    counted and dropped (a stalled consumer must not grow memory without limit)."""
 
     def __init__(self, maxsize: int = 100_000) -> None:
-        self.queue: asyncio.Queue[Any] = asyncio.Queue(maxsize)
+        self.maxsize = maxsize
         self.overflow = 0
+        self._items: collections.deque[Any] = collections.deque()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._waiter: asyncio.Future | None = None
+        self._want = 0  # > 0 while the consumer waits: wake at this many items (or an urgent one)
+        self._urgent = False  # an urgent item arrived since the last drain
+        self._scheduled = False  # a wake-up is on its way to the loop
 
-    def offer(self, item: Any) -> None:  # runs on the loop thread
-        try:
-            self.queue.put_nowait(item)
-        except asyncio.QueueFull:
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+
+    def push(self, item: Any, urgent: bool = True) -> None:
+        """Any thread. Appends; wakes the loop if its consumer is waiting for this."""
+        if len(self._items) >= self.maxsize:
             self.overflow += 1
-            if isinstance(item, IncomingQuery):
-                item.close()
+            if isinstance(item, IncomingQuery) and self._loop is not None:
+                self._call_soon(item.close)  # finalize the query on the loop, not here
+            return
+        self._items.append(item)
+        if urgent:
+            self._urgent = True
+        want = self._want
+        if want and not self._scheduled and (urgent or len(self._items) >= want):
+            self._scheduled = True
+            self._call_soon(self._wake)
+
+    def offer(self, item: Any) -> None:
+        """From the loop thread (or any thread): an urgent item."""
+        self.push(item, True)
+
+    def _call_soon(self, fn: Callable[[], None]) -> None:
+        try:
+            self._loop.call_soon_threadsafe(fn)
+        except (RuntimeError, AttributeError):  # the loop is closed (shutting down) or unbound
+            self._scheduled = False
+
+    def _wake(self) -> None:  # on the loop
+        self._scheduled = False
+        if self._waiter is not None:
+            _release(self._waiter)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    async def wait(self, deadline: float | None = None, want: int = 1) -> bool:
+        """Until `want` items are queued or an urgent one has arrived since the last drain
+        (True), or the loop clock passes `deadline` (False). Does not take anything."""
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        want = max(1, want)
+        while not (self._urgent or len(self._items) >= want):
+            if deadline is not None and loop.time() >= deadline:
+                return False
+            fut = self._waiter = loop.create_future()
+            self._want = want  # armed: from now on a push that satisfies us wakes the loop
+            timer = loop.call_at(deadline, _release, fut) if deadline is not None else None
+            try:
+                if not (self._urgent or len(self._items) >= want):  # pushed before we armed
+                    await fut
+            finally:
+                self._want = 0
+                self._waiter = None
+                if timer is not None:
+                    timer.cancel()
+        return True
+
+    def drain(self) -> list[Any]:
+        """Take everything queued (possibly nothing)."""
+        self._urgent = False  # before taking: an urgent push racing with us stays flagged
+        out = []
+        pop = self._items.popleft
+        try:
+            while True:
+                out.append(pop())
+        except IndexError:
+            return out
+
+    async def next_batch(self, deadline: float | None = None, want: int = 1) -> list[Any]:
+        """`wait` then `drain`: [] once the deadline passed with nothing queued."""
+        await self.wait(deadline, want)
+        return self.drain()
 
     async def get(self) -> Any:
-        return await self.queue.get()
+        while not self._items:
+            await self.wait(None, 1)
+        item = self._items.popleft()
+        if not self._items:
+            self._urgent = False
+        return item
 
     def get_nowait(self) -> Any:
-        return self.queue.get_nowait()
+        try:
+            return self._items.popleft()
+        except IndexError:
+            raise asyncio.QueueEmpty from None
 
     def __aiter__(self):
         return self
 
     async def __anext__(self) -> Any:
-        return await self.queue.get()
+        return await self.get()
 
 
-def _sample_handoff(loop: asyncio.AbstractEventLoop, inbox: Inbox) -> Callable[[zenoh.Sample], None]:
+def _sample_handoff(inbox: Inbox, urgent: bool) -> Callable[[zenoh.Sample], None]:
+    push, put, delete = inbox.push, zenoh.SampleKind.PUT, "delete"
+
     def on_sample(s: zenoh.Sample) -> None:
-        item = Sample(str(s.key_expr), s.payload.to_bytes(),
-                      "put" if s.kind == zenoh.SampleKind.PUT else "delete")
-        try:
-            loop.call_soon_threadsafe(inbox.offer, item)
-        except RuntimeError:  # the loop is closed: we are shutting down
-            pass
+        push(Sample(str(s.key_expr), s.payload.to_bytes(), "put" if s.kind == put else delete), urgent)
     return on_sample
 
 
-def _query_handoff(loop: asyncio.AbstractEventLoop, inbox: Inbox) -> Callable[[zenoh.Query], None]:
+def _query_handoff(inbox: Inbox) -> Callable[[zenoh.Query], None]:
     def on_query(q: zenoh.Query) -> None:
-        item = IncomingQuery(q, str(q.key_expr), q.payload.to_bytes() if q.payload is not None else b"")
-        try:
-            loop.call_soon_threadsafe(inbox.offer, item)
-        except RuntimeError:
-            pass
+        inbox.push(IncomingQuery(q, str(q.key_expr), q.payload.to_bytes() if q.payload is not None else b""))
     return on_query
 
 
 def _direct(fn: Callable[[Any], None]) -> zenoh.handlers.Callback:
     """Run the hand-off on Zenoh's own receive thread (indirect=False) instead of an extra
     Python thread per callback (the default): one hop less per sample. It holds the GIL
-    only to copy the key and payload and schedule onto the loop; zenoh-python releases the
-    GIL in its blocking calls, so a loop thread inside `put` cannot starve it."""
+    only to copy the key and payload and append them; zenoh-python releases the GIL in its
+    blocking calls, so a loop thread inside `put` cannot starve it."""
     return zenoh.handlers.Callback(fn, indirect=False)
+
+
+class Ring:
+    """A subscription whose samples wait in a bounded Zenoh ring channel (the oldest are
+    dropped when it is full) until `drain` takes them, on the loop thread."""
+
+    __slots__ = ("_bus", "_sub", "key")
+
+    def __init__(self, bus: Bus, sub: Any, key: str) -> None:
+        self._bus, self._sub, self.key = bus, sub, key
+
+    def drain(self) -> list[Sample]:
+        out = []
+        sub = self._sub
+        if sub is None:
+            return out
+        while (s := sub.try_recv()) is not None:
+            out.append(Sample(str(s.key_expr), s.payload.to_bytes()))
+        return out
+
+    def undeclare(self) -> None:
+        if self._sub is not None:
+            sub, self._sub = self._sub, None
+            self._bus._entities.remove(sub)
+            sub.undeclare()
 
 
 class Bus:
@@ -165,37 +280,42 @@ class Bus:
         return str(self.session.zid())
 
     # -- pub/sub ----------------------------------------------------------------------
-    def subscribe(self, keyexpr: str, inbox: Inbox) -> _Handle:
-        sub = self.session.declare_subscriber(keyexpr, _direct(_sample_handoff(self._loop, inbox)))
+    def subscribe(self, keyexpr: str, inbox: Inbox, urgent: bool = True) -> _Handle:
+        """Samples go to `inbox`; urgent ones wake a waiting consumer at once, the others
+        only count towards the batch it waits for (`Inbox.wait(want=...)`)."""
+        inbox.bind(self._loop)
+        sub = self.session.declare_subscriber(keyexpr, _direct(_sample_handoff(inbox, urgent)))
         return self._own(sub)
 
-    def put(self, key: str, payload: bytes) -> None:
-        # BLOCK, not DROP: in lockstep a dropped move costs a whole deadline.
-        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+    def ring(self, keyexpr: str, capacity: int = 64) -> Ring:
+        """A subscription drained by the loop (`Ring.drain`), never waking it."""
+        sub = self.session.declare_subscriber(keyexpr, zenoh.handlers.RingChannel(capacity))
+        self._entities.append(sub)
+        return Ring(self, sub, keyexpr)
+
+    def put(self, key: str, payload: bytes, drop: bool = False) -> None:
+        """BLOCK by default: in lockstep a dropped move costs a whole deadline. drop=True
+        (the realtime clock's periodic samples: a newer one follows anyway): DROP, so that
+        one slow subscriber's full queue never stalls the router's forwarding to the rest."""
+        self.session.put(key, payload, congestion_control=_DROP if drop else _BLOCK)
 
     # -- query/reply -----------------------------------------------------------------
     def queryable(self, keyexpr: str, inbox: Inbox) -> _Handle:
-        return self._own(self.session.declare_queryable(keyexpr, _direct(_query_handoff(self._loop, inbox))))
+        inbox.bind(self._loop)
+        return self._own(self.session.declare_queryable(keyexpr, _direct(_query_handoff(inbox))))
 
     async def get(self, selector: str, payload: bytes | None = None, timeout: float = 5.0) -> list[Sample]:
         """All replies to one query (errors come back with kind "error")."""
         inbox = Inbox()
-        loop = self._loop
+        inbox.bind(self._loop)
         done = object()
 
         def on_reply(r: zenoh.Reply) -> None:
-            item = (Sample(str(r.ok.key_expr), r.ok.payload.to_bytes()) if r.ok is not None
-                    else Sample(selector, r.err.payload.to_bytes(), "error"))
-            try:
-                loop.call_soon_threadsafe(inbox.offer, item)
-            except RuntimeError:
-                pass
+            inbox.push(Sample(str(r.ok.key_expr), r.ok.payload.to_bytes()) if r.ok is not None
+                       else Sample(selector, r.err.payload.to_bytes(), "error"))
 
         def on_done() -> None:
-            try:
-                loop.call_soon_threadsafe(inbox.offer, done)
-            except RuntimeError:
-                pass
+            inbox.push(done)
 
         self.session.get(selector, zenoh.handlers.Callback(on_reply, on_done, indirect=False),
                          payload=payload, timeout=timeout)
@@ -213,8 +333,9 @@ class Bus:
 
     def watch_liveliness(self, keyexpr: str, inbox: Inbox, history: bool = True) -> _Handle:
         """Token appearances ("put") and disappearances ("delete") as Samples in `inbox`."""
+        inbox.bind(self._loop)
         sub = self.session.liveliness().declare_subscriber(
-            keyexpr, _direct(_sample_handoff(self._loop, inbox)), history=history)
+            keyexpr, _direct(_sample_handoff(inbox, True)), history=history)
         return self._own(sub)
 
     def _own(self, ent: Any) -> _Handle:

@@ -14,9 +14,10 @@ import signal
 import sys
 from typing import NoReturn
 
-__all__ = ["PARENT_ENV", "die_with_parent", "exit_now", "install_stop_signals"]
+__all__ = ["PARENT_ENV", "PROFILE_ENV", "die_with_parent", "exit_now", "install_stop_signals", "profiled"]
 
 PARENT_ENV = "FORESIGHT_PARENT_PID"
+PROFILE_ENV = "FORESIGHT_PROFILE_DIR"  # set: every node writes a CPU-time profile there
 _PR_SET_PDEATHSIG = 1
 
 
@@ -63,3 +64,21 @@ def exit_now(code: int) -> NoReturn:
         except (OSError, ValueError):
             pass
     os._exit(code)
+
+
+def profiled(fn, name: str):
+    """Run fn() under cProfile with a CPU-time clock when FORESIGHT_PROFILE_DIR is set,
+    writing <dir>/<name>-<pid>.pstats (a developer's tool: on a loaded machine wall-clock
+    samplers mostly see processes waiting for a core). Otherwise just fn()."""
+    out = os.environ.get(PROFILE_ENV)
+    if not out:
+        return fn()
+    import cProfile
+    import time
+
+    prof = cProfile.Profile(time.process_time)
+    try:
+        return prof.runcall(fn)
+    finally:
+        os.makedirs(out, exist_ok=True)
+        prof.dump_stats(os.path.join(out, f"{name}-{os.getpid()}.pstats"))

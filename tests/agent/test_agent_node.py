@@ -14,6 +14,7 @@ from tests.fakes import FakeBus
 RUN = "t1"
 CFG = Config().replace(run__method="naive", obstacles__count=1)
 SIZE = CFG.robot.sensing_range * (1 + 1e-6)
+FOCUS = CFG.robot.sensing_range + CFG.robot.step * (1 + 1e-6)
 
 
 def _node(pos=(1.0, 1.0)):
@@ -24,75 +25,103 @@ def _node(pos=(1.0, 1.0)):
     return node, bus
 
 
-def _pose(t, rid, pos, seq=1):
-    key = wire.robot_key(RUN, wire.cell_of(pos, SIZE), rid)
-    return Sample(key, wire.encode("pose", seq=seq, time=0.0, t=t, id=rid, pos=list(pos)))
+def _cell(t, cell, robots=(), obstacles=(), seq=1):
+    """A cell state: robots / obstacles as {id: (x, y)}."""
+    rob, obs = dict(robots), dict(obstacles)
+    return Sample(wire.cell_key(RUN, cell), wire.encode(
+        "cell", seq=seq, time=0.0, t=t, cx=cell[0], cy=cell[1],
+        robots=sorted(rob), robot_xy=[c for k in sorted(rob) for c in rob[k]],
+        obstacles=sorted(obs), obstacle_xy=[c for k in sorted(obs) for c in obs[k]]))
 
 
 def test_garbage_is_counted_and_dropped():
-    node, _ = _node()
+    node, bus = _node()
     for item in (Sample(wire.tick_key(RUN), b"\xff\x00garbage"),
-                 Sample(wire.robot_key(RUN, (0, 0), 5), b"\x93\x01\x02"),
+                 Sample(wire.cell_key(RUN, (0, 0)), b"\x93\x01\x02"),
                  Sample("swarm/other-run/tick", b""),
-                 Sample(wire.robot_key(RUN, (0, 0), 5),  # a pose that lies about its cell
-                        wire.encode("pose", seq=1, time=0.0, t=0, id=5, pos=[20.0, 20.0])),
-                 Sample(wire.robot_key(RUN, (0, 0), 6),  # ... or about its id
-                        wire.encode("pose", seq=1, time=0.0, t=0, id=5, pos=[1.0, 1.0]))):
+                 _cell(0, (1, 0), {5: (1.0, 1.0)})):  # a state that lies about its cell...
         node._dispatch(item)
-    assert node.stats.malformed == 5
-    assert node.latest_tick is None and all(not f.robots for f in node.frames.values())
+    lying = _cell(0, (0, 0), {5: (1.0, 1.0)})
+    bus.deliver(Sample(wire.cell_key(RUN, (1, 0)), lying.payload))  # ... on the key of another
+    bus.deliver(_cell(0, (0, 0), {6: (9.5, 1.0)}))  # a robot outside the cell it is listed in
+    node.collect()
+    assert node.stats.malformed == 6
+    assert node.latest_tick is None and not any(node.snaps.values())
 
 
-def test_stale_and_duplicate_poses_are_dropped():
-    node, _ = _node()
+def test_stale_and_duplicate_cell_states_are_dropped():
+    node, bus = _node()
     node.floor_t = 5
-    node._dispatch(_pose(4, 1, (2.0, 2.0)))
-    node._dispatch(_pose(99, 1, (2.0, 2.0)))
-    node._dispatch(_pose(5, 1, (2.0, 2.0)))
-    node._dispatch(_pose(5, 1, (2.5, 2.0), seq=2))
+    for t in (4, 99, 5):
+        bus.deliver(_cell(t, (0, 0), {1: (2.0, 2.0)}))
+    bus.deliver(_cell(5, (0, 0), {1: (2.5, 2.0)}, seq=2))
+    node.collect()
     assert node.stats.stale == 2 and node.stats.duplicate == 1
-    np.testing.assert_array_equal(node.frames[5].robots[1], [2.0, 2.0])
+    assert node.snaps[5][(0, 0)]["robot_xy"] == [2.0, 2.0]
 
 
-def test_cell_focus_follows_the_robot():
+def test_focus_covers_range_plus_a_step_and_follows_the_robot():
     node, bus = _node((1.0, 1.0))
-    cells = [wire.robot_cell_sub(RUN, c) for c in wire.cells_around((0, 0))]
-    assert set(cells) <= set(bus.subs()) and len(bus.subs()) == 18
-    node._focus(np.array([9.0, 1.0]))  # one cell to the right: 3 + 3 new, 3 + 3 released
-    assert len(bus.subs()) == 18
-    assert wire.robot_cell_sub(RUN, (2, 0)) in bus.subs()
-    assert wire.robot_cell_sub(RUN, (-1, 0)) not in bus.subs()
+    want = {wire.cell_key(RUN, c) for c in wire.cells_covering((1.0, 1.0), FOCUS, SIZE)}
+    assert set(bus.subs("ring")) == want and len(want) == 8  # (1, 1)'s nearest corner is 9.9 away
+    node._focus(np.array([9.0, 1.0]))  # one cell to the right: 3 new, 3 released
+    assert set(bus.subs("ring")) == {wire.cell_key(RUN, c) for c in wire.cells_covering((9.0, 1.0), FOCUS, SIZE)}
+    assert wire.cell_key(RUN, (2, 0)) in bus.subs("ring") and wire.cell_key(RUN, (-1, 0)) not in bus.subs("ring")
 
 
-def test_one_tick_waits_for_the_announced_poses_and_moves_like_the_robot():
+def test_one_tick_uses_the_world_s_cells_and_moves_like_the_robot():
     node, bus = _node((1.0, 1.0))
     twin = Robot(3, [1.0, 1.0], CFG, 1)
     others = {7: np.array([2.0, 3.0]), 8: np.array([-4.0, 1.5])}
     obstacle = np.array([3.0, 1.0])
-    tick = {"t": 0, "end": False, "respawns": [], "place": [],
-            "cells": [[0, 0, [3, 7], [0]], [-1, 0, [8], []]]}
+    tick = {"t": 0, "end": False, "respawns": [], "cells": [[0, 0, [3, 7], [0]], [-1, 0, [8], []]]}
     node.latest_tick = tick
+    bus.deliver(_cell(0, (0, 0), {3: (1.0, 1.0), 7: tuple(others[7])}, {0: tuple(obstacle)}))
 
     async def go():
-        for rid, p in others.items():  # they arrive while the node waits
-            node.inbox.offer(_pose(0, rid, p))
-        node.inbox.offer(Sample(wire.obstacle_key(RUN, wire.cell_of(obstacle, SIZE), 0),
-                                wire.encode("obstacle", seq=1, time=0.0, t=0, id=0, pos=list(obstacle))))
-        return await node._tick(tick)
+        async def late():  # the other cell comes while the node waits for it
+            await asyncio.sleep(0.05)
+            bus.deliver(_cell(0, (-1, 0), {8: tuple(others[8])}))
+        task = asyncio.create_task(late())
+        ok = await node._tick(tick)
+        await task
+        return ok
 
     assert asyncio.run(go())
     assert node.stats.pose_timeouts == 0 and node.stats.ticks == 1 and node.stats.malformed == 0
     expected = twin.step(0, others, {0: obstacle})
     kinds = [wire.parse_key(RUN, k).kind for k, _ in bus.puts]
-    assert kinds == ["robot", "move"]
+    assert kinds == ["move"]
     move = wire.decode("move", bus.puts[-1][1])
     assert move["t"] == 0 and move["id"] == 3
     np.testing.assert_array_equal(move["pos"], expected)
+    assert node.stats.sensed == {"7": [0, 0], "8": [0, 0]}
+
+
+def test_the_world_s_position_wins_over_our_own_belief():
+    """A move that was not accepted: the cell state says where we are."""
+    node, bus = _node((1.0, 1.0))
+    node.robot.pos = np.array([1.4, 1.0])  # what we moved to; the world held us at (1, 1)
+    tick = {"t": 1, "end": False, "respawns": [], "cells": [[0, 0, [3], []]]}
+    node.latest_tick = tick
+    bus.deliver(_cell(1, (0, 0), {3: (1.0, 1.0)}))
+    assert asyncio.run(node._tick(tick))
+    np.testing.assert_array_equal(node.robot.last_pos, [1.0, 1.0])
+
+
+def test_a_missing_cell_state_costs_the_pose_deadline_then_the_tick_goes_on():
+    node, bus = _node((1.0, 1.0))
+    node.pose_deadline = 0.2
+    tick = {"t": 0, "end": False, "respawns": [], "cells": [[0, 0, [3], []], [-1, 0, [8], []]]}
+    node.latest_tick = tick
+    bus.deliver(_cell(0, (0, 0), {3: (1.0, 1.0)}))
+    assert asyncio.run(node._tick(tick))
+    assert node.stats.pose_timeouts == 1 and node.stats.ticks == 1  # moved with what it had
 
 
 def test_a_robot_missing_from_its_cell_after_being_counted_leaves():
     node, _ = _node()
     node.was_member = True
-    tick = {"t": 4, "end": False, "respawns": [], "place": [], "cells": [[0, 0, [1], []]]}
+    tick = {"t": 4, "end": False, "respawns": [], "cells": [[0, 0, [1], []]]}
     node.latest_tick = tick
     assert asyncio.run(node._tick(tick)) is False

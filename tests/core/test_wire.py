@@ -13,10 +13,10 @@ from core.params import Config
 
 RUN = "r-1_x"
 GOOD = {
-    "pose": dict(t=3, id=7, pos=[0.1, -2.5]),
-    "obstacle": dict(t=3, id=0, pos=[17.9, -0.0]),
+    "cell": dict(t=3, cx=-1, cy=0, robots=[2, 7], robot_xy=[-0.5, 0.1, -7.9, 2.5], obstacles=[0],
+                 obstacle_xy=[-2.0, -0.0]),
     "tick": dict(t=9, end=False, cells=[[-3, 2, [1, 4], [0]], [0, 0, [], [1]]],
-                 respawns=[[4, 1.5, -2.25]], place=[]),
+                 respawns=[[4, 1.5, -2.25]]),
     "move": dict(t=3, id=7, pos=[1e-300, 5.0]),
     "respawn": dict(t=4, id=7, pos=[12.0, 3.0]),
     "ready": dict(t=4, id=7),
@@ -26,6 +26,7 @@ GOOD = {
     "collision": dict(tick=5, robot=1, obstacle=0, pos=[3.0, 4.0]),
     "lost": dict(tick=5, robot=1, reason="liveliness"),
     "joined": dict(tick=5, robot=21, pos=[3.0, 4.0]),
+    "pose": dict(t=12, id=7, pos=[-3.5, 0.25], life=2),
 }
 
 
@@ -50,8 +51,11 @@ def _same(a, b):
 @given(st.floats(allow_nan=False, allow_infinity=False), st.floats(allow_nan=False, allow_infinity=False))
 @settings(max_examples=200, deadline=None)
 def test_floats_are_bit_exact(x, y):
-    msg = wire.decode("pose", wire.encode("pose", seq=0, time=0.0, t=0, id=0, pos=np.array([x, y])))
+    msg = wire.decode("move", wire.encode("move", seq=0, time=0.0, t=0, id=0, pos=np.array([x, y])))
     assert np.array([x, y]).tobytes() == np.array(msg["pos"]).tobytes()
+    msg = wire.decode("cell", wire.encode("cell", seq=0, time=0.0, t=0, cx=0, cy=0, robots=[1],
+                                          robot_xy=np.array([x, y]), obstacles=[], obstacle_xy=[]))
+    assert np.array([x, y]).tobytes() == np.array(msg["robot_xy"]).tobytes()
 
 
 def test_numpy_scalars_are_plain_on_the_wire():
@@ -66,33 +70,54 @@ def _raw(kind, **over):
     return msgpack.packb(msg)
 
 
-@pytest.mark.parametrize("data, match", [
-    (b"", "msgpack"),
-    (b"\xc1\x00\xff", "msgpack"),
-    (msgpack.packb([1, 2, 3]), "map"),
-    (msgpack.packb({1: 2}), "msgpack"),
-    (_raw("pose", v=2), "version"),
-    (_raw("pose", v=True), "version"),
-    (_raw("pose", pos=[float("nan"), 0.0]), "finite"),
-    (_raw("pose", pos=[math.inf, 0.0]), "finite"),
-    (_raw("pose", pos=[1.0]), "2 items"),
-    (_raw("pose", pos="here"), "2 items"),
-    (_raw("pose", id=-1), "integer"),
-    (_raw("pose", id=True), "integer"),
-    (_raw("pose", t=1.5), "integer"),
-    (_raw("pose", seq="1"), "integer"),
-    (_raw("pose", time=float("nan")), "finite"),
-    (msgpack.packb({"v": 1, "seq": 1, "time": 0.0, "t": 0, "id": 0}), "missing field 'pos'"),
-    (_raw("pose") + b"\x00" * 300, "exceeds"),
-    (_raw("tick", end=1), "boolean"),
-    (_raw("tick", cells=[[0, 0, [1], "x"]]), "list"),
-    (_raw("join_reply", config={"robot": {"step": [1, 2]}}), "finite"),
-    (_raw("join_reply", config=[1]), "map"),
+@pytest.mark.parametrize("kind, data, match", [
+    ("move", b"", "msgpack"),
+    ("move", b"\xc1\x00\xff", "msgpack"),
+    ("move", msgpack.packb([1, 2, 3]), "map"),
+    ("move", msgpack.packb({1: 2}), "msgpack"),
+    ("move", _raw("move", v=1), "version"),
+    ("move", _raw("move", v=True), "version"),
+    ("move", _raw("move", pos=[float("nan"), 0.0]), "finite"),
+    ("move", _raw("move", pos=[math.inf, 0.0]), "finite"),
+    ("move", _raw("move", pos=[1.0]), "2 items"),
+    ("move", _raw("move", pos="here"), "2 items"),
+    ("move", _raw("move", id=-1), "integer"),
+    ("move", _raw("move", id=True), "integer"),
+    ("move", _raw("move", t=1.5), "integer"),
+    ("move", _raw("move", seq="1"), "integer"),
+    ("move", _raw("move", time=float("nan")), "finite"),
+    ("move", msgpack.packb({"v": wire.VERSION, "seq": 1, "time": 0.0, "t": 0, "id": 0}), "missing field 'pos'"),
+    ("move", _raw("move") + b"\x00" * 300, "exceeds"),
+    ("tick", _raw("tick", end=1), "boolean"),
+    ("tick", _raw("tick", cells=[[0, 0, [1], "x"]]), "list"),
+    ("tick", _raw("tick", cells=[[0, 0, [1, True], []]]), "integers"),
+    ("tick", _raw("tick", respawns=[[4, 1.0, 2.0], [3, 1.0, 2.0]]), "ascending"),
+    ("cell", _raw("cell", robots=[7, 2]), "ascending"),
+    ("cell", _raw("cell", robots=[2, 2]), "ascending"),
+    ("cell", _raw("cell", robots=[2, -7]), "integers"),
+    ("cell", _raw("cell", robot_xy=[0.0, 1.0, 2.0]), "pairs"),
+    ("cell", _raw("cell", robot_xy=[0.0, 1.0]), "one x, y pair per robot"),
+    ("cell", _raw("cell", robot_xy=[0.0, 1.0, float("inf"), 2.0]), "finite"),
+    ("cell", _raw("cell", robot_xy=[0.0, 1.0, "2", 2.0]), "finite"),
+    ("cell", _raw("cell", obstacle_xy=[True, 1.0]), "finite"),
+    ("join_reply", _raw("join_reply", config={"robot": {"step": [1, 2]}}), "finite"),
+    ("join_reply", _raw("join_reply", config=[1]), "map"),
 ])
-def test_rejects_malformed(data, match):
-    kind = "tick" if b"cells" in data else "join_reply" if b"config" in data else "pose"
+def test_rejects_malformed(kind, data, match):
     with pytest.raises(wire.WireError, match=match):
         wire.decode(kind, data)
+
+
+def test_optional_fields_are_checked_when_present():
+    rep = wire.decode("join_reply", wire.encode("join_reply", seq=1, time=0.0, **GOOD["join_reply"]))
+    assert "clock" not in rep  # absent: the lockstep clock
+    rt = wire.decode("join_reply", wire.encode("join_reply", seq=1, time=0.0, clock="realtime", rate=10.0,
+                                               expire=0.5, **GOOD["join_reply"]))
+    assert (rt["clock"], rt["rate"], rt["expire"]) == ("realtime", 10.0, 0.5)
+    with pytest.raises(wire.WireError, match=r"join_reply\.clock"):
+        wire.decode("join_reply", _raw("join_reply", clock="sundial"))
+    assert wire.parse_key(RUN, wire.pose_key(RUN, (-2, 3), 9)) == ("pose", (-2, 3, 9))
+    assert wire.pose_sub(RUN, (-2, 3)) == f"swarm/{RUN}/pose/-2/3/*"
 
 
 def test_extra_fields_are_ignored_but_unknown_kinds_are_not():
@@ -100,21 +125,19 @@ def test_extra_fields_are_ignored_but_unknown_kinds_are_not():
     with pytest.raises(wire.WireError):
         wire.decode("nope", b"\x80")
     with pytest.raises(wire.WireError):
-        wire.encode("pose", seq=1, time=0.0, t=0, id=0, pos=[np.nan, 0.0])  # senders validate too
+        wire.encode("move", seq=1, time=0.0, t=0, id=0, pos=[np.nan, 0.0])  # senders validate too
 
 
 def test_keys_build_and_parse():
-    assert wire.robot_key(RUN, (-3, 0), 12) == f"swarm/{RUN}/robot/-3/0/12"
-    assert wire.parse_key(RUN, wire.robot_key(RUN, (-3, 0), 12)) == ("robot", (-3, 0, 12))
-    assert wire.parse_key(RUN, wire.obstacle_key(RUN, (2, -1), 0)) == ("obstacle", (2, -1, 0))
+    assert wire.cell_key(RUN, (-3, 0)) == f"swarm/{RUN}/cell/-3/0"
+    assert wire.parse_key(RUN, wire.cell_key(RUN, (-3, 0))) == ("cell", (-3, 0))
     assert wire.parse_key(RUN, wire.move_key(RUN, 5)).args == (5,)
     assert wire.parse_key(RUN, wire.tick_key(RUN)).kind == "tick"
     assert wire.parse_key(RUN, wire.join_key(RUN)).kind == "join"
     assert wire.parse_key(RUN, wire.alive_key(RUN, "robot", 3)) == ("alive", ("robot", "3"))
     assert wire.parse_key(RUN, wire.event_key(RUN, "collision")) == ("event", ("collision",))
-    assert wire.robot_cell_sub(RUN, (1, -2)) == f"swarm/{RUN}/robot/1/-2/*"
-    for bad in ("swarm/other/tick", f"swarm/{RUN}/robot/1/2", f"swarm/{RUN}/robot/01/2/3",
-                f"swarm/{RUN}/robot/1/2/-3", f"swarm/{RUN}/move/x", f"swarm/{RUN}/what", "x",
+    for bad in ("swarm/other/tick", f"swarm/{RUN}/cell/1", f"swarm/{RUN}/cell/01/2", f"swarm/{RUN}/cell/1/2/3",
+                f"swarm/{RUN}/cell/1/--2", f"swarm/{RUN}/move/x", f"swarm/{RUN}/what", "x",
                 f"swarm/{RUN}/alive/king/1", f"swarm/{RUN}/event/boom"):
         with pytest.raises(wire.WireError):
             wire.parse_key(RUN, bad)
@@ -132,6 +155,21 @@ def test_the_3x3_block_covers_the_sensing_disk(x, y, ang, frac):
     q = p + frac * r * np.array([math.cos(ang), math.sin(ang)])
     if np.sum((p - q) ** 2) <= r * r:
         assert wire.cell_of(q, size) in wire.cells_around(wire.cell_of(p, size))
+
+
+@given(st.floats(-30, 30), st.floats(-30, 30), st.floats(0, 2 * math.pi), st.floats(0, 1),
+       st.sampled_from([8.0 * (1 + 1e-6), 8.44, 4.0, 16.000016, 2.5]))
+@settings(max_examples=500, deadline=None)
+def test_cells_covering_a_disk_contain_every_point_of_it(x, y, ang, frac, size):
+    r = 8.44
+    p = np.array([x, y])
+    q = p + frac * r * np.array([math.cos(ang), math.sin(ang)])
+    cells = wire.cells_covering(p, r, size)
+    if np.sum((p - q) ** 2) <= r * r:
+        assert wire.cell_of(q, size) in cells
+    assert len(cells) == len(set(cells))
+    if size > r * (1 + 1e-6):  # (at size == r the hair of slack can touch a 4th row)
+        assert len(cells) <= 9 and set(cells) <= set(wire.cells_around(wire.cell_of(p, size)))
 
 
 def test_seq_tracker_drops_duplicates_and_reordering():

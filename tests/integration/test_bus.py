@@ -31,9 +31,9 @@ class ThreadCheckingInbox(Inbox):
         super().__init__()
         self.threads = set()
 
-    def offer(self, item):
+    def push(self, item, urgent=True):
         self.threads.add(threading.current_thread())
-        super().offer(item)
+        super().push(item, urgent)
 
 
 async def _next(inbox, timeout=10.0):
@@ -80,7 +80,8 @@ def test_pubsub_hands_off_to_the_loop_thread_and_declarations_precede_tokens(rou
                 b.put(f"swarm/bt/robot/-1/{i}/5", b"pose %d" % i)
                 got = await _next(inbox)
                 assert got.key == f"swarm/bt/robot/-1/{i}/5" and got.payload == b"pose %d" % i
-                assert inbox.threads == {threading.current_thread()}  # offer ran on the loop
+                # the callback ran on a Zenoh thread and only pushed; we took it on the loop
+                assert threading.current_thread() not in inbox.threads and len(inbox.threads) == 1
                 tok.undeclare()
                 while (s := await _next(alive_inbox)).kind != "delete":
                     pass
@@ -128,3 +129,95 @@ def test_router_process_ends_by_pid(tmp_path):
         asyncio.run(go())
     assert child.popen.returncode == 0  # it took SIGTERM and closed cleanly
     assert wait_gone([child.pid], 5) == []
+
+
+def test_ring_subscriptions_keep_samples_until_drained_and_never_wake_the_loop(router):
+    async def go():
+        async with client(router) as a, client(router) as b:
+            ring = a.ring("swarm/rt/cell/*/*", capacity=4)
+            ticks = Inbox()
+            a.subscribe("swarm/rt/tick", ticks)
+            seen = Inbox()
+            b.watch_liveliness(wire.alive_sub("rt", "robot"), seen)
+            a.declare_token(wire.alive_key("rt", "robot", 1))  # after the subscriptions
+            await _next(seen)
+            for k in range(6):
+                b.put(f"swarm/rt/cell/0/{k}", b"state %d" % k)
+            b.put("swarm/rt/tick", b"t")  # same session, after the states: they are there first
+            await _next(ticks)
+            got = ring.drain()
+            assert [s.payload for s in got] == [b"state %d" % k for k in range(2, 6)]  # the oldest dropped
+            assert ring.drain() == []
+            ring.undeclare()
+
+    asyncio.run(go())
+
+
+def test_inbox_wakes_for_urgent_items_or_a_full_batch_and_keeps_deadlines():
+    async def go():
+        loop = asyncio.get_running_loop()
+        inbox = Inbox()
+        inbox.bind(loop)
+        t = threading.Thread(target=lambda: [inbox.push(i, urgent=False) for i in range(3)])
+        t.start()
+        t.join()
+        assert not await inbox.wait(loop.time() + 0.05, want=4)  # 3 of 4: sleeps to the deadline
+        assert await inbox.wait(loop.time() + 5, want=3)  # already there
+        threading.Thread(target=lambda: inbox.push("x", urgent=False)).start()
+        t0 = loop.time()
+        assert await inbox.wait(t0 + 30, want=4) and loop.time() - t0 < 10  # the 4th wakes it
+        assert inbox.drain() == [0, 1, 2, "x"] and len(inbox) == 0
+        threading.Thread(target=lambda: inbox.push("now", urgent=True)).start()
+        assert await inbox.wait(loop.time() + 30, want=100)  # urgent: wakes whatever the count
+        assert await inbox.next_batch(loop.time() + 1) == ["now"]
+        assert await inbox.next_batch(loop.time() + 0.01) == []  # nothing: [] at the deadline
+        small = Inbox(maxsize=2)
+        for i in range(4):
+            small.push(i)
+        assert small.overflow == 2 and await small.get() == 0 and small.get_nowait() == 1
+
+    asyncio.run(go())
+
+
+def test_faulty_bus_drops_and_delays_on_its_own_clock():
+    from core.bus.faults import FaultWindow, FaultyBus
+    from tests.fakes import FakeBus
+
+    class Capturing(FakeBus):
+        def subscribe(self, keyexpr, inbox, urgent=True):
+            self.inbox = inbox  # what the hand-off would push into
+            return super().subscribe(keyexpr, inbox, urgent)
+
+    async def go():
+        loop = asyncio.get_running_loop()
+        clock = [0]
+        inner = Capturing()
+        all_in = asyncio.Event()
+        put = inner.put
+
+        def counting_put(key, payload, drop=False):
+            put(key, payload, drop)
+            if len(inner.puts) >= 5:
+                all_in.set()
+
+        inner.put = counting_put
+        fb = FaultyBus(inner, [FaultWindow(start=2, until=4, drop_out=1.0),
+                               FaultWindow(start=5, delay_out=0.05, drop_in=1.0)], seed=1, now=lambda: clock[0])
+        for t in range(7):
+            clock[0] = t
+            fb.put(f"k/{t}", b"m")
+        assert [k for k, _ in inner.puts] == ["k/0", "k/1", "k/4"]  # 2, 3 dropped; 5, 6 held back
+        inbox = Inbox()
+        fb.subscribe("x", inbox)
+        inner.inbox.bind(loop)
+        inner.inbox.push("dropped")  # at t = 6 everything incoming is dropped
+        clock[0] = 4
+        inner.inbox.push("kept")
+        assert await inbox.next_batch(loop.time() + 5) == ["kept"]
+        async with asyncio.timeout(10):
+            await all_in.wait()  # the delayed puts come from the loop, later
+        assert [k for k, _ in inner.puts] == ["k/0", "k/1", "k/4", "k/5", "k/6"]
+        assert fb.counters.as_dict() == {"dropped_out": 2, "dropped_in": 1, "delayed_out": 2, "delayed_in": 0}
+        assert fb.subs() == ["x"]  # everything else is the inner bus's
+
+    asyncio.run(go())

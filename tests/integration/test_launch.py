@@ -62,7 +62,7 @@ def _kill_all(p, pids):
 def test_signal_to_the_launcher_ends_every_child(tmp_path, sig):
     p, pids = _start_endless_launch(tmp_path)
     try:
-        assert len(pids) == 5 and all(alive(pid) for pid in pids)  # router, world, 3 agents
+        assert len(pids) == 6 and all(alive(pid) for pid in pids)  # router, world, spawner, 3 agents
         p.send_signal(sig)
         assert p.wait(60) == 130
         assert wait_gone(pids, 30) == []
@@ -92,7 +92,7 @@ def test_an_exception_inside_launch_ends_every_child(tmp_path):
     cfg = Config().replace(run__robots=3, obstacles__count=1, run__steps=100000, run__method="naive")
     with pytest.raises(RuntimeError, match="boom"):
         launch(cfg, LaunchOptions(out_root=tmp_path), progress=progress)
-    assert len(pids) == 5 and wait_gone(pids, 30) == []
+    assert len(pids) == 6 and wait_gone(pids, 30) == []
 
 
 def test_the_command_runs_a_small_fleet_and_writes_the_run_directory(tmp_path, capsys):
@@ -131,3 +131,15 @@ def test_launch_can_use_an_existing_router(tmp_path):
         assert "router" not in summary["exit_codes"] and alive(router_pid)  # not ours to end
         assert wait_gone(pids, 10) == []
     assert wait_gone([router_pid], 10) == []
+
+
+def test_exec_spawn_runs_one_python_per_agent(tmp_path):
+    """--spawn exec: no zygote, every agent its own `python -m agent` (what compose runs)."""
+    pids = []
+    cfg = Config().replace(run__robots=3, obstacles__count=1, run__steps=15, run__method="pred")
+    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id="exec", spawn="exec"),
+                     progress=lambda info: pids.extend(info.get("pids", {}).values()))
+    assert summary["ticks"] == 15 and summary["spawn"] == "exec"
+    assert set(summary["exit_codes"]) == {"router", "world", "agent-0", "agent-1", "agent-2"}
+    assert set(summary["exit_codes"].values()) == {0}
+    assert summary["fleet_up_seconds"] > 0 and wait_gone(pids, 10) == []

@@ -67,26 +67,32 @@ def test_a_silent_robot_is_held_then_dropped_and_the_tick_goes_on():
     node, bus = _world(move_deadline=0.3, pose_deadline=0.1, max_missed=2)
     _activate_all(node)
 
-    async def tick(seq, respawns, place):
+    async def tick(seq, respawns):
         t = node.sim.t
-        for rid in (0, 1):  # robot 2 says nothing
-            node.inbox.offer(_move(rid, t, node.sim.pos[rid], seq))
-        return await node._tick(respawns, place)
+        for rid in (0, 1):  # robot 2 says nothing; moves are not urgent (the world wakes for all)
+            node.inbox.push(_move(rid, t, node.sim.pos[rid], seq), urgent=False)
+        return await node._tick(respawns)
 
     async def two_ticks():
-        respawns, place = await tick(1, [], [])
-        assert [p[0] for p in place] == [2] and node.missed[2] == 1 and 2 in node.sim.pos
+        respawns = await tick(1, [])
+        assert node.missed[2] == 1 and 2 in node.sim.pos
         held = node.sim.pos[2].copy()
-        await tick(2, respawns, place)
+        await tick(2, respawns)
         return held
 
     held = asyncio.run(two_ticks())
+    assert node.missed == {0: 0, 1: 0} and node.c.move_misses == 2  # the two that moved were counted
     assert 2 not in node.sim.pos
     assert [e for e in node.events if e["event"] == "lost"] == [
         {"event": "lost", "tick": 1, "robot": 2, "reason": "deadline"}]
     ticks = [wire.decode("tick", p) for k, p in bus.puts if k == wire.tick_key(RUN)]
     assert [t["t"] for t in ticks] == [0, 1]
-    assert ticks[1]["place"] == [(2, float(held[0]), float(held[1]))]  # "you are still here"
+    # "you are still here": tick 1's cell states put robot 2 where it was at tick 0
+    states = [wire.decode("cell", p) for k, p in bus.puts if wire.parse_key(RUN, k).kind == "cell"]
+    at1 = [s for s in states if s["t"] == 1 and 2 in s["robots"]]
+    assert len(at1) == 1
+    k = at1[0]["robots"].index(2)
+    assert at1[0]["robot_xy"][2 * k:2 * k + 2] == [float(held[0]), float(held[1])]
 
 
 def test_a_dead_robot_is_removed_without_waiting():
@@ -98,8 +104,33 @@ def test_a_dead_robot_is_removed_without_waiting():
         node.inbox.offer(_move(1, 0, node.sim.pos[1], 1))
         node.inbox.offer(Sample(wire.alive_key(RUN, "robot", 2), b"", "delete"))
         async with asyncio.timeout(30):  # far below the 60 s deadline
-            return await node._tick([], [])
+            return await node._tick([])
 
     asyncio.run(tick())
     assert node.sim.t == 1 and 2 not in node.sim.pos
     assert node.events[-1] == {"event": "lost", "tick": 0, "robot": 2, "reason": "liveliness"}
+
+
+def test_cell_states_precede_the_tick_and_cover_every_robot_and_obstacle():
+    node, bus = _world()
+    _activate_all(node)
+    before = {rid: p.tolist() for rid, p in node.sim.pos.items()}
+
+    async def tick():
+        for rid in range(3):
+            node.inbox.offer(_move(rid, 0, node.sim.pos[rid], 1))
+        await node._tick([])
+
+    asyncio.run(tick())
+    kinds = [wire.parse_key(RUN, k).kind for k, _ in bus.puts]
+    first_tick = kinds.index("tick")
+    assert set(kinds[:first_tick]) == {"cell"}
+    states = [wire.decode("cell", p) for k, p in bus.puts[:first_tick]]
+    tick = wire.decode("tick", bus.puts[first_tick][1])
+    assert [[s["cx"], s["cy"], s["robots"], s["obstacles"]] for s in states] == [list(c) for c in tick["cells"]]
+    assert sorted(r for s in states for r in s["robots"]) == [0, 1, 2]
+    assert sorted(o for s in states for o in s["obstacles"]) == [0, 1]
+    for s in states:
+        for k, rid in enumerate(s["robots"]):
+            assert s["robot_xy"][2 * k:2 * k + 2] == before[rid]
+            assert wire.cell_of(s["robot_xy"][2 * k:2 * k + 2], node.cell_size) == (s["cx"], s["cy"])

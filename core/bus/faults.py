@@ -1,0 +1,180 @@
+"""Message faults in a node's own bus layer: drop or delay a share of what it sends or receives.
+
+`FaultyBus(bus, windows, seed, now)` wraps a `Bus`. Each window applies from tick `from`
+to tick `until` (exclusive; None = to the end) of the node's clock `now()`:
+
+- ``drop_out`` / ``drop_in``: probability that a put / a delivered sample is dropped;
+- ``delay_out`` / ``delay_in``: seconds by which a put / a delivered sample is held back.
+
+Outgoing: `put` (moves, readies). Incoming: samples of `subscribe` and `ring`
+subscriptions (ticks, respawn orders, cell states). Liveliness and queries (joining) are
+never touched: a fault plan's `kill` / `stop` act on those. Drops are drawn from one
+seeded `random.Random` per node, so a plan replays the same decisions for the same
+arrival order. A delayed put is re-issued from the loop (`call_later`); a delayed sample
+is handed to the inbox later (on the loop), or kept back in a ring until it is due.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import random
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from .bus import BusError
+
+__all__ = ["FaultWindow", "FaultyBus", "windows_from_json"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class FaultWindow:
+    start: int
+    until: int | None = None
+    drop_out: float = 0.0
+    drop_in: float = 0.0
+    delay_out: float = 0.0
+    delay_in: float = 0.0
+
+    def __post_init__(self) -> None:
+        for k in ("drop_out", "drop_in"):
+            if not 0.0 <= getattr(self, k) <= 1.0:
+                raise ValueError(f"{k} must be in [0, 1], got {getattr(self, k)}")
+        for k in ("delay_out", "delay_in"):
+            if not 0.0 <= getattr(self, k) <= 3600.0:
+                raise ValueError(f"{k} must be in [0, 3600] s, got {getattr(self, k)}")
+        if self.start < 0 or (self.until is not None and self.until <= self.start):
+            raise ValueError(f"need 0 <= from < until, got {self.start}, {self.until}")
+
+    def active(self, t: int) -> bool:
+        return self.start <= t and (self.until is None or t < self.until)
+
+
+_KEYS = {"from", "until", "drop_out", "drop_in", "delay_out", "delay_in"}
+
+
+def windows_from_json(spec: dict[str, Any]) -> tuple[list[FaultWindow], int]:
+    """{"seed": int, "windows": [{"from", "until", "drop_out", ...}, ...]} -> (windows, seed)."""
+    if not isinstance(spec, dict) or set(spec) - {"seed", "windows"}:
+        raise ValueError(f"fault spec must be {{seed, windows}}, got {spec!r:.200}")
+    out = []
+    for w in spec.get("windows", []):
+        if not isinstance(w, dict) or set(w) - _KEYS or "from" not in w:
+            raise ValueError(f"bad fault window {w!r:.200} (keys: {sorted(_KEYS)})")
+        out.append(FaultWindow(start=int(w["from"]), until=w.get("until"),
+                               **{k: float(w[k]) for k in _KEYS - {"from", "until"} if k in w}))
+    return out, int(spec.get("seed", 0))
+
+
+class _Counters:
+    def __init__(self) -> None:
+        self.dropped_out = self.dropped_in = self.delayed_out = self.delayed_in = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+class FaultyBus:
+    """The `Bus` interface, with faults. Everything not overridden goes to the inner bus."""
+
+    def __init__(self, bus, windows: Iterable[FaultWindow], seed: int, now: Callable[[], int]) -> None:
+        self._bus = bus
+        self._windows = list(windows)
+        self._rng = random.Random(seed)
+        self._now = now
+        self.counters = _Counters()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._bus, name)
+
+    def _window(self) -> FaultWindow | None:
+        t = self._now()
+        for w in self._windows:
+            if w.active(t):
+                return w
+        return None
+
+    def _drop(self, p: float) -> bool:
+        return p > 0.0 and self._rng.random() < p
+
+    # -- outgoing --------------------------------------------------------------------
+    def put(self, key: str, payload: bytes, drop: bool = False) -> None:
+        w = self._window()
+        if w is not None:
+            if self._drop(w.drop_out):
+                self.counters.dropped_out += 1
+                return
+            if w.delay_out > 0.0:
+                self.counters.delayed_out += 1
+                asyncio.get_running_loop().call_later(w.delay_out, self._late_put, key, payload, drop)
+                return
+        self._bus.put(key, payload, drop)
+
+    def _late_put(self, key: str, payload: bytes, drop: bool) -> None:
+        try:
+            self._bus.put(key, payload, drop)
+        except (zenoh.ZError, BusError):  # the session closed in between: lost, like a drop
+            self.counters.dropped_out += 1
+
+    # -- incoming --------------------------------------------------------------------
+    def subscribe(self, keyexpr: str, inbox, urgent: bool = True):
+        return self._bus.subscribe(keyexpr, _FaultyInbox(self, inbox), urgent)
+
+    def ring(self, keyexpr: str, capacity: int = 64):
+        return _FaultyRing(self, self._bus.ring(keyexpr, capacity))
+
+
+class _FaultyInbox:
+    """Stands between a subscription's hand-off (on a Zenoh thread) and the real inbox."""
+
+    def __init__(self, fb: FaultyBus, inbox) -> None:
+        self._fb, self._inbox = fb, inbox
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def bind(self, loop) -> None:
+        self._loop = loop
+        self._inbox.bind(loop)
+
+    def push(self, item: Any, urgent: bool = True) -> None:
+        fb = self._fb
+        w = fb._window()
+        if w is not None:
+            if fb._drop(w.drop_in):
+                fb.counters.dropped_in += 1
+                return
+            if w.delay_in > 0.0 and self._loop is not None:
+                fb.counters.delayed_in += 1
+                try:  # a hand-off: the loop schedules the late delivery
+                    self._loop.call_soon_threadsafe(self._loop.call_later, w.delay_in, self._inbox.push, item, urgent)
+                except RuntimeError:
+                    pass
+                return
+        self._inbox.push(item, urgent)
+
+
+class _FaultyRing:
+    def __init__(self, fb: FaultyBus, ring) -> None:
+        self._fb, self._ring = fb, ring
+        self._held: list[tuple[float, Any]] = []  # (due, sample), delayed deliveries
+        self.key = ring.key
+
+    def drain(self) -> list[Any]:
+        fb, now = self._fb, time.monotonic()
+        out = [s for due, s in self._held if due <= now]
+        self._held = [(due, s) for due, s in self._held if due > now]
+        for s in self._ring.drain():
+            w = fb._window()
+            if w is not None and fb._drop(w.drop_in):
+                fb.counters.dropped_in += 1
+            elif w is not None and w.delay_in > 0.0:
+                fb.counters.delayed_in += 1
+                self._held.append((now + w.delay_in, s))
+            else:
+                out.append(s)
+        return out
+
+    def undeclare(self) -> None:
+        self._ring.undeclare()

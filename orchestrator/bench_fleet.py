@@ -1,0 +1,204 @@
+"""`foresight bench fleet`: the lockstep fleet's speed against a bare tick barrier, same N.
+
+For each N (default 10, 40, 80; `--robots 10 40 80 160`):
+
+1. the **barrier**: a router, a coordinator (core/bus/barrier.py) and N echo processes
+   that answer each tick with one pose-sized message, no neighbour traffic, no controller:
+   the floor for a lockstep tick of N processes on this machine, measured now;
+2. the **fleet**: `orchestrator.launch.launch` with the predictive controller, m = 3 (or
+   `--method`), the same N: ticks per second, tick latency p50 / p99 (the world's tick
+   durations), cell-state deliveries per agent per tick, memory per agent (PSS from
+   /proc/<pid>/smaps_rollup, and RSS), time until the fleet is up (launch -> first tick).
+
+Both run in the same invocation, one after the other per N (`--repeat K` alternates them
+K times and reports the median of each), and the report gives the fleet's rate as a
+percentage of the barrier's. The machine is shared: the load average is recorded with
+every row. Every phase has a timeout; every process is ended by PID.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from core.params import Config
+
+from .launch import Fleet, LaunchError, LaunchOptions, _read_line, launch
+from .provenance import provenance
+
+__all__ = ["add_arguments", "bench_fleet", "memory_kib", "run_barrier", "run_fleet"]
+
+
+def memory_kib(pid: int) -> dict[str, int] | None:
+    """{"pss": kiB, "rss": kiB} of a live process (PSS: its share of shared pages)."""
+    out: dict[str, int] = {}
+    try:
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Pss:"):
+                out["pss"] = int(line.split()[1])
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                out["rss"] = int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return out if len(out) == 2 else None
+
+
+def _mean_mem(pids: list[int]) -> dict[str, float] | None:
+    mems = [m for m in map(memory_kib, pids) if m is not None]
+    if not mems:
+        return None
+    return {k: round(statistics.mean(m[k] for m in mems) / 1024, 1) for k in ("pss", "rss")}
+
+
+def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0) -> dict[str, Any]:
+    """Router + coordinator + n echo processes; the coordinator's result line."""
+    run = f"barrier{n}"
+    t0 = time.monotonic()
+    with Fleet(work / run) as fleet:
+        endpoint = fleet.start_router()
+        coord = fleet.start("coordinator", "core.bus.barrier",
+                            ["coordinator", "--run", run, "--connect", endpoint, "-n", str(n), "--ticks", str(ticks),
+                             "--startup-timeout", str(timeout)], capture_stdout=True)
+        echoes = [fleet.start(f"echo-{i}", "core.bus.barrier",
+                              ["echo", "--run", run, "--connect", endpoint, "--id", str(i)]) for i in range(n)]
+        first = _read_line(coord.popen, timeout)
+        if '"running"' not in first:
+            raise LaunchError(f"barrier N={n}: the coordinator did not start ticking: {first!r}")
+        up = time.monotonic() - t0
+        mem = _mean_mem([e.pid for e in echoes])
+        line = _read_line(coord.popen, timeout)
+    try:
+        res = json.loads(line)
+    except ValueError:
+        raise LaunchError(f"barrier N={n}: no result from the coordinator (got {line!r})") from None
+    if "error" in res:
+        raise LaunchError(f"barrier N={n}: {res['error']}")
+    return {"ticks_per_second": res["ticks_per_second"], "tick_p50_ms": res["tick_p50_ms"],
+            "tick_p99_ms": res["tick_p99_ms"], "up_seconds": round(up, 2), "memory_mib": mem,
+            "deliveries_per_agent_tick": 1.0}
+
+
+def run_fleet(n: int, steps: int, method: str, obstacles: int, work: Path, spawn: str = "fork",
+              cell_size: float | None = None, timeout: float = 600.0, seed: int = 0) -> dict[str, Any]:
+    cfg = Config().replace(run__runs=1, run__robots=n, obstacles__count=obstacles, run__steps=steps,
+                           run__method=method, run__seed=seed)
+    state: dict[str, Any] = {"pids": [], "mem": None, "spawner": None}
+
+    def progress(info: dict[str, Any]) -> None:
+        if info["event"] == "started":
+            state["pids"] = [pid for name, pid in info["pids"].items() if name.startswith("agent-")]
+            state["spawner"] = info["pids"].get("spawner")
+        elif state["mem"] is None and info["tick"] >= steps // 2:
+            state["mem"] = _mean_mem(state["pids"])
+            if state["spawner"]:
+                state["spawner_mem"] = memory_kib(state["spawner"])
+
+    opts = LaunchOptions(out_root=work, run_id=f"fleet-{method}-n{n}-{int(time.time())}", timeout=timeout,
+                         spawn=spawn, cell_size=cell_size)
+    s = launch(cfg, opts, progress)
+    if s["ticks"] != steps or s["agents_lost"]:
+        raise LaunchError(f"fleet N={n}: {s['ticks']} of {steps} ticks, {s['agents_lost']} agents lost")
+    sp = state.get("spawner_mem")
+    return {"ticks_per_second": s["ticks_per_second"], "tick_p50_ms": s["tick_p50_ms"], "tick_p99_ms": s["tick_p99_ms"],
+            "up_seconds": s["fleet_up_seconds"], "memory_mib": state["mem"],
+            "spawner_pss_mib": round(sp["pss"] / 1024, 1) if sp else None,
+            "deliveries_per_agent_tick": s["deliveries_per_agent_tick"], "move_misses": s["move_misses"],
+            "pose_timeouts": s["pose_timeouts"]}
+
+
+def _median_row(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    out = dict(runs[0])
+    for k, v in runs[0].items():
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            out[k] = round(statistics.median(r[k] for r in runs), 2)
+    return out
+
+
+def _fmt(v: Any, spec: str = "") -> str:
+    return "–" if v is None else format(v, spec)
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    head = ("| N | barrier ticks/s | fleet ticks/s | fleet / barrier | fleet tick p50 / p99 ms | "
+            "barrier tick p50 / p99 ms | deliveries / agent / tick | PSS / RSS per agent MiB | "
+            "PSS / RSS per echo MiB | fleet up s | barrier up s | load avg (1 min) |")
+    lines = [head, "|" + "|".join("---" for _ in range(head.count("|") - 1)) + "|"]
+    for r in rows:
+        b, f = r["barrier"], r["fleet"]
+        fm, bm = f["memory_mib"] or {}, b["memory_mib"] or {}
+        lines.append(
+            f"| {r['robots']} | {_fmt(b['ticks_per_second'], '.1f')} | {_fmt(f['ticks_per_second'], '.1f')} | "
+            f"{_fmt(r['percent_of_barrier'], '.0f')} % | {_fmt(f['tick_p50_ms'], '.1f')} / {_fmt(f['tick_p99_ms'], '.1f')} | "
+            f"{_fmt(b['tick_p50_ms'], '.1f')} / {_fmt(b['tick_p99_ms'], '.1f')} | "
+            f"{_fmt(f['deliveries_per_agent_tick'], '.1f')} | {_fmt(fm.get('pss'))} / {_fmt(fm.get('rss'))} | "
+            f"{_fmt(bm.get('pss'))} / {_fmt(bm.get('rss'))} | {_fmt(f['up_seconds'], '.1f')} | "
+            f"{_fmt(b['up_seconds'], '.1f')} | {r['load_average'][0]:.1f} |")
+    return "\n".join(lines)
+
+
+def bench_fleet(args: argparse.Namespace) -> int:
+    prov = provenance()  # taken before the work: the code that ran
+    sizes = args.robots or [10, 40, 80]
+    rows = []
+    t_start = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+        work = Path(args.keep) if args.keep else Path(tmp)
+        for n in sizes:
+            steps = args.steps or (300 if n <= 40 else 200 if n <= 80 else 100)
+            ticks = args.barrier_ticks or (600 if n <= 40 else 400 if n <= 80 else 200)
+            load0 = os.getloadavg()
+            bars, fleets = [], []
+            for _ in range(args.repeat):
+                bars.append(run_barrier(n, ticks, work, args.timeout))
+                fleets.append(run_fleet(n, steps, args.method, args.obstacles, work, args.spawn,
+                                        args.cell_size, args.timeout))
+            b, f = _median_row(bars), _median_row(fleets)
+            pct = 100.0 * f["ticks_per_second"] / b["ticks_per_second"] if b["ticks_per_second"] else None
+            rows.append({"robots": n, "steps": steps, "barrier_ticks": ticks, "barrier": b, "fleet": f,
+                         "percent_of_barrier": round(pct, 1) if pct is not None else None,
+                         "load_average": [round(x, 2) for x in os.getloadavg()], "load_average_before": load0,
+                         "repeats": {"barrier": bars, "fleet": fleets}})
+            print(f"N={n}: barrier {b['ticks_per_second']} ticks/s, fleet {f['ticks_per_second']} ticks/s "
+                  f"({_fmt(pct, '.0f')} %), fleet up {f['up_seconds']} s, load {os.getloadavg()[0]:.1f}", flush=True)
+    result = {"method": args.method, "obstacles": args.obstacles, "spawn": args.spawn, "cell_size": args.cell_size,
+              "rows": rows, "seconds": round(time.monotonic() - t_start, 1),
+              "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                          "load_average_1_5_15": os.getloadavg()},
+              "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+    print()
+    print(table(rows))
+    print(f"\n{args.method}, m = {args.obstacles}; machine: {os.cpu_count()} cpus, load average (1, 5, 15 min) "
+          f"{tuple(round(x, 2) for x in os.getloadavg())}; {result['date']}; {result['seconds']} s")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({**result, **prov}, indent=2, default=str))
+    return 0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `foresight bench fleet` (also `python -m orchestrator.bench_fleet`)."""
+    p.add_argument("--robots", "-n", type=int, nargs="+", help="fleet sizes (default: 10 40 80)")
+    p.add_argument("--method", default="pred", choices=["pred", "naive", "voro"])
+    p.add_argument("--obstacles", "-m", type=int, default=3)
+    p.add_argument("--steps", type=int, help="fleet ticks per size (default: 300 / 200 / 100 by size)")
+    p.add_argument("--barrier-ticks", type=int, help="barrier ticks per size (default: 600 / 400 / 200)")
+    p.add_argument("--repeat", type=int, default=1, help="alternate barrier and fleet this many times (median)")
+    p.add_argument("--spawn", choices=["fork", "exec"], default="fork")
+    p.add_argument("--cell-size", type=float, help="the world's cell size (default: the sensing range)")
+    p.add_argument("--timeout", type=float, default=600.0, help="per phase, seconds")
+    p.add_argument("--keep", type=Path, help="keep the run directories here (default: a temporary directory)")
+    p.add_argument("--out", type=Path, help="write the results as JSON here")
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(prog="python -m orchestrator.bench_fleet", description=__doc__.split("\n")[0])
+    add_arguments(ap)
+    raise SystemExit(bench_fleet(ap.parse_args()))
