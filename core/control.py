@@ -14,10 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import Arena, boundary_force, make_arena
-from .kernels import as_flat, repulsion_kernel
+from .kernels import as_flat, repulsion_kernel, spread
 from .params import Config
 from .perception import Perception
-from .prediction import fit_trace, predicted_repulsion
+from .prediction import predicted_force
 from .voronoi import voronoi_cells
 
 __all__ = [
@@ -46,9 +46,9 @@ def point_repulsion(p: np.ndarray, q: np.ndarray, mask: np.ndarray, w: float, h:
         # q keeps its own (smaller) leading shape, e.g. one set of robots shared by every
         # robot of a run: each output row is mapped to its q row instead of copying q.
         q_lead = q.shape[:-2]
-        qi = np.broadcast_to(np.arange(int(np.prod(q_lead)), dtype=np.int64).reshape(q_lead), lead).ravel()
-        repulsion_kernel(as_flat(np.broadcast_to(p, (*lead, 2)), 1), as_flat(q, 2), np.ascontiguousarray(qi),
-                         np.ascontiguousarray(np.broadcast_to(mask, (*lead, k)).reshape(-1, k)),
+        qi = spread(np.arange(int(np.prod(q_lead)), dtype=np.int64).reshape(q_lead), lead).ravel()
+        repulsion_kernel(as_flat(spread(p, (*lead, 2)), 1), as_flat(q, 2), np.ascontiguousarray(qi),
+                         np.ascontiguousarray(spread(mask, (*lead, k)).reshape(-1, k)),
                          float(w), float(h), out)
     return out.reshape(*lead, 2)
 
@@ -73,19 +73,10 @@ def predictive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
     f = _static_terms(perc, cfg, arena)
     if perc.obs_pos.shape[-3] == 0:
         return f
-    # Only sensed (robot, obstacle) rows are fitted and summed: most pairs are out of range.
-    mask = perc.obs_mask  # (..., M)
-    idx = np.nonzero(mask)
-    if idx[0].size == 0:
-        return f
-    lead = perc.pos.shape[:-1]
-    now = np.broadcast_to(perc.now, lead)[idx[:-1]]
-    c0, c1, c2 = fit_trace(perc.obs_pos[idx], perc.obs_time[idx], perc.obs_count[idx], now)
-    p = perc.pos[idx[:-1]] if lead else np.broadcast_to(perc.pos, c0.shape)
-    fo = predicted_repulsion(p, c0, c1, c2, True, pot.w_obstacle, pot.h, cfg.prediction)
-    full = np.zeros((*mask.shape, 2))
-    full[idx] = fo
-    return f + full.sum(axis=-2)
+    # rows without records (most pairs: out of range) are neither fitted nor summed
+    fo = predicted_force(perc.pos[..., None, :], perc.obs_pos, perc.obs_time, perc.obs_count,
+                         perc.now[..., None], pot.w_obstacle, pot.h, cfg.prediction)
+    return f + fo.sum(axis=-2)
 
 
 def voronoi_velocity(perc: Perception, cfg: Config) -> np.ndarray:

@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["boundary_force_kernel", "predicted_kernel", "repulsion_kernel"]
+__all__ = ["boundary_force_kernel", "fit_kernel", "predicted_kernel", "repulsion_kernel", "trace_force_kernel"]
 
 _TINY = 1e-12
 
@@ -48,6 +48,35 @@ def repulsion_kernel(p, q, qi, mask, w, h, out):
         out[i, 1] = h * w * fy
 
 
+@numba.njit(cache=True, inline="always")
+def _predicted_row(px, py, c0x, c0y, c1x, c1y, c2x, c2y, rho, tau, poly, alpha_step, w, h):
+    """One row of Eq. (15); see `predicted_kernel`. Returns the force (fx, fy)."""
+    e = -(h + 2.0) / 2.0
+    fx = 0.0
+    fy = 0.0
+    z_sum = 0.0
+    z = 1.0
+    for t in range(tau + 1):
+        ft = float(t)
+        if poly:
+            z = 1.0 / (1.0 + rho * ft * ft)
+        elif t > 0:
+            z *= alpha_step
+        dx = px - (c0x + (c1x + c2x * ft) * ft)
+        dy = py - (c0y + (c1y + c2y * ft) * ft)
+        r2 = dx * dx + dy * dy
+        if r2 < _TINY:
+            r2 = _TINY
+        if h == 1.0:
+            c = z / (r2 * math.sqrt(r2))
+        else:
+            c = z * r2**e
+        fx += c * dx
+        fy += c * dy
+        z_sum += z
+    return h * w * fx / z_sum, h * w * fy / z_sum
+
+
 @numba.njit(cache=True)
 def predicted_kernel(p, c0, c1, c2, rho, tau, poly, alpha_step, w, h, out):
     """Discrete Eq. (15) per row: sum_{t<=tau} zeta(t)/Z h w (p - p(t)) / |p - p(t)|^(h+2).
@@ -55,32 +84,87 @@ def predicted_kernel(p, c0, c1, c2, rho, tau, poly, alpha_step, w, h, out):
     p(t) = c0 + c1 t + c2 t^2; zeta = 1/(1 + rho t^2) if poly else alpha_step^t;
     Z = sum_{t<=tau} zeta(t). Rows (P,), all arrays contiguous.
     """
-    e = -(h + 2.0) / 2.0
     for i in range(p.shape[0]):
-        fx = 0.0
-        fy = 0.0
-        z_sum = 0.0
-        z = 1.0
-        for t in range(tau[i] + 1):
-            ft = float(t)
-            if poly:
-                z = 1.0 / (1.0 + rho[i] * ft * ft)
-            elif t > 0:
-                z *= alpha_step
-            dx = p[i, 0] - (c0[i, 0] + (c1[i, 0] + c2[i, 0] * ft) * ft)
-            dy = p[i, 1] - (c0[i, 1] + (c1[i, 1] + c2[i, 1] * ft) * ft)
-            r2 = dx * dx + dy * dy
-            if r2 < _TINY:
-                r2 = _TINY
-            if h == 1.0:
-                c = z / (r2 * math.sqrt(r2))
+        out[i, 0], out[i, 1] = _predicted_row(p[i, 0], p[i, 1], c0[i, 0], c0[i, 1], c1[i, 0], c1[i, 1],
+                                              c2[i, 0], c2[i, 1], rho[i], tau[i], poly, alpha_step, w, h)
+
+
+@numba.njit(cache=True, inline="always")
+def _fit_row(pos, times, count, now, i, c):
+    """Newton form of the parabola through row i's records (see prediction.fit_trace);
+    writes c[0..5] = c0x, c0y, c1x, c1y, c2x, c2y. Operation order as in the numpy form it
+    replaced, so results are bit-identical to it (tested)."""
+    n = count[i]
+    if n < 1:
+        for k in range(6):
+            c[k] = 0.0
+        return
+    nw = now[i]
+    t0 = times[i, 0] - nw
+    t1 = times[i, 1] - nw if n > 1 else 0.0
+    f01x = 0.0
+    f01y = 0.0
+    has2 = n >= 2 and abs(t1 - t0) > _TINY
+    if has2:
+        d01 = t1 - t0
+        f01x = (pos[i, 1, 0] - pos[i, 0, 0]) / d01
+        f01y = (pos[i, 1, 1] - pos[i, 0, 1]) / d01
+    f012x = 0.0
+    f012y = 0.0
+    if times.shape[1] >= 3 and has2 and n >= 3:
+        t2 = times[i, 2] - nw
+        d12 = t2 - t1
+        d02 = t2 - t0
+        if abs(d12) > _TINY and abs(d02) > _TINY:
+            f012x = ((pos[i, 2, 0] - pos[i, 1, 0]) / d12 - f01x) / d02
+            f012y = ((pos[i, 2, 1] - pos[i, 1, 1]) / d12 - f01y) / d02
+    c[0] = pos[i, 0, 0] - f01x * t0 + f012x * (t0 * t1)
+    c[1] = pos[i, 0, 1] - f01y * t0 + f012y * (t0 * t1)
+    c[2] = f01x - f012x * (t0 + t1)
+    c[3] = f01y - f012y * (t0 + t1)
+    c[4] = f012x
+    c[5] = f012y
+
+
+@numba.njit(cache=True)
+def fit_kernel(pos, times, count, now, out):
+    """`_fit_row` for every row: pos (P,H,2), times (P,H), count (P,), now (P,) -> out (P,6)."""
+    for i in range(pos.shape[0]):
+        _fit_row(pos, times, count, now, i, out[i])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def trace_force_kernel(p, pos, times, count, now, eta, rho_den, poly, tau_factor, tau_max, tau_exp,
+                       alpha_step, w, h, out):
+    """Fit (`_fit_row`), horizon and Eq. (15) (`_predicted_row`) per row in one pass: the
+    predictive controller's obstacle term without numpy temporaries (a lone agent calls
+    it with one or two rows, where numpy's per-call overhead was most of the cost).
+
+    d = |p - p(0)|, vhat = |p'(0)|, tau0 = eta d / vhat; rho = vhat^2 / (rho_den max(d, tiny)^2)
+    with rho_den = 3 eta^2; tau = ceil(tau_factor tau0) clipped to 1..tau_max (poly; not
+    finite -> tau_max) or tau_exp (exp), as prediction.horizon. error_model numpy: a static
+    obstacle's tau0 is inf (or nan), not an exception.
+    """
+    c = np.empty(6)
+    for i in range(p.shape[0]):
+        _fit_row(pos, times, count, now, i, c)
+        dx = p[i, 0] - c[0]
+        dy = p[i, 1] - c[1]
+        d = math.sqrt(dx * dx + dy * dy)
+        vhat = math.sqrt(c[2] * c[2] + c[3] * c[3])
+        tau0 = eta * d / vhat
+        dm = max(d, _TINY)
+        rho = vhat * vhat / (rho_den * (dm * dm))
+        if poly:
+            x = tau_factor * tau0
+            if not x <= tau_max:  # beyond the cap, inf or nan
+                tau = tau_max
             else:
-                c = z * r2**e
-            fx += c * dx
-            fy += c * dy
-            z_sum += z
-        out[i, 0] = h * w * fx / z_sum
-        out[i, 1] = h * w * fy / z_sum
+                tau = max(math.ceil(x), 1)
+        else:
+            tau = tau_exp
+        out[i, 0], out[i, 1] = _predicted_row(p[i, 0], p[i, 1], c[0], c[1], c[2], c[3], c[4], c[5],
+                                              rho, tau, poly, alpha_step, w, h)
 
 
 @numba.njit(cache=True)
@@ -134,6 +218,12 @@ def boundary_force_kernel(p, starts, dirs, normals, lengths, w_b, h, rng, gx, gw
         out[i, 1] = w_b * fy
 
 
+def spread(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """np.broadcast_to, skipped when the shape already fits (it costs ~10 us a call, and a
+    lone agent's controller broadcasts a dozen tiny arrays per step)."""
+    return a if a.shape == shape else np.broadcast_to(a, shape)
+
+
 def as_flat(a: np.ndarray, tail: int) -> np.ndarray:
     """Contiguous float64 view/copy with the leading dims flattened, keeping `tail` dims."""
     a = np.asarray(a, dtype=np.float64)
@@ -148,6 +238,10 @@ def warm_up() -> None:
                      np.zeros((1, 2)))
     predicted_kernel(p, np.ones((1, 2)), p, p, np.zeros(1), np.ones(1, dtype=np.int64), True, 0.5,
                      1.0, 1.0, np.zeros((1, 2)))
+    recs = np.zeros((1, 3, 2))
+    fit_kernel(recs, np.zeros((1, 3)), np.ones(1, dtype=np.int64), np.zeros(1), np.zeros((1, 6)))
+    trace_force_kernel(p, recs, np.zeros((1, 3)), np.ones(1, dtype=np.int64), np.zeros(1), 0.8, 1.92, True,
+                       10.0, 200, 0, 0.5, 1.0, 1.0, np.zeros((1, 2)))
     gx, gw = np.polynomial.legendre.leggauss(4)
     e2 = np.array([[1.0, 0.0]])
     boundary_force_kernel(p, np.array([[-1.0, -1.0]]), e2, np.array([[0.0, 1.0]]), np.ones(1), 1.0, 1.0,

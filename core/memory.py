@@ -45,10 +45,13 @@ class ObstacleMemory:
             self.count = cnt
             return
         # shift the ring by one where sensed, then write the new sample at slot 0
-        self.pos[s] = np.roll(self.pos[s], 1, axis=-2)
-        self.time[s] = np.roll(self.time[s], 1, axis=-1)
-        self.pos[..., 0, :][s] = obs_pos[s]
-        self.time[..., 0][s] = now
+        pos, time = self.pos[s], self.time[s]  # copies (k, B, 2), (k, B)
+        pos[:, 1:] = pos[:, :-1].copy()
+        pos[:, 0] = obs_pos[s]
+        time[:, 1:] = time[:, :-1].copy()
+        time[:, 0] = now
+        self.pos[s] = pos
+        self.time[s] = time
         cnt = np.where(s, np.minimum(cnt + 1, self.capacity), cnt)
         self.count = cnt
 

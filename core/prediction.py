@@ -14,12 +14,13 @@ import math
 
 import numpy as np
 
-from .kernels import predicted_kernel
+from .kernels import fit_kernel, predicted_kernel, spread, trace_force_kernel
 from .params import PredictionParams
 
 __all__ = [
     "fit_trace",
     "horizon",
+    "predicted_force",
     "predicted_repulsion",
     "scaling_weights",
 ]
@@ -34,31 +35,30 @@ def fit_trace(pos: np.ndarray, times: np.ndarray, count: np.ndarray, now) -> tup
     count: (..., ) how many leading records are valid (H >= 3 uses the first three).
     Fallbacks: 2 records -> straight line (constant velocity); 1 -> static; 0 -> zeros.
     Records with coincident times count as one. Returns (c0, c1, c2), each (..., 2).
+    The Newton form p0 + f01 (t - t0) + f012 (t - t0)(t - t1), expanded in powers of t,
+    is evaluated per row by `kernels.fit_kernel`.
     """
+    pos, times, count, now, lead = _rows(pos, times, count, now)
+    out = np.empty((now.size, 6))
+    fit_kernel(pos, times, count, now, out)
+    out = out.reshape(*lead, 3, 2)
+    return out[..., 0, :], out[..., 1, :], out[..., 2, :]
+
+
+def _rows(pos, times, count, now, more_lead: tuple[int, ...] = ()):
+    """Flat contiguous rows (P, H, 2), (P, H), (P,), (P,) of broadcast inputs, and the lead
+    shape (broadcast with `more_lead` too)."""
     pos = np.asarray(pos, dtype=float)
     times = np.asarray(times, dtype=float)
-    count = np.asarray(count)
-    slots = np.arange(times.shape[-1])
-    tau = np.where(slots < count[..., None], times - np.asarray(now, dtype=float)[..., None], 0.0)
-    p0, p1 = pos[..., 0, :], pos[..., 1, :]
-    t0, t1 = tau[..., 0], tau[..., 1]
-    d01 = t1 - t0
-    has2 = (count >= 2) & (np.abs(d01) > _TINY)
-    f01 = np.where(has2[..., None], (p1 - p0) / np.where(has2, d01, 1.0)[..., None], 0.0)
-    if pos.shape[-2] >= 3:
-        p2, t2 = pos[..., 2, :], tau[..., 2]
-        d12, d02 = t2 - t1, t2 - t0
-        has3 = has2 & (count >= 3) & (np.abs(d12) > _TINY) & (np.abs(d02) > _TINY)
-        f12 = (p2 - p1) / np.where(has3, d12, 1.0)[..., None]
-        f012 = np.where(has3[..., None], (f12 - f01) / np.where(has3, d02, 1.0)[..., None], 0.0)
-    else:
-        f012 = np.zeros_like(p0)
-    # Newton form p0 + f01 (t - t0) + f012 (t - t0)(t - t1), expanded in powers of t
-    c2 = f012
-    c1 = f01 - f012 * (t0 + t1)[..., None]
-    c0 = p0 - f01 * t0[..., None] + f012 * (t0 * t1)[..., None]
-    valid = (count >= 1)[..., None]
-    return np.where(valid, c0, 0.0), np.where(valid, c1, 0.0), np.where(valid, c2, 0.0)
+    h = times.shape[-1]
+    if h < 1 or pos.shape[-2:] != (h, 2):
+        raise ValueError(f"records: pos {pos.shape} and times {times.shape} must be (..., H, 2) and (..., H)")
+    lead = np.broadcast_shapes(pos.shape[:-2], times.shape[:-1], np.shape(count), np.shape(now), more_lead)
+    pos = np.ascontiguousarray(spread(pos, (*lead, h, 2)).reshape(-1, h, 2))
+    times = np.ascontiguousarray(spread(times, (*lead, h)).reshape(-1, h))
+    count = np.ascontiguousarray(np.minimum(spread(np.asarray(count), lead), h).reshape(-1), dtype=np.int64)
+    now = np.ascontiguousarray(spread(np.asarray(now, dtype=float), lead).reshape(-1))
+    return pos, times, count, now, lead
 
 
 def horizon(params: PredictionParams, tau0: np.ndarray) -> np.ndarray:
@@ -110,7 +110,7 @@ def predicted_repulsion(p: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.nd
 
     d = np.linalg.norm(pv - a0, axis=-1)
     vhat = np.linalg.norm(a1, axis=-1)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # static obstacle: inf, or nan at d = 0
         tau0 = params.eta * d / vhat
     rho = vhat**2 / (3.0 * params.eta**2 * np.maximum(d, _TINY) ** 2)
     tau = horizon(params, tau0)
@@ -120,3 +120,29 @@ def predicted_repulsion(p: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.nd
                      params.alpha ** (1.0 / params.exp_time_unit), float(w), float(h), res)
     out[idx] = res
     return out.reshape(shape)
+
+
+def predicted_force(p: np.ndarray, pos: np.ndarray, times: np.ndarray, count: np.ndarray, now,
+                    w: float, h: float, params: PredictionParams) -> np.ndarray:
+    """`predicted_repulsion` of the trace `fit_trace` gives, one obstacle per row, in one
+    compiled pass (`kernels.trace_force_kernel`; bit-identical to the composition, tested).
+
+    p: (..., 2) observer; pos, times, count, now: the records as for `fit_trace`.
+    Rows with no record give zero. Returns (..., 2).
+    """
+    p = np.asarray(p, dtype=float)
+    pos, times, count, now, lead = _rows(pos, times, count, now, p.shape[:-1])
+    p = np.ascontiguousarray(spread(p, (*lead, 2)).reshape(-1, 2))
+    out = np.zeros((p.shape[0], 2))
+    keep = np.nonzero(count >= 1)[0]
+    if keep.size == 0:
+        return out.reshape(*lead, 2)
+    t_exp = int(horizon(params, np.array(0.0))) if params.scaling == "exp" else 0
+    res = np.empty((keep.size, 2))
+    trace_force_kernel(np.ascontiguousarray(p[keep]), np.ascontiguousarray(pos[keep]),
+                       np.ascontiguousarray(times[keep]), np.ascontiguousarray(count[keep]),
+                       np.ascontiguousarray(now[keep]), params.eta, 3.0 * params.eta**2,
+                       params.scaling == "poly", params.tau_factor, params.tau_max, t_exp,
+                       params.alpha ** (1.0 / params.exp_time_unit), float(w), float(h), res)
+    out[keep] = res
+    return out.reshape(*lead, 2)

@@ -37,6 +37,7 @@ __all__ = [
     "WireError",
     "alive_key",
     "alive_sub",
+    "cell_all",
     "cell_key",
     "cell_of",
     "cells_around",
@@ -90,6 +91,11 @@ def _seg(i: int) -> str:
 def cell_key(run: str, cell: Cell) -> str:
     """The state of one cell at a tick (world -> robots); also the subscription key."""
     return f"{ROOT}/{run}/cell/{_seg(cell[0])}/{_seg(cell[1])}"
+
+
+def cell_all(run: str) -> str:
+    """Every cell's state (an observer of the whole run: the live view)."""
+    return f"{ROOT}/{run}/cell/**"
 
 
 def pose_key(run: str, cell: Cell, rid: int) -> str:

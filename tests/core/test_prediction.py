@@ -184,3 +184,63 @@ def test_invalid_rows_are_zero_and_shapes_broadcast():
     out = predicted_repulsion(p, c0, np.zeros_like(c0), np.zeros_like(c0), valid, 1.0, 1.0, params)
     assert out.shape == (3, 4, 2)
     assert np.count_nonzero(np.any(out != 0, axis=-1)) == 1
+
+
+def _fit_trace_numpy(pos, times, count, now):
+    """The numpy form fit_trace had before its compiled kernel: the reference it must equal."""
+    slots = np.arange(times.shape[-1])
+    tau = np.where(slots < count[..., None], times - np.asarray(now, dtype=float)[..., None], 0.0)
+    p0, p1 = pos[..., 0, :], pos[..., 1, :]
+    t0, t1 = tau[..., 0], tau[..., 1]
+    d01 = t1 - t0
+    has2 = (count >= 2) & (np.abs(d01) > 1e-12)
+    f01 = np.where(has2[..., None], (p1 - p0) / np.where(has2, d01, 1.0)[..., None], 0.0)
+    if pos.shape[-2] >= 3:
+        p2, t2 = pos[..., 2, :], tau[..., 2]
+        d12, d02 = t2 - t1, t2 - t0
+        has3 = has2 & (count >= 3) & (np.abs(d12) > 1e-12) & (np.abs(d02) > 1e-12)
+        f12 = (p2 - p1) / np.where(has3, d12, 1.0)[..., None]
+        f012 = np.where(has3[..., None], (f12 - f01) / np.where(has3, d02, 1.0)[..., None], 0.0)
+    else:
+        f012 = np.zeros_like(p0)
+    c2 = f012
+    c1 = f01 - f012 * (t0 + t1)[..., None]
+    c0 = p0 - f01 * t0[..., None] + f012 * (t0 * t1)[..., None]
+    valid = (count >= 1)[..., None]
+    return np.where(valid, c0, 0.0), np.where(valid, c1, 0.0), np.where(valid, c2, 0.0)
+
+
+def _random_records(rng, lead, h):
+    pos = rng.uniform(-10, 10, (*lead, h, 2))
+    pos[..., 1, :] = np.where(rng.random((*lead, 1)) < 0.2, pos[..., 0, :], pos[..., 1, :])  # static
+    gaps = rng.choice([0.0, 1.0, 1.0, 2.0, 0.5], (*lead, h))  # 0: coincident times
+    times = 50.0 - np.cumsum(gaps, axis=-1)
+    return pos, times, rng.integers(0, h + 1, lead)
+
+
+@pytest.mark.parametrize("h", [2, 3, 5])
+def test_compiled_fit_is_bit_identical_to_the_numpy_form(h):
+    rng = np.random.default_rng(h)
+    for lead in [(), (7,), (3, 4)]:
+        pos, times, count = _random_records(rng, lead, h)
+        now = rng.uniform(50, 53, lead)
+        for got, want in zip(fit_trace(pos, times, count, now), _fit_trace_numpy(pos, times, count, now),
+                             strict=True):
+            np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("scaling", ["poly", "exp"])
+def test_fused_force_is_bit_identical_to_fit_then_repulsion(scaling):
+    from core.prediction import predicted_force
+
+    params = PredictionParams(scaling=scaling)
+    rng = np.random.default_rng(11)
+    pos, times, count = _random_records(rng, (40,), 3)
+    p = rng.uniform(-10, 10, (40, 2))
+    p[0] = pos[0, 0]  # the observer on the obstacle: d = 0
+    got = predicted_force(p, pos, times, count, 50.0, 6.0, 1.0, params)
+    c = fit_trace(pos, times, count, 50.0)
+    want = predicted_repulsion(p, *c, count >= 1, 6.0, 1.0, params)
+    assert (count == 0).any() and (count >= 1).any()
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got[count == 0], 0.0)
