@@ -107,6 +107,7 @@ class AgentNode:
         self.keys = wire.KeyCache(self.run_id)
         self.faults = None  # counters of a FaultyBus, when faults are injected
         self.clock = "lockstep"
+        self.relay = False
         self.realtime = None  # the realtime loop's state (agent/realtime.py)
 
     # -- helpers ---------------------------------------------------------------------
@@ -131,7 +132,7 @@ class AgentNode:
         """
         cells = wire.cells_covering(pos, self.focus_radius, self.cell_size)
         want = {("cell", c) for c in cells}
-        if self.clock == "realtime":  # the other robots publish their own poses, per cell
+        if self.clock == "realtime" and not self.relay:  # read the others' own poses, per cell
             want |= {("pose", c) for c in cells}
         for k in want - self.rings.keys():
             kind, c = k
@@ -188,6 +189,7 @@ class AgentNode:
         self.clock = rep.get("clock", "lockstep")
         self.rate = rep.get("rate", 10.0)
         self.expire = rep.get("expire", 0.5)
+        self.relay = rep.get("relay", False)  # realtime: the others' poses come in the cell states
         log.info("joined as robot %d at %s, method %s, m=%d", rep["id"], rep["pos"], cfg.run.method, rep["m"])
         warm_up(cfg)
 

@@ -1,8 +1,9 @@
 """A robot on the realtime clock: its own wall-clock period, samples with their sender time.
 
 Every period (1 / rate, default 10 Hz, on absolute deadlines so it does not drift) the
-robot drains what came in — the world's obstacle states per cell and the other robots'
-poses per cell, each stamped with its sender's clock — keeps the newest pose of every
+robot drains what came in — the world's states per cell (obstacles, and with relay the
+other robots' newest poses) or, without relay, the other robots' own pose messages per
+cell, each pose stamped with its sender's clock — keeps the newest pose of every
 neighbour and forgets those not heard from for `expire` seconds (and ignores those the
 world no longer counts, per its latest tick), records a new obstacle
 sample with its own time, decides, moves, and publishes its pose under its cell.
@@ -50,7 +51,15 @@ class _Realtime:
             old = self.nbrs.get(rid)
             if old is None or msg["time"] > old[0]:
                 self.nbrs[rid] = (msg["time"], msg["pos"])
-        elif kind == "cell" and msg["obstacles"]:
+        elif kind == "cell" and msg["robots"]:  # relayed by the world, with their sample times
+            times = msg.get("robot_time") or [msg["time"]] * len(msg["robots"])
+            xy = msg["robot_xy"]
+            too_old = time.time() - self.node.expire  # a silent robot's pose, relayed again
+            for i, (rid, t) in enumerate(zip(msg["robots"], times, strict=True)):
+                old = self.nbrs.get(rid)
+                if t >= too_old and (old is None or t > old[0]):
+                    self.nbrs[rid] = (t, xy[2 * i:2 * i + 2])
+        if kind == "cell" and msg["obstacles"]:
             k = msg["t"]  # the world period: its cells make one sample, timed by the first
             if self.obs is None or k > self.obs[0]:
                 self.obs = (k, msg["time"], {})

@@ -395,6 +395,17 @@ def _cells(v: Any) -> list:
 def _cell_post(msg: dict[str, Any]) -> None:
     if len(msg["robot_xy"]) != 2 * len(msg["robots"]) or len(msg["obstacle_xy"]) != 2 * len(msg["obstacles"]):
         raise WireError("cell: need one x, y pair per robot and per obstacle")
+    if "robot_time" in msg and len(msg["robot_time"]) != len(msg["robots"]):
+        raise WireError("cell: need one robot_time per robot")
+
+
+def _times(v: Any) -> list:
+    """A list of finite numbers (sender clocks, s)."""
+    if type(v) is not list or len(v) > _MAX_LIST:
+        raise WireError(f"expected a list of times, got {v!r:.80}")
+    if v and (not set(map(type, v)) <= _NUM_T or not all(map(_FINITE, v))):
+        raise WireError(f"expected finite numbers, got {v!r:.80}")
+    return v
 
 
 def _vec2(v: Any) -> list:
@@ -414,7 +425,8 @@ _VEC2 = _vec2
 # kind -> (max payload bytes, {field: checker}); v, seq and time are common to all.
 _SCHEMAS: dict[str, tuple[int, dict[str, Callable[[Any], Any]]]] = {
     # the world's state of one cell at tick t, on cell_key: the robots and obstacles in it;
-    # sent for every occupied cell before the tick itself
+    # sent for every occupied cell before the tick itself (realtime: t is the world period,
+    # and with relay the robots carry their pose sample times, optional field robot_time)
     # ids ascending, positions as a flat [x0, y0, x1, y1, ...] in the same order
     "cell": (1 << 20, {"t": _T, "cx": _CELLC, "cy": _CELLC, "robots": _ascending_ids, "robot_xy": _coords,
                        "obstacles": _ascending_ids, "obstacle_xy": _coords}),
@@ -448,7 +460,12 @@ _TICK_REST = tuple((k, c) for k, c in _CHECKS["tick"] if k != "cells")
 _OPTIONAL: dict[str, dict[str, Callable[[Any], Any]]] = {
     # the clock of the run (absent: lockstep); realtime: control rate (Hz) and how long a
     # neighbour's pose stays valid (s)
-    "join_reply": {"clock": lambda v: _choice(v, ("lockstep", "realtime")), "rate": _float, "expire": _float},
+    "join_reply": {"clock": lambda v: _choice(v, ("lockstep", "realtime")), "rate": _float, "expire": _float,
+                   # realtime: True when the world relays the robots' poses in its cell states
+                   # (robots then read each other from the cells, not from the pose keys)
+                   "relay": _bool},
+    # realtime relay: each robot's pose sample time (its own clock), in `robots` order
+    "cell": {"robot_time": _times},
 }
 
 
@@ -478,9 +495,16 @@ def _fast_cell(msg: Any) -> dict[str, Any] | None:
                         or not all(map(operator.lt, ids, itertools.islice(ids, 1, None)))
                         or not set(map(type, xy)) <= _NUM_T or not all(map(_FINITE, xy))):
                 return None
+        out = {k: msg[k] for k in _CELL_FIELDS}
+        if "robot_time" in msg:
+            rt = msg["robot_time"]
+            if (type(rt) is not list or len(rt) != len(out["robots"])
+                    or (rt and (not set(map(type, rt)) <= _NUM_T or not all(map(_FINITE, rt))))):
+                return None
+            out["robot_time"] = rt
     except (KeyError, TypeError):
         return None
-    return {k: msg[k] for k in _CELL_FIELDS}
+    return out
 
 
 _CELL_FIELDS = ("v", "seq", "time", "t", "cx", "cy", "robots", "robot_xy", "obstacles", "obstacle_xy")

@@ -41,6 +41,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
                     help="realtime: robots forget a neighbour not heard from for this long (s)")
     ap.add_argument("--silent-timeout", type=float, default=2.0,
                     help="realtime: the world drops a robot not heard from for this long (s)")
+    ap.add_argument("--poses", choices=["relay", "direct"], default="relay",
+                    help="realtime: robots read each other from the world's cell states (relay) "
+                         "or from each other's pose messages (direct)")
     ap.add_argument("--cell-size", type=float, default=None,
                     help="side of the spatial cells (default: the sensing range, plus a hair)")
     ap.add_argument("--refill-timeout", type=float, default=0.0,
@@ -61,7 +64,8 @@ async def amain(args: argparse.Namespace) -> int:
     install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
     async with Bus(opts.bus) as bus:
         if args.clock == "realtime":
-            rt = RealtimeOptions(rate=args.rate, expire=args.expire, silent_timeout=args.silent_timeout)
+            rt = RealtimeOptions(rate=args.rate, expire=args.expire, silent_timeout=args.silent_timeout,
+                                 relay=args.poses == "relay")
             summary = await RealtimeWorld(opts, rt, bus).run()
         else:
             summary = await WorldNode(opts, bus).run()

@@ -301,11 +301,13 @@ class WorldNode:
         self.frames.append(sim.positions(max(sim.n, sim.next_id)))
         return respawns
 
-    def _publish_cells(self, t: int, robots: bool = True, drop: bool = False) -> list[list]:
+    def _publish_cells(self, t: int, robots: bool = True, drop: bool = False,
+                       times: dict[int, float] | None = None) -> list[list]:
         """Put one `cell` message per occupied cell (ascending (cx, cy)); returns the tick's
         `cells` list [[cx, cy, robot ids, obstacle ids], ...]. robots=False (the realtime
-        clock, where robots publish their own poses): the messages carry the obstacles only,
-        and only cells with obstacles get one; the returned list still has the robots."""
+        clock without relay, where robots read each other's own pose messages): the messages
+        carry the obstacles only, and only cells with obstacles get one; the returned list
+        still has the robots. times: robot id -> pose sample time, sent as `robot_time`."""
         sim, size = self.sim, self.cell_size
         by_cell: dict[tuple[int, int], tuple[list, list, list, list]] = {}
         ids = sorted(sim.pos)
@@ -326,8 +328,9 @@ class WorldNode:
         out = []
         for (cx, cy), (rob, rxy, obs_, oxy) in sorted(by_cell.items()):
             if robots:
-                self._send(wire.cell_key(self.run_id, (cx, cy)), "cell", t=t, cx=cx, cy=cy,
-                           robots=rob, robot_xy=rxy, obstacles=obs_, obstacle_xy=oxy)
+                extra = {} if times is None else {"robot_time": [times[i] for i in rob]}
+                self._send(wire.cell_key(self.run_id, (cx, cy)), "cell", drop=drop, t=t, cx=cx, cy=cy,
+                           robots=rob, robot_xy=rxy, obstacles=obs_, obstacle_xy=oxy, **extra)
             elif obs_:
                 self._send(wire.cell_key(self.run_id, (cx, cy)), "cell", drop=drop, t=t, cx=cx, cy=cy,
                            robots=[], robot_xy=[], obstacles=obs_, obstacle_xy=oxy)

@@ -1,11 +1,16 @@
 """The world on the realtime clock: obstacles on the world's own period, robots on theirs.
 
-Every node keeps its own wall-clock period (default 10 Hz); nobody waits for anybody. Per
-world period k the world steps the obstacles once (the lockstep model, one step per
-period), publishes their states per cell (`cell` messages with no robots: robots publish
-their own `pose` under their cell, with their own sample time), judges every robot that
-reported a new pose since the last period, and publishes `tick` k (for monitors; robots
-only look at its `end`). Joins, liveliness and events are those of the lockstep world.
+Every node keeps its own wall-clock period (default 10 Hz); nobody waits for anybody. Robots
+publish their own `pose` under their cell, stamped with their own clock. Per world period k
+the world steps the obstacles once (the lockstep model, one step per period), judges every
+robot that reported a new pose since the last period, publishes the state of every occupied
+cell (obstacles, and with `relay` the robots' newest poses with their sample times) and then
+`tick` k (for monitors; robots only look at its `end`). Joins, liveliness and events are
+those of the lockstep world.
+
+Relay (the default) makes a pose one delivery (to the world) plus one cell state per
+subscriber per period, instead of one delivery to every robot whose cells cover it; at
+N = 80 that fan-out (~40 robots per pose) overloaded this 2-core machine at 10 Hz.
 
 The judge is the lockstep one on what the world knows: a robot's last two reported
 positions against the obstacles' last two states, as if both had moved linearly over the
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +44,11 @@ class RealtimeOptions:
     rate: float = 10.0  # world periods per second (and the robots' control rate)
     expire: float = 0.5  # s: robots forget a neighbour not heard from for this long
     silent_timeout: float = 2.0  # s: the world drops a robot not heard from for this long
+    # True: the world relays every robot's newest pose in its cell states, once per period,
+    # so a pose goes to one subscriber (the world) instead of to every robot whose cells
+    # cover it (~40 at N = 80): fewer deliveries, one world period more data age.
+    # False: robots subscribe to each other's pose cells directly.
+    relay: bool = True
 
     def __post_init__(self) -> None:
         if not 0.1 <= self.rate <= 1000:
@@ -51,7 +62,8 @@ class RealtimeWorld(WorldNode):
         super().__init__(opts, bus)
         self.rt = rt
         self.mode = "realtime"
-        self.reply_extra = {"clock": "realtime", "rate": rt.rate, "expire": rt.expire}
+        self.reply_extra = {"clock": "realtime", "rate": rt.rate, "expire": rt.expire, "relay": rt.relay}
+        self.pose_time: dict[int, float] = {}  # robot -> sample time (its clock) of the pose we hold
         self.heard: dict[int, tuple[float, int]] = {}  # robot -> (loop time heard, life)
         self.life: dict[int, int] = {}  # robot -> the life the world expects
         self.judged: dict[int, np.ndarray] = {}  # robot -> position at the last judge
@@ -83,6 +95,7 @@ class RealtimeWorld(WorldNode):
         self.life[rid] = msg["life"]
         self.heard[rid] = (asyncio.get_running_loop().time(), msg["life"])
         self.moves[rid] = np.array(msg["pos"], dtype=float)  # the newest pose since the last judge
+        self.pose_time[rid] = msg["time"]
 
     async def run(self) -> dict[str, Any]:
         o, bus, run, sim = self.o, self.bus, self.run_id, self.sim
@@ -135,6 +148,7 @@ class RealtimeWorld(WorldNode):
             if sim.activate(rid):
                 self.life[rid] = 1
                 self.heard[rid] = (now, 1)
+                self.pose_time[rid] = time.time()
                 self._event("joined", tick=sim.t, robot=rid, pos=[float(v) for v in sim.pos[rid]])
         self.pending_activation.clear()
         for rid, (heard, _) in list(self.heard.items()):
@@ -155,11 +169,17 @@ class RealtimeWorld(WorldNode):
                 self.life[rid] = self.life.get(rid, 1) + 1
             self.judged[rid] = sim.pos[rid].copy()
         for h in hits:
+            self.pose_time[h.robot] = time.time()  # the new life starts here, now
             self._event("collision", tick=h.tick, robot=h.robot, obstacle=h.obstacle, pos=list(h.respawn))
             self._send(wire.respawn_key(self.run_id, h.robot), "respawn", t=h.tick, id=h.robot, pos=list(h.respawn))
         # periodic samples (the next period brings newer ones): dropped under congestion
         # rather than stalling the router (core.bus.Bus.put)
-        cells = self._publish_cells(sim.t, robots=False, drop=True)
+        if self.rt.relay:
+            wall = time.time()
+            times = {rid: self.pose_time.get(rid, wall) for rid in sim.pos}
+            cells = self._publish_cells(sim.t, robots=True, drop=True, times=times)
+        else:
+            cells = self._publish_cells(sim.t, robots=False, drop=True)
         self._send(wire.tick_key(self.run_id), "tick", drop=True, t=k, end=False, respawns=[], cells=cells)
         self.frames.append(sim.positions(max(sim.n, sim.next_id)))
 

@@ -179,3 +179,15 @@ def test_seq_tracker_drops_duplicates_and_reordering():
     s.forget(["a"])
     assert s.accept("a", 1)
     assert s.dropped == 2
+
+
+def test_relayed_cell_states_carry_one_sample_time_per_robot():
+    base = dict(seq=0, time=5.0, t=3, cx=0, cy=0, robots=[1, 4], robot_xy=[0.5, 0.5, 1.0, 1.0],
+                obstacles=[], obstacle_xy=[])
+    msg = wire.decode("cell", wire.encode("cell", robot_time=[4.25, 4.5], **base))
+    assert msg["robot_time"] == [4.25, 4.5]
+    assert "robot_time" not in wire.decode("cell", wire.encode("cell", **base))  # optional
+    for bad, match in [([4.25], "one robot_time per robot"), ([4.25, float("nan")], "finite"),
+                       ("now", "list of times")]:
+        with pytest.raises(wire.WireError, match=match):
+            wire.decode("cell", msgpack.packb({"v": wire.VERSION, **base, "robot_time": bad}))
