@@ -50,15 +50,19 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
                    help="override one parameter, e.g. --set robot.collision_radius=0.4 (repeatable)")
 
 
-def _add_view_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--record", type=Path, metavar="FILE.mcap", help="write a Foxglove recording (MCAP)")
+def _add_live_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", action="store_true",
                    help="serve the run over the Foxglove WebSocket protocol on ws://127.0.0.1:PORT")
     p.add_argument("--port", type=int, default=8765, help="live server port (0: any free port)")
+    p.add_argument("--wait", type=float, default=0.0, metavar="SECONDS",
+                   help="with --live: wait up to this long for a viewer to subscribe before the run starts")
+
+
+def _add_view_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--record", type=Path, metavar="FILE.mcap", help="write a Foxglove recording (MCAP)")
+    _add_live_args(p)
     p.add_argument("--speed", type=float, default=1.0,
                    help="live pacing, x real time with one step = 0.1 s (0: as fast as it runs)")
-    p.add_argument("--wait", type=float, default=0.0, metavar="SECONDS",
-                   help="with --live: wait up to this long for a viewer to subscribe")
     p.add_argument("--view-run", type=int, default=0, help="which run index to record / serve")
     p.add_argument("--view-every", type=int, default=1,
                    help="record / serve the scene every this many steps (events and V always)")
@@ -76,13 +80,7 @@ def _observers(args, cfg, stack):
 
         obs.append(stack.enter_context(McapRecorder(args.record, cfg, **view)))
     if args.live:
-        from .live import LiveServer
-
-        live = stack.enter_context(LiveServer(cfg, port=args.port, speed=args.speed or None, **view))
-        print(f"live view on {live.url} (Foxglove: Open connection > Foxglove WebSocket)", file=sys.stderr)
-        if args.wait and not live.wait_for_client(args.wait):
-            print(f"no viewer after {args.wait:g} s; running anyway", file=sys.stderr)
-        obs.append(live)
+        obs.append(_serve_live(stack, cfg, args.port, args.wait, speed=args.speed or None, **view))
     if len(obs) == 1:
         return obs[0]
 
@@ -91,6 +89,17 @@ def _observers(args, cfg, stack):
             o(step, state)
 
     return both
+
+
+def _serve_live(stack: ExitStack, cfg, port: int, wait: float, **view):
+    """Start a LiveServer (closed with `stack`), say where on stderr, wait up to `wait` s for a viewer."""
+    from .live import LiveServer
+
+    live = stack.enter_context(LiveServer(cfg, port=port, **view))
+    print(f"live view on {live.url} (Foxglove: Open connection > Foxglove WebSocket)", file=sys.stderr, flush=True)
+    if wait and not live.wait_for_client(wait):
+        print(f"no viewer after {wait:g} s; running anyway", file=sys.stderr, flush=True)
+    return live
 
 
 def cmd_sim(args) -> int:
@@ -236,7 +245,11 @@ def cmd_launch(args) -> int:
         import time
 
         args.run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{args.method or 'run'}-{secrets.token_hex(2)}"
-    code = run_launch(args)
+    with ExitStack() as stack:
+        # the fleet's clock rules: no pacing (the view drops frames it cannot show in time)
+        live = (lambda cfg: _serve_live(stack, cfg, args.port, args.wait, speed=None,
+                                        sensing_disks=args.sensing_disks)) if args.live else None
+        code = run_launch(args, live=live)
     if code == 0 and args.record:
         from .replay import record_run
 
@@ -323,7 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
     launch_parser(p)
     p.add_argument("--record", type=Path, metavar="FILE.mcap",
                    help="after the run, write its Foxglove recording (replayed exactly from the run directory)")
-    p.add_argument("--sensing-disks", action="store_true", help="with --record: also show each sensing disk")
+    p.add_argument("--sensing-disks", action="store_true",
+                   help="with --record / --live: also show each sensing disk")
+    _add_live_args(p)
     p.set_defaults(func=cmd_launch)
 
     # `foresight agent|world ...` is exec'd as `python -m agent|world ...` by main(), not

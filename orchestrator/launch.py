@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import dataclasses
 import json
 import os
 import secrets
@@ -42,6 +43,8 @@ from .provenance import provenance
 __all__ = ["Fleet", "LaunchError", "LaunchOptions", "build_parser", "cmd_launch", "free_port", "launch"]
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+LIVE_NEEDS_LOCKSTEP = ("the live view needs --mode lockstep: realtime robots time their obstacle records "
+                       "by their own sample times, which the launcher cannot see")
 _WORLD_EXITED = object()
 
 
@@ -79,7 +82,12 @@ class LaunchOptions:
     rate: float = 10.0
     expire: float = 0.5
     silent_timeout: float = 2.0
+    poses: str = "relay"  # realtime: "relay" (through the world's cell states) or "direct"
     faults: Any = None  # an orchestrator.faults.FaultPlan, or None
+    # the live view (lockstep only): an observer(step, StepState), e.g. an
+    # orchestrator.live.LiveServer, fed with every tick the launcher can show
+    # (orchestrator/live_fleet.py); summary.json then reports its frames under "live"
+    live: Any = None
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -310,7 +318,7 @@ def _world_args(run: str, endpoint: str, run_dir: Path, o: LaunchOptions) -> lis
             "--refill-timeout", str(o.refill_timeout if o.replace_lost else 0.0),
             *(["--cell-size", repr(o.cell_size)] if o.cell_size else []),
             *(["--clock", "realtime", "--rate", repr(o.rate), "--expire", repr(o.expire),
-               "--silent-timeout", repr(o.silent_timeout)] if o.mode == "realtime" else [])]
+               "--silent-timeout", repr(o.silent_timeout), "--poses", o.poses] if o.mode == "realtime" else [])]
 
 
 def agent_args(run: str, endpoint: str, run_dir: Path, lease_ms: int, want_id: int | None = None,
@@ -341,12 +349,19 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
         raise LaunchError(f"mode must be lockstep or realtime, got {o.mode!r}")
     if o.spawn not in ("fork", "exec"):
         raise LaunchError(f"spawn must be 'fork' or 'exec', got {o.spawn!r}")
+    if o.live is not None and o.mode != "lockstep":
+        raise LaunchError(LIVE_NEEDS_LOCKSTEP)
     run = wire.check_run_id(o.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}"
                                          f"-n{cfg.run.robots}-{secrets.token_hex(2)}")
     run_dir = Path(o.out_root) / run
     run_dir.mkdir(parents=True, exist_ok=False)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
     (run_dir / "provenance.json").write_text(json.dumps(provenance(run=run, mode=o.mode), indent=1))
+    view = None
+    if o.live is not None:  # before the fleet: it has its start-up costs
+        from .live_fleet import FleetView
+
+        view = FleetView(cfg, o.live, run)
     t0 = time.monotonic()
     with _INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
         endpoint = o.router or fleet.start_router()
@@ -364,7 +379,7 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
         if progress:
             progress({"event": "started", "run": run, "router": endpoint,
                       "pids": {c.name: c.pid for c in fleet.children}})
-        monitor = _Monitor(fleet, world, run, run_dir, endpoint, cfg, o, progress, spawner, t0)
+        monitor = _Monitor(fleet, world, run, run_dir, endpoint, cfg, o, progress, spawner, t0, view)
         asyncio.run(monitor.supervise())
         fleet.end_all()
         if spawner is not None:
@@ -376,11 +391,12 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
 
 
 class _Monitor:
-    """Watches the run over Zenoh (ticks, events, liveliness) until the world exits."""
+    """Watches the run over Zenoh (ticks, events, liveliness) until the world exits; with a
+    live observer (o.live) also every cell state, for the view (orchestrator/live_fleet.py)."""
 
     def __init__(self, fleet: Fleet, world: Child, run: str, run_dir: Path, endpoint: str,
                  cfg: Config, o: LaunchOptions, progress, spawner: SpawnerClient | None = None,
-                 t0: float | None = None) -> None:
+                 t0: float | None = None, view: Any = None) -> None:
         self.fleet, self.world, self.run, self.run_dir = fleet, world, run, run_dir
         self.endpoint, self.cfg, self.o, self.progress = endpoint, cfg, o, progress
         self.spawner = spawner
@@ -398,6 +414,7 @@ class _Monitor:
         self._last_report = 0.0
         self._first_tick: float | None = None
         self._last_tick = 0.0
+        self.view = view  # an orchestrator.live_fleet.FleetView, or None
 
     async def supervise(self) -> None:
         inbox = Inbox()
@@ -408,9 +425,13 @@ class _Monitor:
                 bus.subscribe(wire.event_sub(self.run), inbox)
                 bus.watch_liveliness(wire.alive_sub(self.run, "robot"), inbox)
                 bus.declare_token(wire.alive_key(self.run, "orchestrator", 0))
+                if self.view is not None:
+                    self.view.attach(bus)
                 async with asyncio.timeout(self.o.timeout):
                     while (item := await inbox.get()) is not _WORLD_EXITED:
                         self._handle(item)
+                        if self.view is not None and not len(inbox):  # caught up: show the newest tick
+                            self.view.flush()
                 # the process may be seen gone before its last messages (events, the end
                 # tick) have come through the router: take them, briefly
                 with contextlib.suppress(TimeoutError):
@@ -419,6 +440,8 @@ class _Monitor:
                             self._handle(await inbox.get())
                 for item in inbox.drain():
                     self._handle(item)
+                if self.view is not None:
+                    self.view.finish()
                 agents = [c for c in self.fleet.children if c.name.startswith("agent")]
                 # they leave on the world's end tick; the stragglers are ended by the Fleet
                 await asyncio.gather(*(wait_exited(a.popen, self.o.agent_grace) for a in agents))
@@ -443,6 +466,8 @@ class _Monitor:
                     self.fleet_up = self._first_tick - self.t0
                 if self.faults is not None and not msg["end"]:
                     self.faults.on_tick(msg["t"], self._last_tick - self._first_tick)
+                if self.view is not None:
+                    self.view.on_tick(msg)
                 self._report()
             elif key.kind == "event":
                 kind = key.args[0]
@@ -450,6 +475,8 @@ class _Monitor:
                 if kind == "collision":
                     self.collisions += 1
                     self.collision_keys.add((msg["tick"], msg["robot"]))
+                    if self.view is not None:
+                        self.view.on_collision(msg)
                 elif kind == "lost":
                     self.lost.append(msg)
                     if self.o.replace_lost and msg["reason"] != "never joined":
@@ -503,6 +530,8 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
         "spawn": o.spawn,
         **(_realtime_figures(agents, world) if o.mode == "realtime" else {}),
         "faults": monitor.faults.record if monitor.faults is not None else [],
+        **({"live": {"url": getattr(o.live, "url", None), **monitor.view.report()}}
+           if monitor.view is not None else {}),
         "events": "events.jsonl", "provenance": "provenance.json",
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -533,6 +562,9 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--steps", "-T", type=int)
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
     p.add_argument("--rate", type=float, default=10.0, help="realtime: every node's period, Hz")
+    p.add_argument("--poses", choices=["relay", "direct"], default="relay",
+                   help="realtime: robots read each other from the world's cell states (relay, the "
+                        "default: fewer deliveries) or from each other's pose messages (direct: fresher)")
     p.add_argument("--seed", type=int)
     p.add_argument("--router", metavar="tcp/HOST:PORT", help="use this router instead of starting one")
     p.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
@@ -552,8 +584,12 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     return p
 
 
-def cmd_launch(args: argparse.Namespace) -> int:
-    """The `foresight launch` command: parse, run, print. Returns the exit code."""
+def cmd_launch(args: argparse.Namespace, live: Callable[[Config], Any] | None = None) -> int:
+    """The `foresight launch` command: parse, run, print. Returns the exit code.
+
+    live(cfg): with --live, starts the live view for the resolved config and returns its
+    observer (the caller owns and closes it); called before anything is started.
+    """
     try:
         cfg = apply_overrides(load_config(getattr(args, "config", None)), parse_set_items(getattr(args, "set", None)),
                               "--set")
@@ -581,8 +617,13 @@ def cmd_launch(args: argparse.Namespace) -> int:
                          pose_deadline=getattr(args, "pose_deadline", 2.0),
                          replace_lost=getattr(args, "replace_lost", False),
                          spawn=getattr(args, "spawn", "fork"), cell_size=getattr(args, "cell_size", None),
-                         rate=getattr(args, "rate", 10.0),
+                         rate=getattr(args, "rate", 10.0), poses=getattr(args, "poses", "relay"),
                          faults=plan)
+    if live is not None:
+        if opts.mode != "lockstep":
+            print(f"foresight launch: {LIVE_NEEDS_LOCKSTEP}", file=sys.stderr)
+            return 2
+        opts = dataclasses.replace(opts, live=live(cfg))
     as_json = getattr(args, "json", False)
 
     def show(info: dict[str, Any]) -> None:

@@ -111,7 +111,8 @@ class StepState:
     """What an observer sees at one step; arrays are read-only and valid during the call.
 
     step: the step (0..T).  run_ids: (R,) run indices within the base seed.
-    robots: (R, n, 2) and obstacles: (R, m, 2) positions at `step`.
+    robots: (R, n, 2) and obstacles: (R, m, 2) positions at `step` (NaN: not known at this
+    step, e.g. a robot a live fleet view has not heard of; such rows are not drawn).
     collisions: (C, 3) int, (run index 0..R-1, robot, obstacle) of the hits during the move
     into `step` (BatchResult.events with step == `step`).  respawned: (C', 2) int, (run
     index, robot) of the robots respawned at `step` (their new positions are in `robots`).
@@ -353,10 +354,9 @@ class SceneChannels:
         if step % self.every:
             return
         self.frames += 1
-        robots = np.float32(state.robots[r])
+        robots, obstacles = (_present(np.float32(a[r])) for a in (state.robots, state.obstacles))
         self.ch_robots.log(self._update(step, "robots", self._robots.encode(robots)), log_time=t)
-        self.ch_obstacles.log(self._update(step, "obstacles", self._obstacles.encode(np.float32(
-            state.obstacles[r]))), log_time=t)
+        self.ch_obstacles.log(self._update(step, "obstacles", self._obstacles.encode(obstacles)), log_time=t)
         if self.ch_sensing is not None:
             self.ch_sensing.log(self._update(step, "sensing", self._disks.encode(robots)), log_time=t)
         if self.ch_pred is not None:
@@ -364,6 +364,12 @@ class SceneChannels:
             lines = b"" if pred is None else self._traces.encode(
                 self.trace_values(pred.select(pred.index[:, 0] == r)))
             self.ch_pred.log(self._update(step, "predictions", lines), log_time=t)
+
+
+def _present(xy: np.ndarray) -> np.ndarray:
+    """The rows with a position: NaN marks a robot or obstacle the producer does not know
+    at this step (a fleet's lost robot, or one whose cell state did not arrive)."""
+    return xy if np.isfinite(xy).all() else xy[np.isfinite(xy).all(axis=-1)]
 
 
 class McapRecorder:

@@ -22,9 +22,67 @@ from core.obstacles import trajectories
 from core.params import Config, config_from_mapping
 
 from .batch import STREAM_OBSTACLES, run_rngs
-from .record import StepState, predict_traces
+from .record import Predictions, StepState, predict_traces
 
-__all__ = ["record_run", "replay_run"]
+__all__ = ["PredictionTracker", "record_run", "replay_run"]
+
+
+class PredictionTracker:
+    """Every robot's obstacle records as its agent keeps them, rebuilt by an observer that
+    sees the positions only; the predicted traces the agents fit follow from them.
+
+    One run (R = 1) of `n` robots; `grow` makes room for robots that join later. Per tick,
+    in order: `reset` the robots that start a new life at t (a respawn forgets every
+    record), `update` with the positions at t, then `predictions` (the traces fitted at t).
+    Used by the replay of a run directory and by the live view of a running fleet
+    (orchestrator/live_fleet.py), so both show the same traces for the same positions.
+    """
+
+    def __init__(self, cfg: Config, n: int) -> None:
+        self.params = cfg.prediction
+        self.m = cfg.obstacles.count
+        self.r2 = cfg.robot.sensing_range**2
+        self.memory = ObstacleMemory.empty((1, n), self.m, self.params)
+        self.now: int | None = None  # the tick of the last update
+        self._pos = np.zeros((1, n, 2))
+        self._sensed = np.zeros((1, n, self.m), dtype=bool)
+
+    @property
+    def n(self) -> int:
+        return self.memory.count.shape[1]
+
+    def grow(self, n: int) -> None:
+        """Room for robots 0..n-1; the new ones have no records."""
+        if n <= self.n:
+            return
+        old, k = self.memory, self.n
+        self.memory = ObstacleMemory.empty((1, n), self.m, self.params)
+        self.memory.pos[:, :k], self.memory.time[:, :k], self.memory.count[:, :k] = old.pos, old.time, old.count
+        self._pos = np.concatenate([self._pos, np.zeros((1, n - k, 2))], axis=1)
+        self._sensed = np.concatenate([self._sensed, np.zeros((1, n - k, self.m), dtype=bool)], axis=1)
+
+    def reset(self, robots) -> None:
+        """Robots (ids) that start a new life: they forget every record."""
+        hit = np.zeros((1, self.n), dtype=bool)
+        hit[0, list(robots)] = True
+        if hit.any():
+            self.memory.reset(hit)
+
+    def update(self, t: int, robots: np.ndarray, obstacles: np.ndarray) -> None:
+        """Positions at tick t: robots (1, n, 2), obstacles (1, m, 2). A NaN robot (absent)
+        or obstacle (not seen) is sensed by nobody."""
+        n = self.n
+        d = robots[:, :, None, :] - obstacles[:, None, :, :]
+        sensed = np.sum(d * d, axis=-1) <= self.r2  # NaN compares False
+        self.memory.update(sensed, np.broadcast_to(obstacles[:, None], (1, n, self.m, 2)), float(t), self.params)
+        self.now, self._pos, self._sensed = t, robots, sensed
+
+    def predictions(self) -> Predictions:
+        """The traces fitted at the tick of the last `update`."""
+        if self.now is None:
+            raise RuntimeError("predictions before the first update")
+        opos, otime, ocount = self.memory.records(float(self.now), self.params, self._sensed)
+        return predict_traces(np.nan_to_num(self._pos), opos, otime, ocount, float(self.now), self.params)
 
 
 def _load(run_dir: Path) -> tuple[Config, np.ndarray, np.ndarray, list[dict]]:
@@ -53,26 +111,18 @@ def replay_run(run_dir: str | Path) -> tuple[Config, Iterator[StepState]]:
     pot = {int(t): float(v) for t, v in potential}
 
     def states() -> Iterator[StepState]:
-        n = robots.shape[1]
-        memory = ObstacleMemory.empty((1, n), m, cfg.prediction) if cfg.run.method == "pred" else None
-        r2 = cfg.robot.sensing_range**2
+        tracker = PredictionTracker(cfg, robots.shape[1]) if cfg.run.method == "pred" else None
         for t in range(T + 1):
             pos = robots[t][None]  # (1, n, 2); absent robots are NaN and sense nothing
             preds = None
-            if memory is not None and t < T:
-                d = pos[:, :, None, :] - obs[t][None, None]
-                sensed = np.sum(d * d, axis=-1) <= r2
-                memory.update(sensed, np.broadcast_to(obs[t][None, None], (1, n, m, 2)), float(t), cfg.prediction)
-                opos, otime, ocount = memory.records(float(t), cfg.prediction, sensed)
-                preds = predict_traces(np.nan_to_num(pos), opos, otime, ocount, float(t), cfg.prediction)
+            if tracker is not None and t < T:
+                tracker.update(t, pos, obs[t][None])
+                preds = tracker.predictions()
             v = np.array([pot[t]]) if t in pot else None
             yield StepState.build(t, np.array([0]), np.where(np.isnan(pos), 0.0, pos), obs[t][None],
                                   hits.get(t, ()), v, preds)
-            if memory is not None and t + 1 in hits:  # a respawned robot starts with no records
-                hit = np.zeros((1, n), dtype=bool)
-                for _, robot, _ in hits[t + 1]:
-                    hit[0, robot] = True
-                memory.reset(hit)
+            if tracker is not None and t + 1 in hits:  # a respawned robot starts with no records
+                tracker.reset([robot for _, robot, _ in hits[t + 1]])
 
     return cfg, states()
 

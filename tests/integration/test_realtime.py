@@ -35,8 +35,9 @@ def _run(tmp_path, run_id, cfg, plan=None, **opts):
     return summary, events, agents, np.load(d / "trajectory.npz")
 
 
-def test_a_realtime_run_reports_its_control_rate_and_the_age_of_its_data(tmp_path):
-    summary, events, agents, traj = _run(tmp_path, "rt", CFG)
+@pytest.mark.parametrize("poses", ["relay", "direct"])
+def test_a_realtime_run_reports_its_control_rate_and_the_age_of_its_data(tmp_path, poses):
+    summary, events, agents, traj = _run(tmp_path, "rt", CFG, poses=poses)
     assert summary["mode"] == "realtime" and summary["ticks"] == CFG.run.steps
     assert set(summary["exit_codes"].values()) == {0} and summary["agents_lost"] == 0
     assert sum(summary["malformed"].values()) == 0
@@ -49,6 +50,8 @@ def test_a_realtime_run_reports_its_control_rate_and_the_age_of_its_data(tmp_pat
     assert not np.isnan(robots).any() and np.abs(robots[-1] - robots[0]).max() > 1.0  # they moved
     hits = [(e["tick"], e["robot"]) for e in events if e["event"] == "collision"]
     assert len(hits) == len(set(hits)) == summary["collisions"] == summary["collisions_heard_distinct"]
+    # robots sensed each other, through whichever path carried the poses
+    assert any(a["sensed_time"] for a in agents.values())
     respawned = {r for _, r in hits}
     for rid in respawned:  # a hit is a new life for that robot
         assert agents[rid]["lives"] == 1 + sum(1 for _, r in hits if r == rid)
