@@ -11,6 +11,8 @@ moves all robots with `displacement`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .geometry import Arena, boundary_force, make_arena
@@ -41,12 +43,12 @@ def point_repulsion(p: np.ndarray, q: np.ndarray, mask: np.ndarray, w: float, h:
     p, q, mask = np.asarray(p, dtype=float), np.asarray(q, dtype=float), np.asarray(mask, dtype=bool)
     lead = np.broadcast_shapes(p.shape[:-1], q.shape[:-2], mask.shape[:-1])
     k = q.shape[-2]
-    out = np.zeros((int(np.prod(lead)), 2))
+    out = np.zeros((math.prod(lead), 2))
     if k:
         # q keeps its own (smaller) leading shape, e.g. one set of robots shared by every
         # robot of a run: each output row is mapped to its q row instead of copying q.
         q_lead = q.shape[:-2]
-        qi = spread(np.arange(int(np.prod(q_lead)), dtype=np.int64).reshape(q_lead), lead).ravel()
+        qi = spread(np.arange(math.prod(q_lead), dtype=np.int64).reshape(q_lead), lead).ravel()
         repulsion_kernel(as_flat(spread(p, (*lead, 2)), 1), as_flat(q, 2), np.ascontiguousarray(qi),
                          np.ascontiguousarray(spread(mask, (*lead, k)).reshape(-1, k)),
                          float(w), float(h), out)
@@ -71,7 +73,7 @@ def predictive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
     arena = make_arena(cfg.arena)
     pot = cfg.potential
     f = _static_terms(perc, cfg, arena)
-    if perc.obs_pos.shape[-3] == 0:
+    if perc.obs_pos.shape[-3] == 0 or not perc.obs_mask.any():
         return f
     # rows without records (most pairs: out of range) are neither fitted nor summed
     fo = predicted_force(perc.pos[..., None, :], perc.obs_pos, perc.obs_time, perc.obs_count,

@@ -5,6 +5,7 @@ All functions take points of shape (..., 2) and broadcast over any leading shape
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -80,7 +81,7 @@ class Arena:
     def sample_uniform(self, rng: np.random.Generator, shape: tuple[int, ...],
                        margin: float = 0.0) -> np.ndarray:
         """Uniform points inside the polygon (rejection sampling from the bounding square)."""
-        n = int(np.prod(shape)) if shape else 1
+        n = math.prod(shape) if shape else 1
         out = np.empty((0, 2))
         while out.shape[0] < n:
             cand = rng.uniform(-self.radius, self.radius, size=(2 * n + 16, 2))
@@ -146,7 +147,7 @@ def boundary_force(p: np.ndarray, arena: Arena, w_b: float, h: float = 1.0,
     p: (..., 2) -> (..., 2).
     """
     p = np.asarray(p, dtype=float)
-    out = np.empty((int(np.prod(p.shape[:-1])), 2))
+    out = np.empty((math.prod(p.shape[:-1]), 2))
     boundary_force_kernel(as_flat(p, 1), arena.starts, arena.dirs, arena.normals, arena.lengths,
                           float(w_b), float(h), -1.0 if sensing_range is None else float(sensing_range),
                           _GL_X, _GL_W, out)

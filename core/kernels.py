@@ -227,7 +227,7 @@ def spread(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
 def as_flat(a: np.ndarray, tail: int) -> np.ndarray:
     """Contiguous float64 view/copy with the leading dims flattened, keeping `tail` dims."""
     a = np.asarray(a, dtype=np.float64)
-    lead = int(np.prod(a.shape[: a.ndim - tail])) if a.ndim > tail else 1
+    lead = math.prod(a.shape[: a.ndim - tail]) if a.ndim > tail else 1
     return np.ascontiguousarray(a.reshape(lead, *a.shape[a.ndim - tail:]))
 
 

@@ -35,6 +35,7 @@ __all__ = ["Bus", "BusError", "Inbox", "IncomingQuery", "Ring", "Sample"]
 
 log = logging.getLogger(__name__)
 _BLOCK, _DROP = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
+_MAX_PUBLISHERS = 4096  # declared publishers kept per session (one per key and congestion mode)
 
 
 class BusError(RuntimeError):
@@ -241,6 +242,7 @@ class Bus:
         self._session: zenoh.Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._entities: list[Any] = []
+        self._publishers: dict[tuple[str, bool], zenoh.Publisher] = {}
 
     async def __aenter__(self) -> Bus:
         self._loop = asyncio.get_running_loop()
@@ -262,6 +264,7 @@ class Bus:
             except zenoh.ZError:
                 pass
         self._entities.clear()
+        self._publishers.clear()  # undeclared above, with the other entities
         if self._session is not None:
             s, self._session = self._session, None
             try:
@@ -297,7 +300,17 @@ class Bus:
         """BLOCK by default: in lockstep a dropped move costs a whole deadline. drop=True
         (the realtime clock's periodic samples: a newer one follows anyway): DROP, so that
         one slow subscriber's full queue never stalls the router's forwarding to the rest."""
-        self.session.put(key, payload, congestion_control=_DROP if drop else _BLOCK)
+        pub = self._publishers.get((key, drop))
+        if pub is None:
+            if len(self._publishers) >= _MAX_PUBLISHERS:  # keys without end (not ours): no cache
+                self.session.put(key, payload, congestion_control=_DROP if drop else _BLOCK)
+                return
+            # A declared publisher resolves the key and its routes once, not on every put:
+            # a robot puts to the same few keys every tick.
+            pub = self.session.declare_publisher(key, congestion_control=_DROP if drop else _BLOCK)
+            self._publishers[(key, drop)] = pub
+            self._entities.append(pub)
+        pub.put(payload)
 
     # -- query/reply -----------------------------------------------------------------
     def queryable(self, keyexpr: str, inbox: Inbox) -> _Handle:
