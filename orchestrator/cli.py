@@ -345,13 +345,28 @@ def build_parser() -> argparse.ArgumentParser:
     # imported: the orchestrator never imports the nodes (an import-linter contract).
     sub.add_parser("agent", help="one robot process (same as python -m agent)", add_help=False)
     sub.add_parser("world", help="the world process (same as python -m world)", add_help=False)
+    sub.add_parser("attach", help="watch a fleet started elsewhere (e.g. compose) and write its run "
+                                  "directory (same as python -m orchestrator.attach)", add_help=False)
+    sub.add_parser("orchestrator", help="`foresight orchestrator launch|attach ...`: the same as "
+                                        "`foresight launch|attach ...`", add_help=False)
     return ap
+
+
+_ORCHESTRATOR_USAGE = "usage: foresight orchestrator {launch,attach} ..."
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "orchestrator":  # the orchestrator's two ways in, by their role's name
+        if len(argv) < 2 or argv[1] not in ("launch", "attach"):
+            print(f"{_ORCHESTRATOR_USAGE}\nforesight orchestrator: say launch (start a fleet here) "
+                  "or attach (watch one started elsewhere)", file=sys.stderr)
+            return 0 if argv[1:2] in (["-h"], ["--help"]) else 2
+        argv = argv[1:]
     if argv and argv[0] in ("agent", "world"):  # hand the whole line to the node, --help included
         os.execv(sys.executable, [sys.executable, "-m", argv[0], *argv[1:]])
+    if argv and argv[0] == "attach":
+        os.execv(sys.executable, [sys.executable, "-m", "orchestrator.attach", *argv[1:]])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

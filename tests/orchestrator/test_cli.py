@@ -56,3 +56,12 @@ def test_record_then_render_through_the_cli(tmp_path):
 def test_render_missing_file_is_a_clear_error(tmp_path):
     out = _run("render", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "x.mp4"))
     assert out.returncode == 2 and "Traceback" not in out.stderr
+
+
+def test_the_orchestrator_role_has_both_ways_in():
+    for way, expect in (("launch", "--robots"), ("attach", "--world-dir")):
+        for argv in (["orchestrator", way, "--help"], [way, "--help"]):
+            r = _run(*argv)
+            assert r.returncode == 0 and expect in r.stdout, (argv, r.stderr)
+    r = _run("orchestrator", "run")
+    assert r.returncode == 2 and "launch" in r.stderr and "attach" in r.stderr
