@@ -59,6 +59,7 @@ def _fig5(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None
         ax.text(i, m + s + 0.02 * top, f"{m:.2f}", ha="center", fontsize=7)
     ax.set_xticks(range(len(rows)), labels, rotation=20, fontsize=8)
     ax.set_ylabel("collisions per run (mean ± std)")
+    _zoom_inset(ax, rows, labels, means, stds, colors)
     cfg = next(iter(res.configs.values()))
     ax.set_title(f"Fig. 5: collisions, n={cfg.run.robots}, m={cfg.obstacles.count}, "
                  f"T={cfg.run.steps}, R={rows[0]['runs']}")
@@ -69,6 +70,24 @@ def _fig5(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def _zoom_inset(ax, rows, labels, means, stds, colors) -> None:
+    """The predictive variants' bars again, on their own scale: next to Voro's ~60 they are
+    a few pixels tall. Drawn over the empty upper right of the main panel."""
+    ours = [i for i, r in enumerate(rows) if r["family"] in ("poly", "exp")]
+    if not ours:
+        return
+    top = max(means[i] + stds[i] for i in ours) or 1.0
+    ins = ax.inset_axes([0.27, 0.32, 0.72, 0.6])
+    ins.bar(range(len(ours)), [means[i] for i in ours], yerr=[stds[i] for i in ours],
+            color=[colors[i] for i in ours], capsize=2)
+    for k, i in enumerate(ours):
+        ins.text(k, means[i] + stds[i] + 0.02 * top, f"{means[i]:.2f}", ha="center", fontsize=6)
+    ins.set_ylim(0, 1.15 * top)
+    ins.set_xticks(range(len(ours)), [labels[i] for i in ours], fontsize=6, rotation=20)
+    ins.tick_params(axis="y", labelsize=6)
+    ins.set_title("ours only, own scale (collisions per run)", fontsize=7)
 
 
 def _sweep(res: ExperimentResult, rows: list[dict[str, Any]], path: Path, xlabel: str, title: str) -> None:

@@ -89,7 +89,7 @@ def write_report(res: ExperimentResult, out: Path, name: str, provenance: dict[s
              "figure": out / f"{name}.png", "events": out / "events.csv"}
     files["table_md"].write_text(markdown_table(rows, paper))
     with files["table_csv"].open("w", newline="") as f:
-        keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
+        keys = list(dict.fromkeys(k for r in rows for k in r))  # first appearance: same order every run
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
