@@ -84,16 +84,7 @@ def step_obstacles(state: ObstacleState, u: np.ndarray, params: ObstacleParams, 
 def trajectories(rng: np.random.Generator, m: int, steps: int, params: ObstacleParams,
                  speed: float, arena: Arena) -> np.ndarray:
     """Positions at t = 0..steps for one run: (steps + 1, m, 2). Same stream as online use."""
-    state = init_obstacles(rng, m, arena)
-    out = np.empty((steps + 1, m, 2))
-    out[0] = state.pos
-    if m == 0:
-        return out
-    u = rng.random((steps, m, DRAWS_PER_STEP))
-    for t in range(steps):
-        state, _ = step_obstacles(state, u[t], params, speed, arena)
-        out[t + 1] = state.pos
-    return out
+    return batch_trajectories([rng], m, steps, params, speed, arena)[0]
 
 
 def batch_trajectories(rngs: list[np.random.Generator], m: int, steps: int,
