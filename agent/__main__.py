@@ -10,7 +10,6 @@ import argparse
 import asyncio
 import json
 import logging
-import sys
 from pathlib import Path
 
 from core.bus import (
@@ -18,12 +17,11 @@ from core.bus import (
     BusError,
     add_bus_args,
     bus_config_from_args,
-    die_with_parent,
     exit_now,
     install_stop_signals,
 )
 from core.bus.faults import FaultyBus, windows_from_json
-from core.bus.proc import profiled
+from core.bus.proc import run_node
 
 from .node import AgentNode, AgentOptions, JoinError, WorldGone
 
@@ -79,16 +77,7 @@ async def amain(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
-    die_with_parent()
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        return profiled(lambda: asyncio.run(amain(args)), "agent")
-    except BusError as e:
-        print(f"agent: {e}", file=sys.stderr)
-        return 2
-    except (asyncio.CancelledError, KeyboardInterrupt):
-        return 130
+    return run_node("agent", lambda: amain(args), (BusError,))
 
 
 if __name__ == "__main__":

@@ -48,9 +48,9 @@ from core.bus import (
     Inbox,
     Sample,
     add_bus_args,
-    die_with_parent,
     exit_now,
     install_stop_signals,
+    run_node,
 )
 from core.params import Config, ConfigError, config_from_mapping
 
@@ -402,9 +402,6 @@ async def amain(args: argparse.Namespace, bus_config: BusConfig, cfg: Config | N
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    die_with_parent()
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if args.ready_file is not None:
         with contextlib.suppress(FileNotFoundError):
             args.ready_file.unlink()  # a stale one from an earlier start would lie to the healthcheck
@@ -417,13 +414,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, ConfigError) as e:  # WireError and BusConfigError are ValueErrors
         print(f"attach: {e}", file=sys.stderr)
         return 2
-    try:
-        return asyncio.run(amain(args, bus_config, cfg))
-    except BusError as e:
-        print(f"attach: {e}", file=sys.stderr)
-        return 2
-    except (asyncio.CancelledError, KeyboardInterrupt):
-        return 130
+    return run_node("attach", lambda: amain(args, bus_config, cfg), (BusError,))
 
 
 if __name__ == "__main__":

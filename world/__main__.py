@@ -6,7 +6,6 @@ import argparse
 import asyncio
 import json
 import logging
-import sys
 from pathlib import Path
 
 from core.bus import (
@@ -14,11 +13,10 @@ from core.bus import (
     BusError,
     add_bus_args,
     bus_config_from_args,
-    die_with_parent,
     exit_now,
     install_stop_signals,
 )
-from core.bus.proc import profiled
+from core.bus.proc import run_node
 from core.params import Config, ConfigError, config_from_mapping
 
 from .node import WorldNode, WorldOptions
@@ -76,16 +74,7 @@ async def amain(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
-    die_with_parent()
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        return profiled(lambda: asyncio.run(amain(args)), "world")
-    except (ConfigError, ValueError, BusError) as e:
-        print(f"world: {e}", file=sys.stderr)
-        return 2
-    except (asyncio.CancelledError, KeyboardInterrupt):
-        return 130
+    return run_node("world", lambda: amain(args), (ConfigError, ValueError, BusError))
 
 
 if __name__ == "__main__":

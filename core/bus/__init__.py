@@ -3,7 +3,7 @@ liveliness, process hygiene. See docs/protocol.md for what travels over it."""
 
 from .bus import Bus, BusError, Inbox, IncomingQuery, Ring, Sample
 from .config import BusConfig, BusConfigError, add_bus_args, bus_config_from_args
-from .proc import die_with_parent, exit_now, install_stop_signals
+from .proc import die_with_parent, exit_now, install_stop_signals, run_node
 
 __all__ = [
     "Bus",
@@ -19,4 +19,5 @@ __all__ = [
     "die_with_parent",
     "exit_now",
     "install_stop_signals",
+    "run_node",
 ]

@@ -12,9 +12,10 @@ import logging
 import os
 import signal
 import sys
+from collections.abc import Awaitable, Callable
 from typing import NoReturn
 
-__all__ = ["PARENT_ENV", "PROFILE_ENV", "die_with_parent", "exit_now", "install_stop_signals", "profiled"]
+__all__ = ["PARENT_ENV", "PROFILE_ENV", "die_with_parent", "exit_now", "install_stop_signals", "profiled", "run_node"]
 
 PARENT_ENV = "FORESIGHT_PARENT_PID"
 PROFILE_ENV = "FORESIGHT_PROFILE_DIR"  # set: every node writes a CPU-time profile there
@@ -82,3 +83,20 @@ def profiled(fn, name: str):
     finally:
         os.makedirs(out, exist_ok=True)
         prof.dump_stats(os.path.join(out, f"{name}-{os.getpid()}.pstats"))
+
+
+def run_node(name: str, main: Callable[[], Awaitable[int]],
+             errors: tuple[type[BaseException], ...] = ()) -> int:
+    """A node process's main: die with the parent, log to stderr, run `main()` on a new event
+    loop (profiled when FORESIGHT_PROFILE_DIR is set). An exception of `errors` is a
+    one-line message and exit code 2; a cancellation or Ctrl-C, 130."""
+    die_with_parent()
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        return profiled(lambda: asyncio.run(main()), name)
+    except errors as e:
+        print(f"{name}: {e}", file=sys.stderr)
+        return 2
+    except (asyncio.CancelledError, KeyboardInterrupt):
+        return 130
