@@ -74,7 +74,7 @@ async def amain(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
-    return run_node("world", lambda: amain(args), (ConfigError, ValueError, BusError))
+    return run_node("world", lambda: amain(args), (ConfigError, ValueError, BusError, OSError))
 
 
 if __name__ == "__main__":
