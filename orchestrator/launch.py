@@ -625,6 +625,8 @@ def cmd_launch(args: argparse.Namespace, live: Callable[[Config], Any] | None = 
             return 2
         opts = dataclasses.replace(opts, live=live(cfg))
     as_json = getattr(args, "json", False)
+    tty = sys.stderr.isatty()
+    last_line = [-1e9]
 
     def show(info: dict[str, Any]) -> None:
         if as_json:
@@ -632,9 +634,13 @@ def cmd_launch(args: argparse.Namespace, live: Callable[[Config], Any] | None = 
         elif info["event"] == "started":
             print(f"run {info['run']} via {info['router']}: {len(info['pids'])} processes", file=sys.stderr)
         else:
-            print(f"\rtick {info['tick']}/{info['steps']}  collisions {info['collisions']}  "
-                  f"alive {info['alive']}  lost {info['lost']}  {info['ticks_per_second']} ticks/s",
-                  end="", file=sys.stderr, flush=True)
+            line = (f"tick {info['tick']}/{info['steps']}  collisions {info['collisions']}  "
+                    f"alive {info['alive']}  lost {info['lost']}  {info['ticks_per_second']} ticks/s")
+            if tty:  # one line, redrawn
+                print(f"\r{line}", end="", file=sys.stderr, flush=True)
+            elif time.monotonic() - last_line[0] >= 10.0:  # a log: a line every 10 s
+                last_line[0] = time.monotonic()
+                print(line, file=sys.stderr, flush=True)
 
     quiet = getattr(args, "no_progress", False) and not as_json
     try:
@@ -648,7 +654,9 @@ def cmd_launch(args: argparse.Namespace, live: Callable[[Config], Any] | None = 
     if as_json:
         print(json.dumps({"event": "summary", **summary}), flush=True)
     else:
-        print(f"\n{summary['method']} n={summary['robots']} m={summary['obstacles']} T={summary['steps']}: "
+        if tty and not quiet:
+            print(file=sys.stderr)  # end the redrawn progress line
+        print(f"{summary['method']} n={summary['robots']} m={summary['obstacles']} T={summary['steps']}: "
               f"{summary['collisions']} collisions, {summary['agents_lost']} lost, "
               f"{summary['agents_replaced']} replaced, {summary['ticks_per_second']} ticks/s -> "
               f"{Path(args.out) / summary['run']}")
