@@ -30,7 +30,8 @@ from typing import Any
 
 from core.params import Config
 
-from .launch import Fleet, LaunchError, LaunchOptions, _read_line, launch
+from .fleet import Fleet, LaunchError, read_line
+from .launch import LaunchOptions, launch
 from .provenance import provenance
 
 __all__ = ["add_arguments", "bench_fleet", "memory_kib", "run_barrier", "run_fleet"]
@@ -69,12 +70,12 @@ def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0) -> dict[
                              "--startup-timeout", str(timeout)], capture_stdout=True)
         echoes = [fleet.start(f"echo-{i}", "core.bus.barrier",
                               ["echo", "--run", run, "--connect", endpoint, "--id", str(i)]) for i in range(n)]
-        first = _read_line(coord.popen, timeout)
+        first = read_line(coord.popen, timeout)
         if '"running"' not in first:
             raise LaunchError(f"barrier N={n}: the coordinator did not start ticking: {first!r}")
         up = time.monotonic() - t0
         mem = _mean_mem([e.pid for e in echoes])
-        line = _read_line(coord.popen, timeout)
+        line = read_line(coord.popen, timeout)
     try:
         res = json.loads(line)
     except ValueError:

@@ -1,10 +1,8 @@
 """Launch a distributed run: a router, the world and N agents as OS processes; wait; aggregate.
 
-Children are started with `subprocess` (fork + exec in C: nothing of ours runs in the child
-before exec, so no Zenoh session is ever forked) from the main thread, each in its own
-process group; each child asks the kernel to be killed when its parent dies
-(PR_SET_PDEATHSIG, core.bus.proc). Every exit path of `launch` — normal end, exception,
-Ctrl-C, SIGTERM — ends every child by PID: SIGTERM, then SIGKILL after a grace period.
+The children are started and ended by `orchestrator.fleet.Fleet`: every exit path of
+`launch` — normal end, exception, Ctrl-C, SIGTERM — ends every child by PID (SIGTERM, then
+SIGKILL after a grace period), and each child dies with its parent (PR_SET_PDEATHSIG).
 
 The run directory runs/<run-id>/ gets config.json, provenance.json, events.jsonl,
 trajectory.npz and world.json (from the world), agents/agent-<id>.json, logs/*.log and
@@ -18,14 +16,8 @@ import asyncio
 import contextlib
 import dataclasses
 import json
-import os
 import secrets
-import selectors
-import signal
-import socket
-import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,22 +26,25 @@ from typing import Any
 
 from core import wire
 from core.bus import Bus, BusConfig, Inbox, Sample
-from core.bus.proc import PARENT_ENV
-from core.bus.spawn import ForkedProcess, SpawnerClient, SpawnerError
+from core.bus.spawn import SpawnerClient
 from core.params import METHODS, Config, ConfigError, apply_overrides, load_config, parse_set_items
 
+from .fleet import (
+    INTERRUPTS,
+    Child,
+    Fleet,
+    LaunchError,
+    wait_exited,
+    watch_exit,
+)
 from .provenance import provenance
 
-__all__ = ["Fleet", "LaunchError", "LaunchOptions", "build_parser", "cmd_launch", "free_port", "launch"]
+__all__ = ["LaunchError", "LaunchOptions", "build_parser", "cmd_launch", "launch"]
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 LIVE_NEEDS_LOCKSTEP = ("the live view needs --mode lockstep: realtime robots time their obstacle records "
                        "by their own sample times, which the launcher cannot see")
 _WORLD_EXITED = object()
 
-
-class LaunchError(RuntimeError):
-    pass
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -88,225 +83,6 @@ class LaunchOptions:
     # orchestrator.live.LiveServer, fed with every tick the launcher can show
     # (orchestrator/live_fleet.py); summary.json then reports its frames under "live"
     live: Any = None
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket() as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
-@dataclass
-class Child:
-    name: str
-    popen: subprocess.Popen | ForkedProcess
-    log: Path
-
-    @property
-    def pid(self) -> int:
-        return self.popen.pid
-
-    @property
-    def alive(self) -> bool:
-        return self.popen.poll() is None and not getattr(self.popen, "gone", False)
-
-
-# Every node: one BLAS / OpenMP thread (a robot's arrays are tiny; 80 idle thread pools
-# on 2 cores only cost memory and wake-ups).
-_NODE_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
-
-class Fleet:
-    """Owns child processes; `with Fleet(dir) as f:` ends them all on exit (by PID)."""
-
-    def __init__(self, run_dir: Path, python: str = sys.executable, lease_ms: int = 3000) -> None:
-        self.run_dir = Path(run_dir)
-        self.python = python
-        self.lease_ms = lease_ms
-        self.children: list[Child] = []
-        (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
-
-    def __enter__(self) -> Fleet:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.end_all()
-
-    def start(self, name: str, module: str, args: list[str], capture_stdout: bool = False,
-              pipe_stdin: bool = False) -> Child:
-        log = self.log_path(name)
-        env = dict(os.environ)
-        env[PARENT_ENV] = str(os.getpid())
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
-        env.setdefault("PYTHONUNBUFFERED", "1")
-        for k, v in _NODE_ENV.items():
-            env.setdefault(k, v)
-        with _INTERRUPTS.deferred(), open(log, "wb") as fh:  # started => recorded
-            p = subprocess.Popen([self.python, "-m", module, *args],
-                                 stdin=subprocess.PIPE if pipe_stdin else subprocess.DEVNULL,
-                                 stdout=subprocess.PIPE if capture_stdout else fh, stderr=fh,
-                                 cwd=REPO_ROOT, env=env, start_new_session=True)
-            child = Child(name, p, log)
-            self.children.append(child)
-        return child
-
-    def log_path(self, name: str) -> Path:
-        return self.run_dir / "logs" / f"{name}.log"
-
-    def start_spawner(self, timeout: float = 120.0) -> SpawnerClient:
-        """The agents' zygote (agent/spawner.py), ready to fork agents."""
-        child = self.start("spawner", "agent.spawner", [], capture_stdout=True, pipe_stdin=True)
-        try:
-            return SpawnerClient(child.popen, timeout)
-        except SpawnerError as e:
-            raise LaunchError(f"{e}; see {child.log}") from None
-
-    def fork_agents(self, spawner: SpawnerClient, jobs: list[tuple[str, list[str]]]) -> list[Child]:
-        """Fork agents (name, argv) from the spawner; recorded like any child."""
-        with _INTERRUPTS.deferred():  # forked => recorded
-            try:
-                procs = spawner.spawn([(n, a, str(self.log_path(n))) for n, a in jobs])
-            except SpawnerError as e:
-                raise LaunchError(str(e)) from None
-            out = [Child(n, procs[n], self.log_path(n)) for n, _ in jobs]
-            self.children.extend(out)
-        return out
-
-    def start_router(self, host: str = "127.0.0.1", timeout: float = 30.0, attempts: int = 3) -> str:
-        """A Python router on a free port; returns its endpoint once it prints READY."""
-        for _ in range(attempts):
-            endpoint = f"tcp/{host}:{free_port(host)}"
-            child = self.start("router", "core.bus.router",
-                               ["--listen", endpoint, "--lease-ms", str(self.lease_ms)], capture_stdout=True)
-            line = _read_line(child.popen, timeout)
-            if line.startswith("READY"):
-                return endpoint
-            self.end(child)  # the port was taken in between, or it failed: try another
-        raise LaunchError(f"the router did not start; see {self.run_dir / 'logs' / 'router.log'}")
-
-    def end(self, child: Child, grace: float = 5.0) -> None:
-        self._end([child], grace)
-
-    def end_all(self, grace: float = 5.0) -> None:
-        self._end(self.children, grace)
-
-    @staticmethod
-    def _end(children: list[Child], grace: float) -> None:
-        with _INTERRUPTS.deferred():  # a second Ctrl-C must not cut the clean-up short
-            Fleet._end_now(children, grace)
-
-    @staticmethod
-    def _end_now(children: list[Child], grace: float) -> None:
-        live = [c for c in children if c.alive]
-        for c in live:
-            with contextlib.suppress(ProcessLookupError):
-                c.popen.send_signal(signal.SIGTERM)
-                c.popen.send_signal(signal.SIGCONT)  # a stopped child must wake up to die
-        deadline = time.monotonic() + grace
-        for c in live:
-            try:
-                c.popen.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    c.popen.kill()
-                c.popen.wait()
-        for c in children:
-            if c.popen.stdout is not None:
-                c.popen.stdout.close()
-
-
-class _Interrupts:
-    """SIGTERM and SIGINT raise KeyboardInterrupt in the main thread, so every `finally`
-    runs; inside `deferred()` (starting or ending children) they are noted and raised when
-    the block ends, so no child is started without being recorded, and no clean-up is cut
-    short. (Blocking the signals would not do: Zenoh's threads would take them.)"""
-
-    def __init__(self) -> None:
-        self.depth = 0
-        self.pending: int | None = None
-
-    def _handler(self, signum: int, frame: object) -> None:
-        if self.depth:
-            self.pending = signum
-            return
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    @contextlib.contextmanager
-    def installed(self):
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-        saved = {sig: signal.signal(sig, self._handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield
-        finally:
-            for sig, h in saved.items():
-                signal.signal(sig, h)
-
-    @contextlib.contextmanager
-    def deferred(self):
-        self.depth += 1
-        try:
-            yield
-        finally:
-            self.depth -= 1
-            if not self.depth and self.pending is not None:
-                sig, self.pending = self.pending, None
-                raise KeyboardInterrupt(signal.Signals(sig).name)
-
-
-_INTERRUPTS = _Interrupts()
-
-
-def _read_line(p: subprocess.Popen, timeout: float) -> str:
-    """First stdout line of p within timeout ('' on timeout or exit)."""
-    with selectors.DefaultSelector() as sel:
-        sel.register(p.stdout, selectors.EVENT_READ)
-        if not sel.select(timeout):
-            return ""
-    return p.stdout.readline().decode(errors="replace").strip()
-
-
-def watch_exit(p: subprocess.Popen, on_exit: Callable[[], None]) -> Callable[[], None]:
-    """Call on_exit() once, on the loop, when p exits (pidfd: no thread, no polling).
-    Returns a function that stops watching (idempotent)."""
-    loop = asyncio.get_running_loop()
-    try:
-        fd = os.pidfd_open(p.pid)
-    except (AttributeError, OSError):  # no pidfd (old kernel): a thread waits instead
-        fut = loop.run_in_executor(None, p.wait)
-        fut.add_done_callback(lambda _: on_exit())
-        return lambda: None
-    watching = True
-
-    def stop() -> None:
-        nonlocal watching
-        if watching:
-            watching = False
-            loop.remove_reader(fd)
-            os.close(fd)
-
-    def fire() -> None:  # the pidfd stays readable: unregister first, so this runs once
-        stop()
-        on_exit()
-
-    loop.add_reader(fd, fire)
-    return stop
-
-
-async def wait_exited(p: subprocess.Popen, timeout: float) -> bool:
-    if p.poll() is not None:
-        return True
-    done = asyncio.Event()
-    stop = watch_exit(p, done.set)
-    try:
-        async with asyncio.timeout(timeout):
-            await done.wait()
-        return True
-    except TimeoutError:
-        return False
-    finally:
-        stop()
 
 
 def _world_args(run: str, endpoint: str, run_dir: Path, o: LaunchOptions) -> list[str]:
@@ -363,7 +139,7 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
 
         view = FleetView(cfg, o.live, run)
     t0 = time.monotonic()
-    with _INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
+    with INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
         endpoint = o.router or fleet.start_router()
         world = fleet.start("world", "world", _world_args(run, endpoint, run_dir, o))
         # agent-i asks for robot id i: the fault plan's robot ids name these processes

@@ -12,7 +12,8 @@ import time
 import pytest
 
 from core.params import Config
-from orchestrator.launch import REPO_ROOT, LaunchOptions, launch
+from orchestrator.fleet import REPO_ROOT
+from orchestrator.launch import LaunchOptions, launch
 from tests.procs import alive, wait_gone
 
 pytestmark = pytest.mark.timeout(120)
@@ -118,7 +119,7 @@ def test_the_command_runs_a_small_fleet_and_writes_the_run_directory(tmp_path, c
 
 
 def test_launch_can_use_an_existing_router(tmp_path):
-    from orchestrator.launch import Fleet
+    from orchestrator.fleet import Fleet
 
     with Fleet(tmp_path / "own") as fleet:
         endpoint = fleet.start_router()

@@ -21,7 +21,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from core.params import Config
 from orchestrator.batch import simulate
-from orchestrator.launch import REPO_ROOT
+from orchestrator.fleet import REPO_ROOT
 from orchestrator.record import DT
 from tests.orchestrator.test_live import WsClient, _ops
 from tests.procs import wait_gone
