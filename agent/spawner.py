@@ -80,10 +80,16 @@ class _Spawner:
         self.sel = selectors.DefaultSelector()
         self.children: dict[int, tuple[str, int]] = {}  # pidfd -> (name, pid)
         self.stopping = False
+        self.deaf = False  # nobody reads our stdout any more
 
     def say(self, **msg) -> None:
-        sys.stdout.write(json.dumps(msg) + "\n")
-        sys.stdout.flush()
+        if self.deaf:
+            return
+        try:
+            sys.stdout.write(json.dumps(msg) + "\n")
+            sys.stdout.flush()
+        except OSError:  # the launcher is gone (a broken pipe): still end every child
+            self.deaf = True
 
     def spawn(self, name: str, argv: list[str], log: str) -> None:
         sys.stdout.flush()

@@ -246,6 +246,9 @@ class WorldNode:
             t_run = loop.time()
             respawns: list[list[float]] = []
             for _ in range(self.cfg.run.steps):
+                # Yield once per tick: with no robot left a tick awaits nothing, and a loop
+                # that never yields never runs a cancellation (the stop signals) either.
+                await asyncio.sleep(0)
                 ts = loop.time()
                 respawns = await self._tick(respawns)
                 self.tick_seconds.append(loop.time() - ts)

@@ -15,7 +15,7 @@ import sys
 from collections.abc import Awaitable, Callable
 from typing import NoReturn
 
-__all__ = ["PARENT_ENV", "PROFILE_ENV", "die_with_parent", "exit_now", "install_stop_signals", "profiled", "run_node"]
+__all__ = ["PARENT_ENV", "PROFILE_ENV", "STOP_GRACE", "die_with_parent", "exit_now", "install_stop_signals", "profiled", "run_node"]
 
 PARENT_ENV = "FORESIGHT_PARENT_PID"
 PROFILE_ENV = "FORESIGHT_PROFILE_DIR"  # set: every node writes a CPU-time profile there
@@ -41,13 +41,29 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
     return ok
 
 
-def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task) -> None:
+STOP_GRACE = 10  # s: a node asked to stop that has not exited by then is ended by SIGALRM
+
+
+def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task, grace: int = STOP_GRACE) -> None:
     """SIGTERM / SIGINT cancel `task` (the node's main task), so `finally` blocks and the
-    bus's `__aexit__` run and the session closes cleanly."""
+    bus's `__aexit__` run and the session closes cleanly.
+
+    The handler is a plain `signal.signal` one, not `loop.add_signal_handler`: Python runs it
+    between bytecodes even while the loop is busy, and it arms `signal.alarm(grace)`, whose
+    default action ends the process. So a node whose loop never yields again, or whose
+    clean-up hangs, still ends (a world left with no robots once ticked through the rest of
+    its run without awaiting anything, deaf to SIGTERM).
+    """
+    def on_signal(signum, frame) -> None:
+        if grace > 0:
+            left = signal.alarm(0)  # reads (and cancels) a pending alarm
+            signal.alarm(left or grace)  # the first signal arms it; later ones keep its deadline
+        loop.call_soon_threadsafe(task.cancel)
+
     for sig in (signal.SIGTERM, signal.SIGINT):
         try:
-            loop.add_signal_handler(sig, task.cancel)
-        except (NotImplementedError, RuntimeError):  # not the main thread / not Unix
+            signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread
             pass
 
 
