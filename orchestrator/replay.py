@@ -119,7 +119,7 @@ def replay_run(run_dir: str | Path) -> tuple[Config, Iterator[StepState]]:
                 tracker.update(t, pos, obs[t][None])
                 preds = tracker.predictions()
             v = np.array([pot[t]]) if t in pot else None
-            yield StepState.build(t, np.array([0]), np.where(np.isnan(pos), 0.0, pos), obs[t][None],
+            yield StepState.build(t, np.array([0]), pos, obs[t][None],  # NaN rows: not drawn
                                   hits.get(t, ()), v, preds)
             if tracker is not None and t + 1 in hits:  # a respawned robot starts with no records
                 tracker.reset([robot for _, robot, _ in hits[t + 1]])
