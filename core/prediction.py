@@ -23,6 +23,7 @@ __all__ = [
     "predicted_force",
     "predicted_repulsion",
     "scaling_weights",
+    "trace_scaling",
 ]
 
 _TINY = 1e-12
@@ -108,18 +109,26 @@ def predicted_repulsion(p: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.nd
     pv = np.broadcast_to(p, shape).reshape(flat)[idx]
     a0, a1, a2 = (np.broadcast_to(c, shape).reshape(flat)[idx] for c in (c0, c1, c2))
 
-    d = np.linalg.norm(pv - a0, axis=-1)
-    vhat = np.linalg.norm(a1, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):  # static obstacle: inf, or nan at d = 0
-        tau0 = params.eta * d / vhat
-    rho = vhat**2 / (3.0 * params.eta**2 * np.maximum(d, _TINY) ** 2)
-    tau = horizon(params, tau0)
-    res = np.empty((len(d), 2))
+    tau, rho = trace_scaling(pv, a0, a1, params)
+    res = np.empty((len(tau), 2))
     predicted_kernel(np.ascontiguousarray(pv), np.ascontiguousarray(a0), np.ascontiguousarray(a1),
                      np.ascontiguousarray(a2), rho, tau, params.scaling == "poly",
                      params.alpha ** (1.0 / params.exp_time_unit), float(w), float(h), res)
     out[idx] = res
     return out.reshape(shape)
+
+
+def trace_scaling(p: np.ndarray, c0: np.ndarray, c1: np.ndarray,
+                  params: PredictionParams) -> tuple[np.ndarray, np.ndarray]:
+    """Horizon tau (int steps) and the poly scaling's rho of each (observer, trace) row:
+    d = |p - p(0)|, vhat = |p'(0)|, tau0 = eta d / vhat (Eq. 12), rho = vhat^2 / (3 eta^2 d^2).
+    p, c0, c1: (P, 2). (`kernels.trace_force_kernel` derives the same inline, tested equal.)"""
+    d = np.linalg.norm(p - c0, axis=-1)
+    vhat = np.linalg.norm(c1, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):  # static obstacle: inf, or nan at d = 0
+        tau0 = params.eta * d / vhat
+    rho = vhat**2 / (3.0 * params.eta**2 * np.maximum(d, _TINY) ** 2)
+    return horizon(params, tau0), rho
 
 
 def predicted_force(p: np.ndarray, pos: np.ndarray, times: np.ndarray, count: np.ndarray, now,

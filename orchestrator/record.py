@@ -38,7 +38,7 @@ import numpy as np
 
 from core.geometry import make_arena
 from core.params import Config, PredictionParams
-from core.prediction import fit_trace, horizon, scaling_weights
+from core.prediction import fit_trace, scaling_weights, trace_scaling
 
 __all__ = [
     "DT",
@@ -58,7 +58,6 @@ ROBOT_DIAMETER = 0.3  # drawing size of a robot, arena units
 TOPICS = ("/arena", "/robots", "/obstacles", "/sensing", "/predictions", "/collisions",
           "/events", "/log", "/metrics")
 FRAME = "arena"
-_TINY = 1e-12
 # protobuf field numbers in the foxglove schemas (tests check the bytes against the SDK's)
 _SCENE_UPDATE_ENTITIES = 2
 _ENTITY_SPHERES, _ENTITY_CYLINDERS, _ENTITY_LINES = 9, 10, 11
@@ -149,13 +148,8 @@ def predict_traces(pos: np.ndarray, obs_pos: np.ndarray, obs_time: np.ndarray, o
     """
     idx = np.nonzero(obs_count >= 1)  # the controller's obs_mask
     c0, c1, c2 = fit_trace(obs_pos[idx], obs_time[idx], obs_count[idx], np.full(idx[0].size, float(now)))
-    # d, vhat, tau0 and rho exactly as core.prediction.predicted_repulsion derives them
-    d = np.linalg.norm(pos[idx[:-1]] - c0, axis=-1)
-    vhat = np.linalg.norm(c1, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tau0 = params.eta * d / vhat
-    rho = vhat**2 / (3.0 * params.eta**2 * np.maximum(d, _TINY) ** 2)
-    return Predictions(np.stack(idx, axis=-1).astype(np.int64), c0, c1, c2, horizon(params, tau0), rho)
+    tau, rho = trace_scaling(pos[idx[:-1]], c0, c1, params)  # as the controller derives them
+    return Predictions(np.stack(idx, axis=-1).astype(np.int64), c0, c1, c2, tau, rho)
 
 
 def sample_traces(pred: Predictions, params: PredictionParams, points: int = 16):
