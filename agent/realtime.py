@@ -76,13 +76,7 @@ class _Realtime:
             self.expired += 1
         if self.obs is not None and self.obs[1] > self.obs_used:
             _, t_obs, states = self.obs
-            obs = np.zeros((r.m, 2))
-            present = np.zeros(r.m, dtype=bool)
-            for j, p in states.items():
-                if 0 <= j < r.m:
-                    obs[j] = p
-                    present[j] = True
-            r.observe(t_obs * rate, obs, present)
+            r.observe(t_obs * rate, *r.obstacle_arrays(states))
             self.obs_used = t_obs
         # a neighbour the world has dropped (silent too long) may wake up and talk again:
         # only robots the world still counts are sensed

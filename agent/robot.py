@@ -65,13 +65,18 @@ class Robot:
         """
         ids = sorted(k for k in robots if k != self.id)
         nbr = np.array([robots[k] for k in ids], dtype=float).reshape(len(ids), 2)
+        return self._perceive(t, ids, nbr, *self.obstacle_arrays(obstacles))
+
+    def obstacle_arrays(self, obstacles: Mapping[int, Sequence[float]]) -> tuple[np.ndarray, np.ndarray]:
+        """id -> (2,) position into (m, 2) positions at their id index and (m,) present;
+        ids outside 0..m-1 are ignored."""
         obs = np.zeros((self.m, 2))
         present = np.zeros(self.m, dtype=bool)
         for j, p in obstacles.items():
             if 0 <= j < self.m:
                 obs[j] = p
                 present[j] = True
-        return self._perceive(t, ids, nbr, obs, present)
+        return obs, present
 
     def perceive_flat(self, t: int, ids: Sequence[int], xy: Sequence[float], obs_ids: Sequence[int],
                       obs_xy: Sequence[float]) -> Perception:
