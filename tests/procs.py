@@ -1,10 +1,11 @@
-"""Waiting for processes to be gone, by PID, without sleeping: pidfd + select."""
+"""Waiting for processes to be gone, by PID, and for their output, without sleeping: pidfd + select."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import select
+import selectors
 import time
 from pathlib import Path
 
@@ -48,3 +49,17 @@ def alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     return not _is_zombie(pid)
+
+
+def lines(stream, timeout: float):
+    """The lines of a child's text pipe until EOF or the deadline (event-driven reads, no sleeping)."""
+    deadline = time.monotonic() + timeout
+    with selectors.DefaultSelector() as sel:
+        sel.register(stream, selectors.EVENT_READ)
+        while (remaining := deadline - time.monotonic()) > 0:
+            if not sel.select(remaining):
+                return
+            line = stream.readline()
+            if not line:
+                return
+            yield line

@@ -3,34 +3,18 @@ death (SIGKILL: the children's PR_SET_PDEATHSIG), or an exception inside `launch
 
 import json
 import os
-import selectors
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
 from core.params import Config
 from orchestrator.fleet import REPO_ROOT
 from orchestrator.launch import LaunchOptions, launch
-from tests.procs import alive, wait_gone
+from tests.procs import alive, lines, wait_gone
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def _lines(p, timeout):
-    """JSON lines from p's stdout until the deadline (event-driven reads, no sleeping)."""
-    deadline = time.monotonic() + timeout
-    with selectors.DefaultSelector() as sel:
-        sel.register(p.stdout, selectors.EVENT_READ)
-        while (remaining := deadline - time.monotonic()) > 0:
-            if not sel.select(remaining):
-                break
-            line = p.stdout.readline()
-            if not line:
-                return
-            yield json.loads(line)
 
 
 def _start_endless_launch(tmp_path):
@@ -39,7 +23,7 @@ def _start_endless_launch(tmp_path):
                          cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     pids = []
     try:
-        for info in _lines(p, 90):
+        for info in map(json.loads, lines(p.stdout, 90)):
             if info["event"] == "started":
                 pids = list(info["pids"].values())
             elif info["event"] == "tick" and info["tick"] >= 2:

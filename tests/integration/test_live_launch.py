@@ -6,12 +6,10 @@ its step: robots, obstacles, the predicted traces, V and the collision."""
 import json
 import os
 import re
-import selectors
 import signal
 import struct
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -24,7 +22,7 @@ from orchestrator.batch import simulate
 from orchestrator.fleet import REPO_ROOT
 from orchestrator.record import DT
 from tests.orchestrator.test_live import WsClient, _ops
-from tests.procs import wait_gone
+from tests.procs import lines, wait_gone
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -37,18 +35,10 @@ TOPICS = ("/robots", "/obstacles", "/predictions", "/metrics", "/events")
 
 
 def _stderr_line(p, pattern: str, timeout: float) -> re.Match:
-    """The first stderr line of p matching pattern (event-driven reads, no sleeping)."""
-    deadline = time.monotonic() + timeout
-    with selectors.DefaultSelector() as sel:
-        sel.register(p.stderr, selectors.EVENT_READ)
-        while (remaining := deadline - time.monotonic()) > 0:
-            if not sel.select(remaining):
-                break
-            line = p.stderr.readline()
-            if not line:
-                break
-            if m := re.search(pattern, line):
-                return m
+    """The first stderr line of p matching pattern."""
+    for line in lines(p.stderr, timeout):
+        if m := re.search(pattern, line):
+            return m
     raise AssertionError(f"no stderr line matching {pattern!r} within {timeout} s")
 
 
