@@ -45,7 +45,8 @@ services:
   orchestrator:
     <<: *node
     command:
-      - orchestrator.attach
+      - orchestrator
+      - attach
       - --run
       - "${FORESIGHT_RUN:-fleet}"
       - --mode

@@ -1,7 +1,7 @@
 """One robot's decision, pure: what it sensed at tick t -> where it goes next.
 
 No I/O, no clock, no network: the node (agent/node.py) feeds it what arrived on the wire.
-It calls the controller exactly like orchestrator/batch.py does for one row of the batch:
+It calls the controller exactly like orchestrator/sim/batch.py does for one row of the batch:
 the same Perception layout, `velocity` + `displacement` unchanged, then `project_inside`.
 For bit-level agreement with the batch simulator the summation order must match, so
 neighbours are sorted by robot id and obstacles sit at their obstacle-id index (the batch

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, get_args
 
+from core.errors import ForesightError
+
 __all__ = [
     "METHODS",
     "ArenaParams",
@@ -35,7 +37,7 @@ Scaling = Literal["poly", "exp"]
 SpeedMode = Literal["constant", "saturate"]
 
 
-class ConfigError(ValueError):
+class ConfigError(ForesightError, ValueError):
     """A configuration value or key is wrong; the message names the key and the source."""
 
 

@@ -1,7 +1,7 @@
 """The world's lockstep state machine, pure: obstacles, robots' positions, the collision
 judge, respawns and joins. No I/O, no clock: world/node.py drives it from the wire.
 
-It reproduces orchestrator/batch.py's `simulate` for run 0 of a base seed: the same three
+It reproduces orchestrator/sim/batch.py's `simulate` for run 0 of a base seed: the same three
 random streams (re-derived here, the world never imports the orchestrator), the obstacles
 stepped online with one `rng.random((m, DRAWS_PER_STEP))` per step, `initial_robots` for
 ids 0..n-1, the swept test with the batch's array shapes, and `respawn_point` drawn in
@@ -18,18 +18,10 @@ from core.geometry import make_arena
 from core.metrics import potential_terms, swept_min_distance
 from core.obstacles import DRAWS_PER_STEP, init_obstacles, step_obstacles
 from core.params import Config
+from core.seeds import STREAMS, run_rngs
 from core.spawn import initial_robots, respawn_point
 
-__all__ = ["STREAMS", "Collision", "WorldSim", "world_rngs"]
-
-# Stream k of run r: SeedSequence(seed, spawn_key=(r, k)). 0-2 as in the batch simulator;
-# 3 is ours (replacement robots joining mid-run), so it never disturbs the other three.
-STREAMS = {"obstacles": 0, "robots": 1, "respawn": 2, "join": 3}
-
-
-def world_rngs(seed: int, run: int = 0) -> dict[str, np.random.Generator]:
-    return {name: np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(run, k)))
-            for name, k in STREAMS.items()}
+__all__ = ["Collision", "WorldSim"]
 
 
 @dataclass(frozen=True)
@@ -50,7 +42,7 @@ class WorldSim:
     def __init__(self, cfg: Config, seed: int | None = None, run: int = 0) -> None:
         self.cfg = cfg
         self.arena = make_arena(cfg.arena)
-        self.rng = world_rngs(cfg.run.seed if seed is None else seed, run)
+        self.rng = run_rngs(cfg.run.seed if seed is None else seed, run, tuple(STREAMS))
         self.m = cfg.obstacles.count
         self.n = cfg.run.robots
         self.obstacles = init_obstacles(self.rng["obstacles"], self.m, self.arena)

@@ -29,6 +29,8 @@ from typing import Any, NamedTuple
 
 import zenoh
 
+from core.errors import ForesightError
+
 from .config import BusConfig
 
 __all__ = ["Bus", "BusError", "Inbox", "IncomingQuery", "Ring", "Sample"]
@@ -38,7 +40,7 @@ _BLOCK, _DROP = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
 _MAX_PUBLISHERS = 4096  # declared publishers kept per session (one per key and congestion mode)
 
 
-class BusError(RuntimeError):
+class BusError(ForesightError, RuntimeError):
     """The session could not be opened or used."""
 
 

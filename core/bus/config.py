@@ -14,13 +14,15 @@ from typing import Any, Literal
 
 import zenoh
 
+from core.errors import ForesightError
+
 __all__ = ["BusConfig", "BusConfigError", "add_bus_args", "bus_config_from_args"]
 
 Mode = Literal["client", "peer", "router"]
 _ENDPOINT = re.compile(r"(tcp|udp|quic|tls)/[^\s/:]+:\d{1,5}")
 
 
-class BusConfigError(ValueError):
+class BusConfigError(ForesightError, ValueError):
     pass
 
 

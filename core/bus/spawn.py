@@ -18,10 +18,12 @@ import subprocess
 import threading
 from collections.abc import Iterable
 
+from core.errors import ForesightError
+
 __all__ = ["ForkedProcess", "SpawnerClient", "SpawnerError"]
 
 
-class SpawnerError(RuntimeError):
+class SpawnerError(ForesightError, RuntimeError):
     pass
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from core import wire
 from core.bus import Bus, BusConfig, BusConfigError, BusError, Inbox
-from orchestrator.fleet import Fleet, free_port
+from orchestrator.fleet.supervise import Fleet, free_port
 from tests.procs import alive, wait_gone
 
 pytestmark = pytest.mark.timeout(120)

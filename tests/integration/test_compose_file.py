@@ -122,7 +122,7 @@ def test_every_node_is_an_explicit_client_of_the_router_with_multicast_off():
 
 def test_commands_parse_with_the_entry_points_own_parsers():
     from agent.__main__ import parse as agent_parse
-    from orchestrator.attach import build_parser as attach_parser
+    from orchestrator.cli.fleet import attach_parser
     from world.__main__ import parse as world_parse
 
     m = model()
@@ -136,7 +136,8 @@ def test_commands_parse_with_the_entry_points_own_parsers():
     assert a.run == run and a.id is None and str(a.stats_dir).startswith("/runs/")
     w = world_parse(m["services"]["world"]["command"][1:])
     assert w.run == run and str(w.out) == f"/runs/{run}/world"
-    o = attach_parser().parse_args(m["services"]["orchestrator"]["command"][1:])
+    assert m["services"]["orchestrator"]["command"][1] == "attach"
+    o = attach_parser().parse_args(m["services"]["orchestrator"]["command"][2:])
     assert o.run == run and str(o.out) == "/runs" and o.world_dir == w.out
     assert o.config_json == w.config_json, "the orchestrator records the config the world runs"
     for svc, path in (("world", w.config_json), ("orchestrator", o.config_json)):
@@ -184,7 +185,7 @@ def test_dockerfile():
     user = re.findall(r"^USER (\S+)", text, re.M)
     assert user and user[-1] not in ("root", "0"), "the nodes run as a non-root user"
     assert re.search(r"^RUN pip install (-e )?/opt/foresight", text, re.M), "the image installs the package"
-    assert re.search(r"import core\.bus, agent\.node, world\.node, orchestrator\.attach", text), \
+    assert re.search(r"import core\.bus, agent\.node, world\.node, orchestrator\.cli", text), \
         "the build fails if a node's modules are missing from the install"
     ignore = (REPO / ".dockerignore").read_text().split()
     assert "*" in ignore and "!core/" in ignore, ".dockerignore keeps runs/, .git and venvs out"

@@ -8,7 +8,7 @@ substituted: the router's host and port (`tcp/0.0.0.0:7447`, `tcp/router:7447` -
 mounted run config (its `content` is written to a file) and /tmp. Then, in the order
 compose.yaml's depends_on/healthchecks impose:
 
-    router (READY)  ->  orchestrator.attach (ATTACHED, its healthcheck)  ->  world  ->  N agents
+    router (READY)  ->  orchestrator.fleet.attach (ATTACHED, its healthcheck)  ->  world  ->  N agents
 
 every one a separate OS process, every node a Zenoh client of the router, multicast off, the
 agents started with no id. The run must complete, the agents must have got distinct ids
@@ -39,7 +39,7 @@ from tests.procs import wait_gone
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "compose.yaml"
 
-# naive, 6 robots, 10 obstacles, seed 15: 3 collisions in 300 steps (orchestrator.batch), so
+# naive, 6 robots, 10 obstacles, seed 15: 3 collisions in 300 steps (orchestrator.sim.batch), so
 # the comparison covers collision events and respawns, not only zeros
 N, M, STEPS, METHOD, SEED = 6, 10, 300, "naive", 15
 RUN_TIMEOUT = 420.0  # the whole fleet, on a loaded shared 2-core machine

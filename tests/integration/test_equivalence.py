@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from core.params import Config
-from orchestrator.batch import simulate
-from orchestrator.launch import LaunchOptions, launch
+from orchestrator.fleet.launch import LaunchOptions, launch
+from orchestrator.sim.batch import simulate
 from tests.procs import wait_gone
 
 # Pinned so that each method collides a few times in 300 ticks (respawns are exercised).

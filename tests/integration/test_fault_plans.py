@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from core.params import Config
-from orchestrator.faults import parse_plan
-from orchestrator.launch import LaunchOptions, launch
+from orchestrator.fleet.faults import parse_plan
+from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import wait_gone
 
 pytestmark = pytest.mark.timeout(240)
 
-# a few collisions in 200 ticks (orchestrator.batch: 6 for seed 0), so respawns happen too
+# a few collisions in 200 ticks (orchestrator.sim.batch: 6 for seed 0), so respawns happen too
 BASE = Config().replace(run__runs=1, run__robots=8, obstacles__count=3, run__steps=200, run__seed=0,
                         run__method="naive", robot__collision_radius=1.0, obstacles__speed_ratio=3.0)
 SLACK = 2.0  # seconds of scheduling noise on a loaded 2-core machine

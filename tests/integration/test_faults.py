@@ -10,7 +10,7 @@ import zenoh
 from core import wire
 from core.bus import BusConfig
 from core.params import Config
-from orchestrator.launch import LaunchOptions, launch
+from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import wait_gone
 
 BASE = Config().replace(run__runs=1, obstacles__count=2, run__seed=3, run__method="naive")

@@ -10,17 +10,16 @@ import sys
 import pytest
 
 from core.params import Config
-from orchestrator.fleet import REPO_ROOT
-from orchestrator.launch import LaunchOptions, launch
+from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import alive, lines, wait_gone
 
 pytestmark = pytest.mark.timeout(120)
 
 
 def _start_endless_launch(tmp_path):
-    p = subprocess.Popen([sys.executable, "-m", "orchestrator.launch", "--robots", "3", "--obstacles", "1",
+    p = subprocess.Popen([sys.executable, "-m", "orchestrator", "launch", "--robots", "3", "--obstacles", "1",
                           "--steps", "1000000", "--method", "naive", "--json", "--out", str(tmp_path)],
-                         cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     pids = []
     try:
         for info in map(json.loads, lines(p.stdout, 90)):
@@ -81,12 +80,11 @@ def test_an_exception_inside_launch_ends_every_child(tmp_path):
 
 
 def test_the_command_runs_a_small_fleet_and_writes_the_run_directory(tmp_path, capsys):
-    from orchestrator.launch import build_parser, cmd_launch
+    from orchestrator.cli import main
 
-    args = build_parser().parse_args(["--robots", "3", "--obstacles", "1", "--steps", "30", "--method", "voro",
-                                      "--seed", "4", "--out", str(tmp_path), "--run-id", "cmd", "--json",
-                                      "--set", "robot.collision_radius=0.5"])
-    assert cmd_launch(args) == 0
+    assert main(["launch", "--robots", "3", "--obstacles", "1", "--steps", "30", "--method", "voro",
+                 "--seed", "4", "--out", str(tmp_path), "--run-id", "cmd", "--json",
+                 "--set", "robot.collision_radius=0.5"]) == 0
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert lines[0]["event"] == "started" and lines[-1]["event"] == "summary"
     summary = json.loads((tmp_path / "cmd" / "summary.json").read_text())
@@ -98,12 +96,11 @@ def test_the_command_runs_a_small_fleet_and_writes_the_run_directory(tmp_path, c
     config = json.loads((tmp_path / "cmd" / "config.json").read_text())
     assert config["robot"]["collision_radius"] == 0.5
     assert json.loads((tmp_path / "cmd" / "provenance.json").read_text())["git"]["revision"]
-    bad = build_parser().parse_args(["--out", str(tmp_path), "--set", "robot.nope=1"])
-    assert cmd_launch(bad) == 2
+    assert main(["launch", "--out", str(tmp_path), "--set", "robot.nope=1"]) == 2
 
 
 def test_launch_can_use_an_existing_router(tmp_path):
-    from orchestrator.fleet import Fleet
+    from orchestrator.fleet.supervise import Fleet
 
     with Fleet(tmp_path / "own") as fleet:
         endpoint = fleet.start_router()

@@ -18,9 +18,8 @@ from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from core.params import Config
-from orchestrator.batch import simulate
-from orchestrator.fleet import REPO_ROOT
-from orchestrator.record import DT
+from core.scene import DT
+from orchestrator.sim.batch import simulate
 from tests.orchestrator.test_live import WsClient, _ops
 from tests.procs import lines, wait_gone
 
@@ -65,7 +64,7 @@ def test_a_viewer_watches_a_running_fleet(tmp_path):
            "--method", "pred", "--seed", str(SEED), *(a for k, v in SETS.items() for a in ("--set", f"{k}={v}")),
            "--live", "--port", "0", "--wait", "60", "--json", "--out", str(tmp_path), "--run-id", "live"]
     with open(out, "w") as fh:
-        p = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=fh, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen(cmd, cwd=tmp_path, stdout=fh, stderr=subprocess.PIPE, text=True)
     client = None
     try:
         port = int(_stderr_line(p, r"live view on ws://127\.0\.0\.1:(\d+)", 60).group(1))

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from core.params import Config
-from orchestrator.faults import parse_plan
-from orchestrator.launch import LaunchOptions, launch
+from orchestrator.fleet.faults import parse_plan
+from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import wait_gone
 
 pytestmark = pytest.mark.timeout(240)

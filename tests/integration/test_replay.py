@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from core.params import Config
-from orchestrator.batch import simulate
-from orchestrator.launch import LaunchOptions, launch
-from orchestrator.render import load
-from orchestrator.replay import record_run, replay_run
+from orchestrator.fleet.launch import LaunchOptions, launch
+from orchestrator.sim.batch import simulate
+from orchestrator.view.render import load
+from orchestrator.view.replay import record_run, replay_run
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -10,7 +10,7 @@ import pytest
 from core import wire
 from core.bus import Bus, BusConfig, Inbox
 from core.params import Config
-from orchestrator.fleet import Fleet
+from orchestrator.fleet.supervise import Fleet
 from tests.procs import wait_gone
 
 pytestmark = pytest.mark.timeout(120)

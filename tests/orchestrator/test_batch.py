@@ -5,8 +5,8 @@ import pytest
 
 from core.geometry import make_arena
 from core.params import Config
-from orchestrator.batch import simulate
-from orchestrator.experiments import Variant, run_variants
+from orchestrator.sim.batch import simulate
+from orchestrator.sim.experiments import Variant, run_variants
 
 SMALL = Config().replace(run__robots=20, obstacles__count=2, run__steps=120, run__runs=3, run__seed=5)
 

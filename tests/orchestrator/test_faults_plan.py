@@ -7,7 +7,7 @@ import signal
 import pytest
 
 from core.bus.faults import FaultWindow, windows_from_json
-from orchestrator.faults import FaultPlanError, load_plan, parse_plan
+from orchestrator.fleet.faults import FaultPlanError, load_plan, parse_plan
 
 PLAN = """
 seed = 7

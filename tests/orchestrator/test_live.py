@@ -19,9 +19,9 @@ from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from core.params import Config
-from orchestrator.batch import simulate
-from orchestrator.live import LiveServer
-from orchestrator.record import DT
+from core.scene import DT
+from orchestrator.sim.batch import simulate
+from orchestrator.view.live import LiveServer
 
 TIMEOUT = 20.0  # seconds any single wait may take on a loaded machine
 CFG = Config().replace(run__robots=8, obstacles__count=2, run__steps=6, run__runs=1, run__seed=1,

@@ -1,4 +1,4 @@
-"""The live fleet view's assembler (orchestrator/live_fleet.py), node logic only: cell states,
+"""The live fleet view's assembler (orchestrator/view/fleet_view.py), node logic only: cell states,
 ticks and collision events as the world puts them (real wire encoding), a fake bus ring,
 an observer that keeps what it is shown."""
 
@@ -8,8 +8,8 @@ import pytest
 from core import wire
 from core.bus import Sample
 from core.params import Config
-from orchestrator.live_fleet import FleetView
-from orchestrator.replay import PredictionTracker
+from orchestrator.view.fleet_view import FleetView
+from orchestrator.view.replay import PredictionTracker
 from tests.fakes import FakeBus
 
 RUN = "r1"
@@ -227,7 +227,7 @@ def test_ticks_that_never_came_are_counted(view):
 
 def test_live_is_refused_for_the_realtime_clock_before_anything_starts(tmp_path, capsys):
     from orchestrator.cli import main
-    from orchestrator.launch import LaunchError, LaunchOptions, launch
+    from orchestrator.fleet.launch import LaunchError, LaunchOptions, launch
 
     code = main(["launch", "-n", "2", "-m", "1", "--steps", "5", "--mode", "realtime", "--live", "--port", "0",
                  "--out", str(tmp_path)])

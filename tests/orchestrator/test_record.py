@@ -11,9 +11,10 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from core.params import Config
 from core.prediction import horizon
-from orchestrator.batch import simulate
-from orchestrator.record import DT, McapRecorder, StepState, sample_traces
-from orchestrator.render import load
+from core.scene import DT, StepState, sample_traces
+from orchestrator.sim.batch import simulate
+from orchestrator.view.record import McapRecorder
+from orchestrator.view.render import load
 
 # a big collision radius makes collisions (and respawns) certain in a short run
 SMALL = Config().replace(run__robots=12, obstacles__count=2, run__steps=50, run__runs=2, run__seed=0,

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from core.params import Config
-from orchestrator.batch import simulate
-from orchestrator.record import McapRecorder
-from orchestrator.render import load, render, snapshot
+from orchestrator.sim.batch import simulate
+from orchestrator.view.record import McapRecorder
+from orchestrator.view.render import load, render, snapshot
 
 CFG = Config().replace(run__robots=10, obstacles__count=2, run__steps=24, run__runs=1, run__seed=3,
                        run__method="pred", robot__collision_radius=3.0, obstacles__speed_ratio=3.0)

@@ -7,7 +7,7 @@ All three methods see the same obstacles and starting positions (common random n
 import pytest
 
 from core.params import Config
-from orchestrator.experiments import Variant, run_variants
+from orchestrator.sim.experiments import Variant, run_variants
 
 
 @pytest.mark.slow

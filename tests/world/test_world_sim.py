@@ -6,22 +6,12 @@ import pytest
 from agent.robot import Robot
 from core import wire
 from core.params import Config
-from orchestrator.batch import run_rngs, simulate
-from world.sim import WorldSim, world_rngs
+from orchestrator.sim.batch import simulate
+from world.sim import WorldSim
 
 # A collision radius and obstacle speed that make a few collisions (and so respawns) happen.
 CFG = Config().replace(run__runs=1, run__robots=20, obstacles__count=2, run__steps=300, run__seed=2,
                        robot__step=0.44, robot__collision_radius=1.0, obstacles__speed_ratio=3.0)
-
-
-def test_world_streams_are_the_batch_streams():
-    for seed in (0, 2, 12345):
-        ours = world_rngs(seed, 0)
-        theirs = run_rngs(seed, 0)
-        for name, g in zip(("obstacles", "robots", "respawn"), theirs, strict=True):
-            np.testing.assert_array_equal(ours[name].random(8), g.random(8))
-        # the join stream is a fourth, independent one
-        assert not np.array_equal(world_rngs(seed)["join"].random(4), run_rngs(seed, 0)[2].random(4))
 
 
 def test_joins_hand_out_initial_ids_then_new_ones():

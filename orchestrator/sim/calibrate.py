@@ -11,12 +11,13 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import sys
+from collections.abc import Callable
+from pathlib import Path
 
 from core.params import Config
+from core.provenance import provenance
 
 from .experiments import Variant, run_variants
-from .provenance import provenance
 
 __all__ = ["TARGETS", "calibrate"]
 
@@ -62,17 +63,13 @@ def score(means: dict[str, float], runs: int) -> float:
     return sum(((means[m] - mu) / (sd / math.sqrt(runs))) ** 2 for m, (mu, sd) in TARGETS.items())
 
 
-def calibrate(args) -> int:
-    from .cli import _progress_bar
-
+def calibrate(stage: int, runs: int, steps: int, seed: int, workers: int, out: Path,
+              progress: Callable[[int, int], None] | None = None) -> tuple[str, str]:
+    """Run one stage's grid; write stage<k>.md / .json under `out`; return (table, best line)."""
     prov = provenance()  # before the work: records the code that ran
-    plan = stage_variants(args.stage)
+    plan = stage_variants(stage)
     variants = [Variant(f"{m}[{tag}]", m, over, family=m) for tag, over, m in plan]
-    update, close = _progress_bar(f"calibrate stage {args.stage}", not args.no_progress)
-    try:
-        res = run_variants(variants, Config(), args.runs, args.steps, args.seed, args.workers, progress=update)
-    finally:
-        close()
+    res = run_variants(variants, Config(), runs, steps, seed, workers, progress=progress)
 
     def stats(m: str, tag: str) -> tuple[float, float]:
         c = res.results[f"{m}[{tag}]"].collisions
@@ -86,9 +83,9 @@ def calibrate(args) -> int:
         vtag = _tag((("robot.step", d["robot.step"]), ("robot.collision_radius", d["robot.collision_radius"])))
         (vm, vs), (nm, ns) = stats("voro", vtag), stats("naive", tag)
         rows.append({**d, "voro_mean": vm, "voro_std": vs, "naive_mean": nm, "naive_std": ns,
-                     "score": score({"voro": vm, "naive": nm}, args.runs)})
+                     "score": score({"voro": vm, "naive": nm}, runs)})
     rows.sort(key=lambda r: r["score"])
-    args.out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
     lines = ["| step | collision_radius | w_boundary | Voro mean ± std | Naiv mean ± std | score |",
              "|---|---|---|---|---|---|"]
     for r in rows:
@@ -97,12 +94,10 @@ def calibrate(args) -> int:
                      f"{r['voro_mean']:.1f} ± {r['voro_std']:.1f} | {r['naive_mean']:.2f} ± {r['naive_std']:.2f} | "
                      f"{r['score']:.2f} |")
     table = "\n".join(lines) + "\n"
-    (args.out / f"stage{args.stage}.md").write_text(table)
-    (args.out / f"stage{args.stage}.json").write_text(json.dumps(
-        {"rows": rows, "targets": TARGETS, "stage": args.stage, "plan": plan, "runs": args.runs, "steps": args.steps,
-         "seed": args.seed, "seconds": res.seconds, **prov}, indent=2, default=str))
-    print(table)
+    (out / f"stage{stage}.md").write_text(table)
+    (out / f"stage{stage}.json").write_text(json.dumps(
+        {"rows": rows, "targets": TARGETS, "stage": stage, "plan": plan, "runs": runs, "steps": steps,
+         "seed": seed, "seconds": res.seconds, **prov}, indent=2, default=str))
     best = rows[0]
-    print(f"best: {_tag(tuple((k, v) for k, v in best.items() if '.' in k))} "
-          f"(Voro {best['voro_mean']:.1f}, Naiv {best['naive_mean']:.2f}); {res.seconds:.0f} s", file=sys.stderr)
-    return 0
+    return table, (f"best: {_tag(tuple((k, v) for k, v in best.items() if '.' in k))} "
+                   f"(Voro {best['voro_mean']:.1f}, Naiv {best['naive_mean']:.2f}); {res.seconds:.0f} s")

@@ -20,9 +20,9 @@ from core.geometry import make_arena
 from core.memory import ObstacleMemory
 from core.obstacles import trajectories
 from core.params import Config, config_from_mapping
+from core.seeds import stream
 
-from .batch import STREAM_OBSTACLES, run_rngs
-from .record import Predictions, StepState, predict_traces
+from core.scene import Predictions, StepState, predict_traces
 
 __all__ = ["PredictionTracker", "record_run", "replay_run"]
 
@@ -35,7 +35,7 @@ class PredictionTracker:
     in order: `reset` the robots that start a new life at t (a respawn forgets every
     record), `update` with the positions at t, then `predictions` (the traces fitted at t).
     Used by the replay of a run directory and by the live view of a running fleet
-    (orchestrator/live_fleet.py), so both show the same traces for the same positions.
+    (orchestrator/view/fleet_view.py), so both show the same traces for the same positions.
     """
 
     def __init__(self, cfg: Config, n: int) -> None:
@@ -103,7 +103,7 @@ def replay_run(run_dir: str | Path) -> tuple[Config, Iterator[StepState]]:
     arena = make_arena(cfg.arena)
     T = robots.shape[0] - 1
     m = cfg.obstacles.count
-    obs = trajectories(run_rngs(cfg.run.seed, 0)[STREAM_OBSTACLES], m, T, cfg.obstacles, cfg.obstacle_speed, arena)
+    obs = trajectories(stream(cfg.run.seed, 0, "obstacles"), m, T, cfg.obstacles, cfg.obstacle_speed, arena)
     hits: dict[int, list[tuple[int, int, int]]] = {}
     for e in events:
         if e.get("event") == "collision":

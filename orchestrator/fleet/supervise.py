@@ -26,15 +26,17 @@ from pathlib import Path
 
 from core.bus.proc import PARENT_ENV
 from core.bus.spawn import ForkedProcess, SpawnerClient, SpawnerError
+from core.errors import ForesightError
 
-__all__ = ["INTERRUPTS", "REPO_ROOT", "Child", "Fleet", "LaunchError", "free_port", "read_line", "wait_exited",
+__all__ = ["INTERRUPTS", "Child", "Fleet", "LaunchError", "LaunchOptionError", "free_port", "read_line", "wait_exited",
            "watch_exit"]
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+class LaunchError(ForesightError, RuntimeError):
+    """A launch that cannot start or could not finish (the command exits 1)."""
 
 
-class LaunchError(RuntimeError):
-    pass
+class LaunchOptionError(LaunchError, ValueError):
+    """An option that cannot work, found before anything starts (the command exits 2)."""
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -67,7 +69,7 @@ class Fleet:
     """Owns child processes; `with Fleet(dir) as f:` ends them all on exit (by PID)."""
 
     def __init__(self, run_dir: Path, python: str = sys.executable, lease_ms: int = 3000) -> None:
-        self.run_dir = Path(run_dir)
+        self.run_dir = Path(run_dir).resolve()  # children get absolute paths: they may start elsewhere
         self.python = python
         self.lease_ms = lease_ms
         self.children: list[Child] = []
@@ -84,7 +86,6 @@ class Fleet:
         log = self.log_path(name)
         env = dict(os.environ)
         env[PARENT_ENV] = str(os.getpid())
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
         env.setdefault("PYTHONUNBUFFERED", "1")
         for k, v in _NODE_ENV.items():
             env.setdefault(k, v)
@@ -92,7 +93,7 @@ class Fleet:
             p = subprocess.Popen([self.python, "-m", module, *args],
                                  stdin=subprocess.PIPE if pipe_stdin else subprocess.DEVNULL,
                                  stdout=subprocess.PIPE if capture_stdout else fh, stderr=fh,
-                                 cwd=REPO_ROOT, env=env, start_new_session=True)
+                                 env=env, start_new_session=True)
             child = Child(name, p, log)
             self.children.append(child)
         return child

@@ -1,6 +1,6 @@
 """The live view of a running lockstep fleet: what the world publishes, as `StepState`s.
 
-The launcher's monitor (orchestrator/launch.py) owns a `FleetView` when it runs with
+The launcher's monitor (orchestrator/fleet/launch.py) owns a `FleetView` when it runs with
 `--live`. Per tick t the world puts one `cell` message per occupied cell — the robots and
 the obstacles in it, cells holding only obstacles included — and then the `tick` t that
 lists those cells and the robots respawned at t; a collision judged at the end of t - 1
@@ -46,7 +46,7 @@ from core.geometry import make_arena
 from core.metrics import potential_terms
 from core.params import Config
 
-from .record import StepState
+from core.scene import StepState
 from .replay import PredictionTracker
 
 __all__ = ["FleetView"]

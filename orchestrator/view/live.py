@@ -18,11 +18,13 @@ import time
 import foxglove
 from foxglove.websocket import Capability, ServerListener
 
+from core.errors import ForesightError
 from core.params import Config
+from core.scene import DT, StepState
 
-from .record import DT, SceneChannels, StepState, log_time_ns
+from .record import SceneChannels, log_time_ns
 
-__all__ = ["HOST", "LiveServer"]
+__all__ = ["HOST", "LiveError", "LiveServer"]
 
 HOST = "127.0.0.1"  # loopback only: the view is for this machine (or an SSH tunnel)
 
@@ -46,6 +48,10 @@ class _Listener(ServerListener):
             self.changed.notify_all()
 
 
+class LiveError(ForesightError):
+    """The live view cannot be served (e.g. its port is taken)."""
+
+
 class LiveServer:
     """An observer serving the scene live on ws://127.0.0.1:port (port 0: any free port)."""
 
@@ -57,8 +63,14 @@ class LiveServer:
         self.dt, self.speed = float(dt), speed
         self._listener = _Listener()
         self._context = foxglove.Context()
-        self._server = foxglove.start_server(name=name, host=HOST, port=port, context=self._context,
-                                       capabilities=[Capability.Time], server_listener=self._listener)
+        if not 0 <= port <= 65535:
+            raise LiveError(f"--port {port}: a port is 0..65535 (0: any free port)")
+        try:
+            self._server = foxglove.start_server(name=name, host=HOST, port=port, context=self._context,
+                                                 capabilities=[Capability.Time], server_listener=self._listener)
+        except RuntimeError as e:  # the SDK's FoxgloveError: in use, or not allowed
+            raise LiveError(f"cannot serve the live view on {HOST}:{port} ({e}); "
+                            "pick another with --port (0: any free port)") from None
         self.scene = SceneChannels(cfg, self._context, run=run, every=every, sensing_disks=sensing_disks,
                                    predictions=predictions, trace_points=trace_points, dt=dt)
         self.port: int = self._server.port

@@ -1,6 +1,6 @@
 """Attach to a running fleet (e.g. a compose fleet) as a Zenoh client and record the run.
 
-`python -m orchestrator.attach --run RUN --connect tcp/HOST:PORT --out DIR [--config-json F]
+`foresight attach --run RUN --connect tcp/HOST:PORT --out DIR [--config-json F]
 [--world-dir D] [--ready-file F] [--timeout S]`
 
 It starts nothing: the router, the world and the agents are someone else's processes
@@ -28,13 +28,11 @@ every case but 2).
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
 import json
 import logging
 import os
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -44,19 +42,13 @@ from core import wire
 from core.bus import (
     Bus,
     BusConfig,
-    BusError,
     Inbox,
     Sample,
-    add_bus_args,
-    exit_now,
-    install_stop_signals,
-    run_node,
 )
-from core.params import Config, ConfigError, config_from_mapping
+from core.params import Config
+from core.provenance import provenance
 
-from .provenance import provenance
-
-__all__ = ["Attach", "attach", "attach_async", "build_parser", "main"]
+__all__ = ["EXIT_CODES", "Attach", "attach", "attach_async"]
 
 log = logging.getLogger("attach")
 
@@ -364,58 +356,3 @@ def attach(router_endpoint: str, run_id: str, out_dir: str | Path, **kw: Any) ->
     (where the world writes world.json, to cross-check), lease_ms, timeout (s, None: none),
     world_grace, linger (s), on_ready (called once subscribed). Blocks; runs its own loop."""
     return asyncio.run(attach_async(router_endpoint, run_id, out_dir, **kw))
-
-
-# -- command line -------------------------------------------------------------------------
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m orchestrator.attach",
-                                 description="Attach to a running Foresight fleet and record the run.")
-    ap.add_argument("--run", required=True, help="run id: scopes every key")
-    ap.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
-    ap.add_argument("--config-json", type=Path, help="the run's config (the world's --config-json), for the summary")
-    ap.add_argument("--world-dir", type=Path, help="the world's --out directory, if readable: cross-check")
-    ap.add_argument("--ready-file", type=Path, help="create this file once subscribed (a healthcheck)")
-    ap.add_argument("--timeout", type=float, default=0.0, help="give up after this many seconds (0: never)")
-    ap.add_argument("--world-grace", type=float, default=5.0,
-                    help="the world's token gone this long without the end tick: the world is lost")
-    ap.add_argument("--linger", type=float, default=30.0,
-                    help="after the end tick, wait at most this long for the world to exit")
-    add_bus_args(ap)
-    return ap
-
-
-async def amain(args: argparse.Namespace, bus_config: BusConfig, cfg: Config | None) -> int:
-    install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
-
-    def ready() -> None:
-        if args.ready_file is not None:
-            args.ready_file.parent.mkdir(parents=True, exist_ok=True)
-            args.ready_file.write_text(f"{args.run}\n")
-        print(f"ATTACHED {args.run} {' '.join(bus_config.connect)}", flush=True)
-
-    summary = await attach_async(bus_config.connect[0] if bus_config.connect else "", args.run, args.out,
-                                 config=cfg, world_dir=args.world_dir, timeout=args.timeout,
-                                 world_grace=args.world_grace, linger=args.linger, on_ready=ready,
-                                 bus_config=bus_config)
-    return EXIT_CODES.get(summary["status"], 1)
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    if args.ready_file is not None:
-        with contextlib.suppress(FileNotFoundError):
-            args.ready_file.unlink()  # a stale one from an earlier start would lie to the healthcheck
-    try:
-        wire.check_run_id(args.run)
-        bus_config = BusConfig(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
-                               lease_ms=args.lease_ms)
-        cfg = (config_from_mapping(json.loads(args.config_json.read_text()), str(args.config_json))
-               if args.config_json else None)
-    except (OSError, ValueError, ConfigError) as e:  # WireError and BusConfigError are ValueErrors
-        print(f"attach: {e}", file=sys.stderr)
-        return 2
-    return run_node("attach", lambda: amain(args, bus_config, cfg), (BusError,))
-
-
-if __name__ == "__main__":
-    exit_now(main())

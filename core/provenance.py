@@ -13,11 +13,21 @@ from typing import Any
 
 __all__ = ["git_state", "provenance"]
 
-_ROOT = Path(__file__).resolve().parent.parent
+_ROOT = Path(__file__).resolve().parent.parent  # the checkout, when running from one
+
+
+def _checkout() -> bool:
+    """Whether the code runs from a source checkout (an editable install or the tree itself):
+    an installed copy in site-packages has no revision of its own, whatever git repository
+    the caller happens to stand in."""
+    return (_ROOT / ".git").exists() and (_ROOT / "pyproject.toml").is_file()
 
 
 def git_state() -> dict[str, Any]:
-    """Revision and dirtiness of the source tree (None outside a git checkout)."""
+    """Revision and dirtiness of the source tree (None when not running from a checkout)."""
+    if not _checkout():
+        return {"revision": None, "dirty": None, "dirty_files": [], "installed": True}
+
     def run(*args: str) -> str | None:
         try:
             out = subprocess.run(["git", *args], cwd=_ROOT, capture_output=True, text=True, timeout=10)

@@ -8,13 +8,12 @@ choice drives which difference from the paper.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 from core.params import Config
+from core.provenance import provenance
 
 from .experiments import Variant, run_variants
-from .provenance import provenance
 
 __all__ = ["PERTURBATIONS", "run_sensitivity"]
 
@@ -88,5 +87,4 @@ def run_sensitivity(base: Config, runs: int, steps: int, seed: int, workers: int
         {"table": table, "potential": potential, "default": default, "runs": runs, "steps": steps, "seed": seed,
          "configs": {v.label: res.configs[v.label].to_dict() for _, _, v in rows},
          "seconds": res.seconds, **prov}, indent=2, default=str))
-    print(f"sensitivity: {res.seconds:.0f} s", file=sys.stderr)
     return text

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .record import DT
+from core.scene import DT
 
 __all__ = ["Recording", "RenderStats", "load", "render", "snapshot"]
 

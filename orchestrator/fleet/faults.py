@@ -42,6 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from core.errors import ForesightError
+
 __all__ = ["Action", "FaultPlan", "FaultPlanError", "FaultRunner", "load_plan", "parse_plan"]
 
 KINDS = ("kill", "stop", "cont", "drop", "delay")
@@ -52,7 +54,7 @@ _EXTRA = {"kill": set(), "stop": set(), "cont": set(), "drop": {"share", "direct
 _TOP = {"seed", "action"}
 
 
-class FaultPlanError(ValueError):
+class FaultPlanError(ForesightError, ValueError):
     """A fault plan that cannot be run; the message names the file, the action and the key."""
 
 

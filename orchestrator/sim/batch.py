@@ -3,10 +3,9 @@
 Each step is two-phase (all velocities from one snapshot, then all moves), collisions are
 judged along the whole step, and collided robots respawn with no obstacle records.
 
-Seeds: run r of base seed S uses SeedSequence(S, spawn_key=(r, k)) with k = 0 obstacles,
-1 initial robots, 2 respawns. So a run's obstacles and starting positions depend only on
-(S, r) and the config, never on the method or on how runs are split across workers
-(common random numbers: every method sees the same obstacles).
+Seeds: every run draws from its own streams (core.seeds): a run's obstacles and starting
+positions depend only on the base seed, the run index and the config, never on the method
+or on how runs are split across workers (common random numbers).
 """
 
 from __future__ import annotations
@@ -14,7 +13,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,19 +24,11 @@ from core.metrics import potential_terms, swept_min_distance
 from core.obstacles import batch_trajectories
 from core.params import Config
 from core.perception import Perception
+from core.scene import StepState, predict_traces
+from core.seeds import run_rngs
 from core.spawn import initial_robots, respawn_point
 
-if TYPE_CHECKING:
-    from .record import StepState
-
-__all__ = ["BatchResult", "run_rngs", "simulate"]
-
-STREAM_OBSTACLES, STREAM_ROBOTS, STREAM_RESPAWN = 0, 1, 2
-
-
-def run_rngs(seed: int, run: int) -> tuple[np.random.Generator, ...]:
-    return tuple(np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(run, k)))
-                 for k in (STREAM_OBSTACLES, STREAM_ROBOTS, STREAM_RESPAWN))
+__all__ = ["BatchResult", "simulate"]
 
 
 @dataclass
@@ -75,7 +65,7 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
 
     progress(k) is called with the number of steps just completed (for a progress bar).
     trajectory_hook(step, robots (R, n, 2), obstacles (R, m, 2)) sees every state.
-    observer(step, state) sees every state as an `orchestrator.record.StepState` (steps 0..T,
+    observer(step, state) sees every state as a `core.scene.StepState` (steps 0..T,
     in order), with the predicted traces for method "pred"; they are computed only when an
     observer is given, and observing never changes the result.
     """
@@ -84,7 +74,8 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     run_ids = np.arange(rp.runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)
     R, n, m, T = len(run_ids), rp.robots, cfg.obstacles.count, rp.steps
     arena = make_arena(cfg.arena)
-    rng_obs, rng_rob, rng_resp = zip(*(run_rngs(rp.seed, int(r)) for r in run_ids), strict=True)
+    rngs = [run_rngs(rp.seed, int(r)) for r in run_ids]
+    rng_obs, rng_rob, rng_resp = ([g[k] for g in rngs] for k in ("obstacles", "robots", "respawn"))
     traj = batch_trajectories(list(rng_obs), m, T, cfg.obstacles, cfg.obstacle_speed, arena)
     pos = np.stack([initial_robots(g, n, arena, traj[i, 0], cfg.spawn) for i, g in enumerate(rng_rob)])
 
@@ -108,8 +99,6 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     if trajectory_hook:
         trajectory_hook(0, pos, traj[:, 0])
     if observer is not None:
-        from .record import StepState, predict_traces
-
         hits: list[tuple[int, int, int]] = []  # (run index, robot, obstacle) of the last move
 
         def observe(k: int, p: np.ndarray, o: np.ndarray, preds=None) -> None:

@@ -5,10 +5,10 @@ For each N (default 10, 40, 80; `--robots 10 40 80 160`):
 1. the **barrier**: a router, a coordinator (core/bus/barrier.py) and N echo processes
    that answer each tick with one pose-sized message, no neighbour traffic, no controller:
    the floor for a lockstep tick of N processes on this machine, measured now;
-2. the **fleet**: `orchestrator.launch.launch` with the predictive controller, m = 3 (or
+2. the **fleet**: `orchestrator.fleet.launch.launch` with the predictive controller, m = 3 (or
    `--method`), the same N: ticks per second, tick latency p50 / p99 (the world's tick
    durations), cell-state deliveries per agent per tick, memory per agent (PSS from
-   /proc/<pid>/smaps_rollup, and RSS), time until the fleet is up (launch -> first tick).
+   psutil's memory_full_info, and RSS), time until the fleet is up (launch -> first tick).
 
 Both run in the same invocation, one after the other per N (`--repeat K` alternates them
 K times and reports the median of each), and the report gives the fleet's rate as a
@@ -18,38 +18,34 @@ every row. Every phase has a timeout; every process is ended by PID.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import psutil
+
 from core.params import Config
+from core.provenance import provenance
 
-from .fleet import Fleet, LaunchError, read_line
 from .launch import LaunchOptions, launch
-from .provenance import provenance
+from .supervise import Fleet, LaunchError, read_line
 
-__all__ = ["add_arguments", "bench_fleet", "memory_kib", "run_barrier", "run_fleet"]
+__all__ = ["bench_fleet", "footer", "memory_kib", "run_barrier", "run_fleet", "table"]
 
 
 def memory_kib(pid: int) -> dict[str, int] | None:
-    """{"pss": kiB, "rss": kiB} of a live process (PSS: its share of shared pages)."""
-    out: dict[str, int] = {}
+    """{"pss": kiB, "rss": kiB} of a live process (PSS: its share of shared pages), or None."""
     try:
-        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
-            if line.startswith("Pss:"):
-                out["pss"] = int(line.split()[1])
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                out["rss"] = int(line.split()[1])
-    except (OSError, ValueError, IndexError):
+        m = psutil.Process(pid).memory_full_info()
+    except (psutil.Error, AttributeError):  # gone, not ours, or no PSS on this platform
         return None
-    return out if len(out) == 2 else None
+    return {"pss": m.pss // 1024, "rss": m.rss // 1024}
 
 
 def _mean_mem(pids: list[int]) -> dict[str, float] | None:
@@ -145,61 +141,52 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def bench_fleet(args: argparse.Namespace) -> int:
+def bench_fleet(*, sizes: list[int] | None = None, method: str = "pred", obstacles: int = 3,
+                steps: int | None = None, barrier_ticks: int | None = None, repeat: int = 1,
+                spawn: str = "fork", cell_size: float | None = None, timeout: float = 600.0,
+                keep: Path | None = None, out: Path | None = None,
+                say: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
+    """Alternate the barrier and the fleet `repeat` times per N; say(line) reports each N as it
+    is done. Returns the results (also written as JSON to `out`); `table(result["rows"])`
+    formats them."""
     prov = provenance()  # taken before the work: the code that ran
-    sizes = args.robots or [10, 40, 80]
+    sizes = sizes or [10, 40, 80]
     rows = []
     t_start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
-        work = Path(args.keep) if args.keep else Path(tmp)
+        work = Path(keep) if keep else Path(tmp)
         for n in sizes:
-            steps = args.steps or (300 if n <= 40 else 200 if n <= 80 else 100)
-            ticks = args.barrier_ticks or (600 if n <= 40 else 400 if n <= 80 else 200)
+            n_steps = steps or (300 if n <= 40 else 200 if n <= 80 else 100)
+            ticks = barrier_ticks or (600 if n <= 40 else 400 if n <= 80 else 200)
             load0 = os.getloadavg()
             bars, fleets = [], []
-            for _ in range(args.repeat):
-                bars.append(run_barrier(n, ticks, work, args.timeout))
-                fleets.append(run_fleet(n, steps, args.method, args.obstacles, work, args.spawn,
-                                        args.cell_size, args.timeout))
+            for _ in range(repeat):
+                bars.append(run_barrier(n, ticks, work, timeout))
+                fleets.append(run_fleet(n, n_steps, method, obstacles, work, spawn,
+                                        cell_size, timeout))
             b, f = _median_row(bars), _median_row(fleets)
             pct = 100.0 * f["ticks_per_second"] / b["ticks_per_second"] if b["ticks_per_second"] else None
-            rows.append({"robots": n, "steps": steps, "barrier_ticks": ticks, "barrier": b, "fleet": f,
+            rows.append({"robots": n, "steps": n_steps, "barrier_ticks": ticks, "barrier": b, "fleet": f,
                          "percent_of_barrier": round(pct, 1) if pct is not None else None,
                          "load_average": [round(x, 2) for x in os.getloadavg()], "load_average_before": load0,
                          "repeats": {"barrier": bars, "fleet": fleets}})
-            print(f"N={n}: barrier {b['ticks_per_second']} ticks/s, fleet {f['ticks_per_second']} ticks/s "
-                  f"({_fmt(pct, '.0f')} %), fleet up {f['up_seconds']} s, load {os.getloadavg()[0]:.1f}", flush=True)
-    result = {"method": args.method, "obstacles": args.obstacles, "spawn": args.spawn, "cell_size": args.cell_size,
+            say(f"N={n}: barrier {b['ticks_per_second']} ticks/s, fleet {f['ticks_per_second']} ticks/s "
+                  f"({_fmt(pct, '.0f')} %), fleet up {f['up_seconds']} s, load {os.getloadavg()[0]:.1f}")
+    result = {"method": method, "obstacles": obstacles, "spawn": spawn, "cell_size": cell_size,
               "rows": rows, "seconds": round(time.monotonic() - t_start, 1),
               "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                           "load_average_1_5_15": os.getloadavg()},
               "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
-    print()
-    print(table(rows))
-    print(f"\n{args.method}, m = {args.obstacles}; machine: {os.cpu_count()} cpus, load average (1, 5, 15 min) "
-          f"{tuple(round(x, 2) for x in os.getloadavg())}; {result['date']}; {result['seconds']} s")
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({**result, **prov}, indent=2, default=str))
-    return 0
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({**result, **prov}, indent=2, default=str))
+    return result
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of `foresight bench fleet` (also `python -m orchestrator.bench_fleet`)."""
-    p.add_argument("--robots", "-n", type=int, nargs="+", help="fleet sizes (default: 10 40 80)")
-    p.add_argument("--method", default="pred", choices=["pred", "naive", "voro"])
-    p.add_argument("--obstacles", "-m", type=int, default=3)
-    p.add_argument("--steps", type=int, help="fleet ticks per size (default: 300 / 200 / 100 by size)")
-    p.add_argument("--barrier-ticks", type=int, help="barrier ticks per size (default: 600 / 400 / 200)")
-    p.add_argument("--repeat", type=int, default=1, help="alternate barrier and fleet this many times (median)")
-    p.add_argument("--spawn", choices=["fork", "exec"], default="fork")
-    p.add_argument("--cell-size", type=float, help="the world's cell size (default: the sensing range)")
-    p.add_argument("--timeout", type=float, default=600.0, help="per phase, seconds")
-    p.add_argument("--keep", type=Path, help="keep the run directories here (default: a temporary directory)")
-    p.add_argument("--out", type=Path, help="write the results as JSON here")
 
 
-if __name__ == "__main__":
-    ap = argparse.ArgumentParser(prog="python -m orchestrator.bench_fleet", description=__doc__.split("\n")[0])
-    add_arguments(ap)
-    raise SystemExit(bench_fleet(ap.parse_args()))
+def footer(result: dict[str, Any]) -> str:
+    """The line under the table: setting, machine, load, date, duration."""
+    return (f"{result['method']}, m = {result['obstacles']}; machine: {result['machine']['cpus']} cpus, load average "
+            f"(1, 5, 15 min) {tuple(round(x, 2) for x in result['machine']['load_average_1_5_15'])}; "
+            f"{result['date']}; {result['seconds']} s")

@@ -11,12 +11,12 @@ summary.json.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
-import dataclasses
 import json
+import math
 import secrets
+import socket
 import sys
 import time
 from collections.abc import Callable
@@ -27,19 +27,20 @@ from typing import Any
 from core import wire
 from core.bus import Bus, BusConfig, Inbox, Sample
 from core.bus.spawn import SpawnerClient
-from core.params import METHODS, Config, ConfigError, apply_overrides, load_config, parse_set_items
+from core.params import Config
+from core.provenance import provenance
 
-from .fleet import (
+from .supervise import (
     INTERRUPTS,
     Child,
     Fleet,
     LaunchError,
+    LaunchOptionError,
     wait_exited,
     watch_exit,
 )
-from .provenance import provenance
 
-__all__ = ["LaunchError", "LaunchOptions", "build_parser", "cmd_launch", "launch"]
+__all__ = ["LIVE_NEEDS_LOCKSTEP", "LaunchError", "LaunchOptionError", "LaunchOptions", "check_router", "launch"]
 
 LIVE_NEEDS_LOCKSTEP = ("the live view needs --mode lockstep: realtime robots time their obstacle records "
                        "by their own sample times, which the launcher cannot see")
@@ -78,11 +79,54 @@ class LaunchOptions:
     expire: float = 0.5
     silent_timeout: float = 2.0
     poses: str = "relay"  # realtime: "relay" (through the world's cell states) or "direct"
-    faults: Any = None  # an orchestrator.faults.FaultPlan, or None
+    faults: Any = None  # an orchestrator.fleet.faults.FaultPlan, or None
     # the live view (lockstep only): an observer(step, StepState), e.g. an
     # orchestrator.live.LiveServer, fed with every tick the launcher can show
-    # (orchestrator/live_fleet.py); summary.json then reports its frames under "live"
+    # (orchestrator/view/fleet_view.py); summary.json then reports its frames under "live"
     live: Any = None
+
+    def check(self) -> None:
+        """Raise LaunchError, naming the option, for any value that cannot work: before any
+        process is started, so an operator's mistake costs nothing."""
+        if self.mode not in ("lockstep", "realtime"):
+            raise LaunchOptionError(f"mode must be lockstep or realtime, got {self.mode!r}")
+        if self.spawn not in ("fork", "exec"):
+            raise LaunchOptionError(f"spawn must be 'fork' or 'exec', got {self.spawn!r}")
+        if self.poses not in ("relay", "direct"):
+            raise LaunchOptionError(f"--poses must be relay or direct, got {self.poses!r}")
+        positive = {"--move-deadline": self.move_deadline, "--pose-deadline": self.pose_deadline,
+                    "ready deadline": self.ready_deadline, "start-up timeout": self.startup_timeout,
+                    "--rate": self.rate, "expire": self.expire, "silent timeout": self.silent_timeout,
+                    "agent grace": self.agent_grace, "lease (ms)": self.lease_ms}
+        if self.cell_size is not None:
+            positive["--cell-size"] = self.cell_size
+        if self.timeout is not None:
+            positive["timeout"] = self.timeout
+        for name, v in positive.items():
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise LaunchOptionError(f"{name} must be a positive number, got {v!r}")
+        if self.mode == "realtime" and self.rate > 1000:
+            raise LaunchOptionError(f"--rate {self.rate:g} Hz: at most 1000 Hz (one period is at least 1 ms)")
+        if self.max_missed < 1:
+            raise LaunchOptionError(f"max missed must be at least 1, got {self.max_missed}")
+        if self.live is not None and self.mode != "lockstep":
+            raise LaunchOptionError(LIVE_NEEDS_LOCKSTEP)
+        if self.router is not None:
+            check_router(self.router)
+
+
+def check_router(endpoint: str, timeout: float = 3.0) -> None:
+    """LaunchError unless a TCP listener answers at `endpoint` (tcp/HOST:PORT): a router that
+    is not there fails here, in a line, not deep inside the first session after a wait."""
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.rpartition(":")
+    if proto not in ("tcp", "tls") or not host or not port.isdigit():
+        raise LaunchOptionError(f"--router {endpoint!r}: give a router endpoint as tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as e:
+        raise LaunchOptionError(f"--router {endpoint}: no router answers there ({e.strerror or e}); start one, "
+                          "or leave out --router to have the launcher start its own") from None
 
 
 def _world_args(run: str, endpoint: str, run_dir: Path, o: LaunchOptions) -> list[str]:
@@ -116,26 +160,23 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     """Run cfg (robots, obstacles, method, steps, seed from cfg.run / cfg.obstacles) as a
     fleet and return the summary (also written to <out_root>/<run-id>/summary.json).
 
-    progress(info) is called once with {"event": "started", "pids": ...} and then about
-    twice a second with {"event": "tick", "tick", "steps", "collisions", "alive", ...}.
+    progress(info) is called once with {"event": "started", "pids": ...}, then on every tick
+    the launcher sees with {"event": "tick", "tick", "steps", "collisions", "alive", ...},
+    and once more at the end with "final": True (a display throttles; a test can act at an
+    exact tick).
     Must be called from the main thread (children die with the thread that forked them).
     """
     o = opts or LaunchOptions()
-    if o.mode not in ("lockstep", "realtime"):
-        raise LaunchError(f"mode must be lockstep or realtime, got {o.mode!r}")
-    if o.spawn not in ("fork", "exec"):
-        raise LaunchError(f"spawn must be 'fork' or 'exec', got {o.spawn!r}")
-    if o.live is not None and o.mode != "lockstep":
-        raise LaunchError(LIVE_NEEDS_LOCKSTEP)
+    o.check()
     run = wire.check_run_id(o.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}"
                                          f"-n{cfg.run.robots}-{secrets.token_hex(2)}")
-    run_dir = Path(o.out_root) / run
+    run_dir = Path(o.out_root).resolve() / run
     run_dir.mkdir(parents=True, exist_ok=False)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
     (run_dir / "provenance.json").write_text(json.dumps(provenance(run=run, mode=o.mode), indent=1))
     view = None
     if o.live is not None:  # before the fleet: it has its start-up costs
-        from .live_fleet import FleetView
+        from orchestrator.view.fleet_view import FleetView
 
         view = FleetView(cfg, o.live, run)
     t0 = time.monotonic()
@@ -168,7 +209,7 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
 
 class _Monitor:
     """Watches the run over Zenoh (ticks, events, liveliness) until the world exits; with a
-    live observer (o.live) also every cell state, for the view (orchestrator/live_fleet.py)."""
+    live observer (o.live) also every cell state, for the view (orchestrator/view/fleet_view.py)."""
 
     def __init__(self, fleet: Fleet, world: Child, run: str, run_dir: Path, endpoint: str,
                  cfg: Config, o: LaunchOptions, progress, spawner: SpawnerClient | None = None,
@@ -187,7 +228,6 @@ class _Monitor:
         self.lost: list[dict[str, Any]] = []
         self.replacements = 0
         self.malformed = 0
-        self._last_report = 0.0
         self._first_tick: float | None = None
         self._last_tick = 0.0
         self.view = view  # an orchestrator.live_fleet.FleetView, or None
@@ -270,15 +310,13 @@ class _Monitor:
         return {c.name: c for c in self.fleet.children}
 
     def _report(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if self.progress is None or (not force and now - self._last_report < 0.5):
+        if self.progress is None:
             return
-        self._last_report = now
         span = self._last_tick - (self._first_tick or 0.0)
         rate = self.tick / span if self._first_tick is not None and span > 0 else 0.0
         self.progress({"event": "tick", "tick": self.tick, "steps": self.cfg.run.steps,
                        "collisions": self.collisions, "alive": len(self.alive), "lost": len(self.lost),
-                       "ticks_per_second": round(rate, 1)})
+                       "ticks_per_second": round(rate, 1), "final": force})
 
 
 def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint: str,
@@ -308,7 +346,7 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
         "faults": monitor.faults.record if monitor.faults is not None else [],
         **({"live": {"url": getattr(o.live, "url", None), **monitor.view.report()}}
            if monitor.view is not None else {}),
-        "events": "events.jsonl", "provenance": "provenance.json",
+        "events": "events.jsonl", "provenance": "provenance.json", "run_dir": str(run_dir),
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
@@ -327,117 +365,3 @@ def _realtime_figures(agents: list[dict[str, Any]], world: dict[str, Any]) -> di
             "data_age_ms": {"p50": pct(0.5), "p99": pct(0.99)},
             "neighbours_expired": sum(a.get("expired", 0) for a in agents),
             "world_lateness_ms_p99": world.get("world_lateness_ms_p99")}
-
-
-# -- command line -----------------------------------------------------------------------
-def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = p or argparse.ArgumentParser(prog="python -m orchestrator.launch", description=__doc__.split("\n")[0])
-    p.add_argument("--robots", "-n", type=int)
-    p.add_argument("--obstacles", "-m", type=int)
-    p.add_argument("--method", choices=METHODS)
-    p.add_argument("--steps", "-T", type=int)
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
-    p.add_argument("--rate", type=float, default=10.0, help="realtime: every node's period, Hz")
-    p.add_argument("--poses", choices=["relay", "direct"], default="relay",
-                   help="realtime: robots read each other from the world's cell states (relay, the "
-                        "default: fewer deliveries) or from each other's pose messages (direct: fresher)")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--router", metavar="tcp/HOST:PORT", help="use this router instead of starting one")
-    p.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
-    p.add_argument("--config", type=Path)
-    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    p.add_argument("--run-id")
-    p.add_argument("--move-deadline", type=float, default=5.0)
-    p.add_argument("--pose-deadline", type=float, default=2.0)
-    p.add_argument("--replace-lost", action="store_true", help="start a new agent for every lost one")
-    p.add_argument("--faults", type=Path, metavar="PLAN.toml",
-                   help="a fault plan: kill / stop / cont / drop / delay at chosen ticks (orchestrator/faults.py)")
-    p.add_argument("--spawn", choices=["fork", "exec"], default="fork",
-                   help="fork agents from one warm zygote (default) or exec one python per agent")
-    p.add_argument("--cell-size", type=float, help="the world's cell size (default: the sensing range)")
-    p.add_argument("--json", action="store_true", help="progress and summary as JSON lines")
-    p.add_argument("--no-progress", action="store_true")
-    return p
-
-
-def cmd_launch(args: argparse.Namespace, live: Callable[[Config], Any] | None = None) -> int:
-    """The `foresight launch` command: parse, run, print. Returns the exit code.
-
-    live(cfg): with --live, starts the live view for the resolved config and returns its
-    observer (the caller owns and closes it); called before anything is started.
-    """
-    try:
-        cfg = apply_overrides(load_config(getattr(args, "config", None)), parse_set_items(getattr(args, "set", None)),
-                              "--set")
-        over = {"run__runs": 1}
-        for key, val in (("run__method", args.method), ("run__robots", args.robots),
-                         ("obstacles__count", args.obstacles), ("run__steps", args.steps), ("run__seed", args.seed)):
-            if val is not None:
-                over[key] = val
-        cfg = cfg.replace(**over)
-    except ConfigError as e:
-        print(f"foresight launch: config error: {e}", file=sys.stderr)
-        return 2
-    plan = None
-    if getattr(args, "faults", None) is not None:
-        from .faults import FaultPlanError, load_plan
-
-        try:
-            plan = load_plan(args.faults).resolve(cfg.run.robots, args.mode)
-        except FaultPlanError as e:
-            print(f"foresight launch: {e}", file=sys.stderr)
-            return 2
-    opts = LaunchOptions(mode=args.mode, router=args.router, out_root=args.out,
-                         run_id=getattr(args, "run_id", None),
-                         move_deadline=getattr(args, "move_deadline", 5.0),
-                         pose_deadline=getattr(args, "pose_deadline", 2.0),
-                         replace_lost=getattr(args, "replace_lost", False),
-                         spawn=getattr(args, "spawn", "fork"), cell_size=getattr(args, "cell_size", None),
-                         rate=getattr(args, "rate", 10.0), poses=getattr(args, "poses", "relay"),
-                         faults=plan)
-    if live is not None:
-        if opts.mode != "lockstep":
-            print(f"foresight launch: {LIVE_NEEDS_LOCKSTEP}", file=sys.stderr)
-            return 2
-        opts = dataclasses.replace(opts, live=live(cfg))
-    as_json = getattr(args, "json", False)
-    tty = sys.stderr.isatty()
-    last_line = [-1e9]
-
-    def show(info: dict[str, Any]) -> None:
-        if as_json:
-            print(json.dumps(info), flush=True)
-        elif info["event"] == "started":
-            print(f"run {info['run']} via {info['router']}: {len(info['pids'])} processes", file=sys.stderr)
-        else:
-            line = (f"tick {info['tick']}/{info['steps']}  collisions {info['collisions']}  "
-                    f"alive {info['alive']}  lost {info['lost']}  {info['ticks_per_second']} ticks/s")
-            if tty:  # one line, redrawn
-                print(f"\r{line}", end="", file=sys.stderr, flush=True)
-            elif time.monotonic() - last_line[0] >= 10.0:  # a log: a line every 10 s
-                last_line[0] = time.monotonic()
-                print(line, file=sys.stderr, flush=True)
-
-    quiet = getattr(args, "no_progress", False) and not as_json
-    try:
-        summary = launch(cfg, opts, None if quiet else show)
-    except LaunchError as e:
-        print(f"\nforesight launch: {e}", file=sys.stderr)
-        return 1
-    except (KeyboardInterrupt, asyncio.CancelledError):
-        print("\nforesight launch: interrupted; every child has been ended", file=sys.stderr)
-        return 130
-    if as_json:
-        print(json.dumps({"event": "summary", **summary}), flush=True)
-    else:
-        if tty and not quiet:
-            print(file=sys.stderr)  # end the redrawn progress line
-        print(f"{summary['method']} n={summary['robots']} m={summary['obstacles']} T={summary['steps']}: "
-              f"{summary['collisions']} collisions, {summary['agents_lost']} lost, "
-              f"{summary['agents_replaced']} replaced, {summary['ticks_per_second']} ticks/s -> "
-              f"{Path(args.out) / summary['run']}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(cmd_launch(build_parser().parse_args()))

@@ -1,0 +1,240 @@
+"""The distributed fleet on the command line: launch, attach, bench fleet."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import dataclasses
+import json
+import secrets
+import sys
+import time
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+from core.params import METHODS, config_from_mapping
+
+from .common import add_config_args, add_live_args, load_args_config, say, serve_live
+
+__all__ = ["add_commands", "attach_main"]
+
+
+# -- launch ------------------------------------------------------------------------------
+def add_launch_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robots", "-n", type=int)
+    p.add_argument("--obstacles", "-m", type=int)
+    p.add_argument("--method", choices=METHODS)
+    p.add_argument("--steps", "-T", type=int)
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--rate", type=float, default=10.0, help="realtime: every node's period, Hz")
+    p.add_argument("--poses", choices=["relay", "direct"], default="relay",
+                   help="realtime: robots read each other from the world's cell states (relay, the "
+                        "default: fewer deliveries) or from each other's pose messages (direct: fresher)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--router", metavar="tcp/HOST:PORT", help="use this router instead of starting one")
+    p.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
+    add_config_args(p)
+    p.add_argument("--run-id")
+    p.add_argument("--move-deadline", type=float, default=5.0)
+    p.add_argument("--pose-deadline", type=float, default=2.0)
+    p.add_argument("--replace-lost", action="store_true", help="start a new agent for every lost one")
+    p.add_argument("--faults", type=Path, metavar="PLAN.toml",
+                   help="a fault plan: kill / stop / cont / drop / delay at chosen ticks (orchestrator/fleet/faults.py)")
+    p.add_argument("--spawn", choices=["fork", "exec"], default="fork",
+                   help="fork agents from one warm zygote (default) or exec one python per agent")
+    p.add_argument("--cell-size", type=float, help="the world's cell size (default: the sensing range)")
+    p.add_argument("--json", action="store_true", help="progress and summary as JSON lines")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--record", type=Path, metavar="FILE.mcap",
+                   help="after the run, write its Foxglove recording (replayed exactly from the run directory)")
+    p.add_argument("--sensing-disks", action="store_true",
+                   help="with --record / --live: also show each sensing disk")
+    add_live_args(p)
+
+
+class _Progress:
+    """Launch progress: JSON lines, a redrawn line on a terminal, or a line every 10 s in a log."""
+
+    def __init__(self, as_json: bool) -> None:
+        self.as_json, self.tty, self.last_line = as_json, sys.stderr.isatty(), -1e9
+        self.last_tick = -1e9
+        self.drawn = False
+
+    def __call__(self, info: dict[str, Any]) -> None:
+        now = time.monotonic()
+        if info["event"] == "tick" and not info.get("final") and now - self.last_tick < 0.5:
+            return  # the monitor reports every tick; a person needs two lines a second at most
+        self.last_tick = now
+        if self.as_json:
+            print(json.dumps(info), flush=True)
+        elif info["event"] == "started":
+            say(f"run {info['run']} via {info['router']}: {len(info['pids'])} processes")
+        else:
+            line = (f"tick {info['tick']}/{info['steps']}  collisions {info['collisions']}  "
+                    f"alive {info['alive']}  lost {info['lost']}  {info['ticks_per_second']} ticks/s")
+            if self.tty:
+                print(f"\r{line}", end="", file=sys.stderr, flush=True)
+                self.drawn = True
+            elif now - self.last_line >= 10.0:
+                self.last_line = now
+                say(line)
+
+    def end(self) -> None:
+        if self.drawn:
+            print(file=sys.stderr)  # end the redrawn progress line
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    from orchestrator.fleet.launch import LIVE_NEEDS_LOCKSTEP, LaunchOptions, launch
+
+    cfg = load_args_config(args)
+    over: dict[str, Any] = {"run__runs": 1}
+    for key, val in (("run__method", args.method), ("run__robots", args.robots),
+                     ("obstacles__count", args.obstacles), ("run__steps", args.steps), ("run__seed", args.seed)):
+        if val is not None:
+            over[key] = val
+    cfg = cfg.replace(**over)
+    plan = None
+    if args.faults is not None:
+        from orchestrator.fleet.faults import load_plan
+
+        plan = load_plan(args.faults).resolve(cfg.run.robots, args.mode)
+    if args.live and args.mode != "lockstep":
+        raise _usage(LIVE_NEEDS_LOCKSTEP)
+    if args.record and not args.run_id:  # the recording is replayed from the run directory
+        args.run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}-{secrets.token_hex(2)}"
+    opts = LaunchOptions(mode=args.mode, router=args.router, out_root=args.out, run_id=args.run_id,
+                         move_deadline=args.move_deadline, pose_deadline=args.pose_deadline,
+                         replace_lost=args.replace_lost, spawn=args.spawn, cell_size=args.cell_size,
+                         rate=args.rate, poses=args.poses, faults=plan)
+    opts.check()  # every option a person can get wrong, before anything starts
+    show = None if args.no_progress and not args.json else _Progress(args.json)
+    with ExitStack() as stack:
+        if args.live:  # the fleet's clock rules: no pacing (the view drops frames it cannot show in time)
+            opts = dataclasses.replace(opts, live=serve_live(stack, cfg, args.port, args.wait, speed=None,
+                                                             sensing_disks=args.sensing_disks))
+        try:
+            summary = launch(cfg, opts, show)
+        except (KeyboardInterrupt, asyncio.CancelledError):
+            say("\nforesight launch: interrupted; every child has been ended")
+            return 130
+        finally:
+            if show is not None:
+                show.end()
+    run_dir = Path(summary["run_dir"])
+    if args.json:
+        print(json.dumps({"event": "summary", **summary}), flush=True)
+    else:
+        print(f"{summary['method']} n={summary['robots']} m={summary['obstacles']} T={summary['steps']}: "
+              f"{summary['collisions']} collisions, {summary['agents_lost']} lost, "
+              f"{summary['agents_replaced']} replaced, {summary['ticks_per_second']} ticks/s -> {run_dir}")
+    if args.record:
+        from orchestrator.view.replay import record_run
+
+        path = record_run(run_dir, args.record, sensing_disks=args.sensing_disks)
+        say(f"recording: {path} ({path.stat().st_size / 1e6:.2f} MB), replayed from {run_dir}")
+    return 0 if summary.get("status", "complete") == "complete" else 1
+
+
+def _usage(msg: str) -> Exception:
+    from orchestrator.fleet.supervise import LaunchOptionError
+
+    return LaunchOptionError(msg)
+
+
+# -- bench fleet -------------------------------------------------------------------------
+def cmd_bench_fleet(args: argparse.Namespace) -> int:
+    from orchestrator.fleet.bench import bench_fleet, footer, table
+
+    res = bench_fleet(sizes=args.robots, method=args.method, obstacles=args.obstacles, steps=args.steps,
+                      barrier_ticks=args.barrier_ticks, repeat=args.repeat, spawn=args.spawn,
+                      cell_size=args.cell_size, timeout=args.timeout, keep=args.keep, out=args.out, say=print)
+    print()
+    print(table(res["rows"]))
+    print(f"\n{footer(res)}")
+    return 0
+
+
+def add_bench_fleet_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robots", "-n", type=int, nargs="+", help="fleet sizes (default: 10 40 80)")
+    p.add_argument("--method", default="pred", choices=list(METHODS))
+    p.add_argument("--obstacles", "-m", type=int, default=3)
+    p.add_argument("--steps", type=int, help="fleet ticks per size (default: 300 / 200 / 100 by size)")
+    p.add_argument("--barrier-ticks", type=int, help="barrier ticks per size (default: 600 / 400 / 200)")
+    p.add_argument("--repeat", type=int, default=1, help="alternate barrier and fleet this many times (median)")
+    p.add_argument("--spawn", choices=["fork", "exec"], default="fork")
+    p.add_argument("--cell-size", type=float, help="the world's cell size (default: the sensing range)")
+    p.add_argument("--timeout", type=float, default=600.0, help="per phase, seconds")
+    p.add_argument("--keep", type=Path, help="keep the run directories here (default: a temporary directory)")
+    p.add_argument("--out", type=Path, help="write the results as JSON here")
+
+
+# -- attach ------------------------------------------------------------------------------
+def attach_parser() -> argparse.ArgumentParser:
+    from core.bus import add_bus_args
+
+    ap = argparse.ArgumentParser(prog="foresight attach",
+                                 description="Attach to a running Foresight fleet and record the run.")
+    ap.add_argument("--run", required=True, help="run id: scopes every key")
+    ap.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
+    ap.add_argument("--config-json", type=Path, help="the run's config (the world's --config-json), for the summary")
+    ap.add_argument("--world-dir", type=Path, help="the world's --out directory, if readable: cross-check")
+    ap.add_argument("--ready-file", type=Path, help="create this file once subscribed (a healthcheck)")
+    ap.add_argument("--timeout", type=float, default=0.0, help="give up after this many seconds (0: never)")
+    ap.add_argument("--world-grace", type=float, default=5.0,
+                    help="the world's token gone this long without the end tick: the world is lost")
+    ap.add_argument("--linger", type=float, default=30.0,
+                    help="after the end tick, wait at most this long for the world to exit")
+    add_bus_args(ap)
+    return ap
+
+
+def attach_main(argv: list[str]) -> int:
+    """`foresight attach ...` (also `python -m orchestrator attach ...`, compose's command).
+    Exit codes: see orchestrator.fleet.attach.EXIT_CODES; 2 for bad arguments."""
+    from core import wire
+    from core.bus import BusConfig, BusError, install_stop_signals, run_node
+    from orchestrator.fleet.attach import EXIT_CODES, attach_async
+
+    args = attach_parser().parse_args(argv)
+    if args.ready_file is not None:
+        with contextlib.suppress(FileNotFoundError):
+            args.ready_file.unlink()  # a stale one from an earlier start would lie to the healthcheck
+    try:
+        wire.check_run_id(args.run)
+        bus_config = BusConfig(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
+                               lease_ms=args.lease_ms)
+        cfg = (config_from_mapping(json.loads(args.config_json.read_text()), str(args.config_json))
+               if args.config_json else None)
+    except (OSError, ValueError) as e:  # WireError, BusConfigError and ConfigError are ValueErrors
+        print(f"foresight attach: {e}", file=sys.stderr)
+        return 2
+
+    async def amain() -> int:
+        install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
+
+        def ready() -> None:
+            if args.ready_file is not None:
+                args.ready_file.parent.mkdir(parents=True, exist_ok=True)
+                args.ready_file.write_text(f"{args.run}\n")
+            print(f"ATTACHED {args.run} {' '.join(bus_config.connect)}", flush=True)
+
+        summary = await attach_async(bus_config.connect[0] if bus_config.connect else "", args.run, args.out,
+                                     config=cfg, world_dir=args.world_dir, timeout=args.timeout,
+                                     world_grace=args.world_grace, linger=args.linger, on_ready=ready,
+                                     bus_config=bus_config)
+        return EXIT_CODES.get(summary["status"], 1)
+
+    return run_node("attach", amain, (BusError,))
+
+
+def add_commands(sub: Any, bench: Any) -> None:
+    """Register launch (on `sub`) and bench fleet (on `bench`); attach is dispatched by main."""
+    p = sub.add_parser("launch", help="run a distributed fleet over Zenoh: router + world + N agent processes")
+    add_launch_args(p)
+    p.set_defaults(func=cmd_launch)
+    p = bench.add_parser("fleet", help="lockstep fleet ticks/s, latency, memory, start-up, against a bare barrier")
+    add_bench_fleet_args(p)
+    p.set_defaults(func=cmd_bench_fleet)

@@ -1,0 +1,220 @@
+"""The paper's science on the command line: sim, experiment, calibrate, bench sim."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+from core.errors import ForesightError
+from core.params import METHODS, ConfigError
+
+from .common import add_config_args, add_live_args, load_args_config, progress_bar, say, serve_live
+
+__all__ = ["add_commands"]
+
+
+def _add_view_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--record", type=Path, metavar="FILE.mcap", help="write a Foxglove recording (MCAP)")
+    add_live_args(p)
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="live pacing, x real time with one step = 0.1 s (0: as fast as it runs)")
+    p.add_argument("--view-run", type=int, default=0, help="which run index to record / serve")
+    p.add_argument("--view-every", type=int, default=1,
+                   help="record / serve the scene every this many steps (events and V always)")
+    p.add_argument("--sensing-disks", action="store_true", help="also show each robot's sensing disk")
+
+
+def _observers(args: argparse.Namespace, cfg: Any, stack: ExitStack) -> Any:
+    if not (args.record or args.live):
+        return None
+    if not 0 <= args.view_run < cfg.run.runs:
+        raise ConfigError(f"--view-run {args.view_run}: the run has runs 0..{cfg.run.runs - 1}")
+    obs, view = [], dict(run=args.view_run, every=args.view_every, sensing_disks=args.sensing_disks)
+    if args.record:
+        from orchestrator.view.record import McapRecorder
+
+        obs.append(stack.enter_context(McapRecorder(args.record, cfg, **view)))
+    if args.live:
+        obs.append(serve_live(stack, cfg, args.port, args.wait, speed=args.speed or None, **view))
+    if len(obs) == 1:
+        return obs[0]
+
+    def both(step: int, state: Any) -> None:
+        for o in obs:
+            o(step, state)
+
+    return both
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from orchestrator.sim.batch import simulate
+
+    cfg = load_args_config(args)
+    over: dict[str, Any] = {"run__method": args.method or cfg.run.method}
+    for key, val in (("run__robots", args.robots), ("obstacles__count", args.obstacles),
+                     ("run__steps", args.steps), ("run__runs", args.runs), ("run__seed", args.seed)):
+        if val is not None:
+            over[key] = val
+    cfg = cfg.replace(**over)
+    update, close = progress_bar(f"sim {cfg.run.method}", not args.no_progress)
+    done = 0
+    total = cfg.run.runs * cfg.run.steps
+
+    def tick(k: int) -> None:
+        nonlocal done
+        done += k * cfg.run.runs
+        if done % max(1, total // 200) < cfg.run.runs or done == total:
+            update(done, total)
+
+    try:
+        with ExitStack() as stack:
+            res = simulate(cfg, progress=tick, observer=_observers(args, cfg, stack))
+    finally:
+        close()
+    summary = {
+        "method": cfg.run.method, "robots": cfg.run.robots, "obstacles": cfg.obstacles.count,
+        "steps": cfg.run.steps, "runs": cfg.run.runs, "seed": cfg.run.seed,
+        "collisions_per_run": res.collisions.tolist(),
+        "collisions_mean": float(res.collisions.mean()),
+        "potential_V_mean": float(res.potential["V"].mean()),
+        "potential_V_final": float(res.potential["V"][:, -1].mean()),
+        "seconds": round(res.seconds, 2),
+        "ms_per_run_step": round(1e3 * res.seconds / (cfg.run.runs * cfg.run.steps), 4),
+    }
+    if args.record:
+        summary["recording"] = str(args.record)
+        summary["recording_mb"] = round(args.record.stat().st_size / 1e6, 2)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"method {summary['method']}  n={summary['robots']} m={summary['obstacles']} "
+          f"T={summary['steps']} runs={summary['runs']} seed={summary['seed']}")
+    print(f"collisions per run: {summary['collisions_per_run']}  (mean {summary['collisions_mean']:.2f})")
+    print(f"potential V: time mean {summary['potential_V_mean']:.1f}, final {summary['potential_V_final']:.1f}")
+    print(f"{summary['seconds']} s, {summary['ms_per_run_step']} ms per run-step")
+    if args.record:
+        print(f"recording: {summary['recording']} ({summary['recording_mb']} MB); "
+              f"draw it with: foresight render {summary['recording']} --out run.mp4")
+    return 0
+
+
+def _workers(args: argparse.Namespace) -> int:
+    workers = args.workers or min(2, os.cpu_count() or 1)
+    if workers < 1:
+        raise ForesightError(f"--workers {workers}: give at least 1")
+    return workers
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from core.provenance import provenance
+    from orchestrator.sim.experiments import EXPERIMENTS, run_variants
+    from orchestrator.sim.report import markdown_table, summarize, write_report
+
+    if args.name == "sensitivity":
+        return _cmd_sensitivity(args)
+    exp = EXPERIMENTS[args.name]
+    runs = args.runs or (exp.quick_runs if args.quick else exp.runs)
+    steps = args.steps or (exp.quick_steps if args.quick else exp.steps)
+    workers = _workers(args)
+    cfg = load_args_config(args)
+    out = args.out or Path("results") / (f"{exp.name}-quick" if args.quick else exp.name)
+    say(f"{exp.title}: {len(exp.variants)} variants x R={runs} x T={steps}, seed {args.seed}, "
+        f"{workers} worker(s) -> {out}")
+    prov = provenance(workers=workers)  # before the work: records the code that ran
+    update, close = progress_bar(exp.name, not args.no_progress)
+    try:
+        res = run_variants(exp.variants, cfg, runs, steps, args.seed, workers, progress=update)
+    finally:
+        close()
+    res.experiment = exp
+    files = write_report(res, out, exp.name, prov)
+    print(markdown_table(summarize(res)))
+    print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
+def _cmd_sensitivity(args: argparse.Namespace) -> int:
+    from orchestrator.sim.sensitivity import run_sensitivity
+
+    runs, steps = args.runs or (2 if args.quick else 10), args.steps or (100 if args.quick else 5000)
+    out = args.out or Path("results") / "sensitivity"
+    update, close = progress_bar("sensitivity", not args.no_progress)
+    try:
+        print(run_sensitivity(load_args_config(args), runs, steps, args.seed, _workers(args), out, progress=update))
+    finally:
+        close()
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from orchestrator.sim.calibrate import calibrate
+
+    update, close = progress_bar(f"calibrate stage {args.stage}", not args.no_progress)
+    try:
+        table, best = calibrate(args.stage, args.runs, args.steps, args.seed, _workers(args), args.out,
+                                progress=update)
+    finally:
+        close()
+    print(table)
+    say(best)
+    return 0
+
+
+def cmd_bench_sim(args: argparse.Namespace) -> int:
+    from orchestrator.sim.bench import bench_sim
+
+    bench_sim(runs=args.runs, steps=args.steps, full=args.full, workers=_workers(args), out=args.out,
+              say=print)
+    return 0
+
+
+def add_commands(sub: Any, bench: Any) -> None:
+    """Register sim, experiment, calibrate (on `sub`) and bench sim (on `bench`)."""
+    p = sub.add_parser("sim", help="run one configuration in the batch simulator and print its summary")
+    p.add_argument("--method", choices=METHODS)
+    p.add_argument("--robots", "-n", type=int)
+    p.add_argument("--obstacles", "-m", type=int)
+    p.add_argument("--steps", "-T", type=int)
+    p.add_argument("--runs", "-R", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    p.add_argument("--no-progress", action="store_true")
+    _add_view_args(p)
+    add_config_args(p)
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("experiment", help="reproduce one of the paper's experiments (Figs. 5-8)")
+    p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8", "sensitivity"])
+    p.add_argument("--runs", "-R", type=int, help="runs per variant (default: the paper's)")
+    p.add_argument("--steps", "-T", type=int, help="steps per run (default: the paper's)")
+    p.add_argument("--seed", type=int, default=2012)
+    p.add_argument("--workers", "-j", type=int, help="worker processes (default: 2)")
+    p.add_argument("--out", type=Path, help="output directory (default: results/<name>)")
+    p.add_argument("--quick", action="store_true", help="a small size for a quick look")
+    p.add_argument("--no-progress", action="store_true")
+    add_config_args(p)
+    p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser("calibrate", help="fit the paper's open parameters on the two baselines only")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--seed", type=int, default=777, help="kept apart from the experiments' seed")
+    p.add_argument("--workers", "-j", type=int, default=2)
+    p.add_argument("--stage", type=int, choices=[1, 2, 3], default=3,
+                   help="1: coarse step x radius grid; 2: the Voro=58 contour x boundary density; "
+                        "3: the boundary density at the best point")
+    p.add_argument("--out", type=Path, default=Path("results/calibration"))
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_calibrate)
+
+    p = bench.add_parser("sim", help="ms per run-step per method; --full times the whole Fig. 5 protocol")
+    p.add_argument("--steps", type=int, default=300, help="steps per timed batch")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--full", action="store_true", help="also time the full Fig. 5 protocol (minutes)")
+    p.add_argument("--workers", "-j", type=int, default=2)
+    p.add_argument("--out", type=Path, help="write the results as JSON here")
+    p.set_defaults(func=cmd_bench_sim)

@@ -1,0 +1,5 @@
+"""The paper's science in one process: batch simulator, experiments, reports, calibration.
+
+Imports only the pure core (no network, no views): `simulate(cfg, observer=...)` hands
+each step to any observer (core.scene), and the CLI plugs a recorder or a live view in.
+"""
