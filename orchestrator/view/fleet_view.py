@@ -45,8 +45,8 @@ from core import wire
 from core.geometry import make_arena
 from core.metrics import potential_terms
 from core.params import Config
-
 from core.scene import StepState
+
 from .replay import PredictionTracker
 
 __all__ = ["FleetView"]

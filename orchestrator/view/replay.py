@@ -20,9 +20,8 @@ from core.geometry import make_arena
 from core.memory import ObstacleMemory
 from core.obstacles import trajectories
 from core.params import Config, config_from_mapping
-from core.seeds import stream
-
 from core.scene import Predictions, StepState, predict_traces
+from core.seeds import stream
 
 __all__ = ["PredictionTracker", "record_run", "replay_run"]
 
