@@ -65,3 +65,47 @@ def test_the_orchestrator_role_has_both_ways_in():
             assert r.returncode == 0 and expect in r.stdout, (argv, r.stderr)
     r = _run("orchestrator", "run")
     assert r.returncode == 2 and "launch" in r.stderr and "attach" in r.stderr
+
+
+def _one_line_error(out, *needles):
+    """An operator's mistake: a non-zero exit and one line on stderr that says what to do."""
+    lines = [x for x in out.stderr.splitlines() if x.strip()]
+    assert out.returncode == 2, (out.returncode, out.stderr)
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_launch_against_a_router_that_is_not_there_is_one_line(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port that nothing listens on: bound, never listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        out = _run("launch", "-n", "2", "-m", "1", "-T", "5", "--router", f"tcp/127.0.0.1:{port}",
+                   "--out", str(tmp_path), timeout=60)
+    _one_line_error(out, f"tcp/127.0.0.1:{port}", "no router answers")
+    assert not any(tmp_path.iterdir()), "nothing was started or written"
+
+
+def test_launch_with_a_live_port_in_use_is_one_line(tmp_path):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        out = _run("launch", "-n", "2", "-m", "1", "-T", "5", "--live", "--port", str(port),
+                   "--out", str(tmp_path), timeout=60)
+    _one_line_error(out, str(port), "--port")
+    assert not any(tmp_path.iterdir())
+
+
+def test_impossible_launch_options_are_refused_before_anything_starts(tmp_path):
+    for args, needle in ((("--mode", "realtime", "--rate", "0"), "--rate"),
+                         (("--move-deadline", "-1"), "--move-deadline"),
+                         (("--cell-size", "nan"), "--cell-size"),
+                         (("--router", "localhost"), "tcp/HOST:PORT")):
+        out = _run("launch", "-n", "2", "-m", "1", "-T", "5", "--out", str(tmp_path), *args, timeout=60)
+        _one_line_error(out, needle)
+    assert not any(tmp_path.iterdir())
