@@ -43,10 +43,11 @@ from core.bus import (
     Bus,
     BusConfig,
     Inbox,
-    Sample,
 )
 from core.params import Config
 from core.provenance import provenance
+
+from .monitor import RunMonitor
 
 __all__ = ["EXIT_CODES", "Attach", "attach", "attach_async"]
 
@@ -56,7 +57,8 @@ EXIT_CODES = {"complete": 0, "timeout": 1, "world lost": 3, "interrupted": 130}
 
 
 class Attach:
-    """The state of one attached run; `run_async()` drives it until the run ends."""
+    """One attached run: a RunMonitor fed from the bus, a record of what it hears;
+    `run_async()` drives it until the run ends."""
 
     def __init__(self, bus_config: BusConfig, run_id: str, out_dir: Path, *, config: Config | None = None,
                  world_dir: Path | None = None, timeout: float | None = None, world_grace: float = 5.0,
@@ -71,37 +73,17 @@ class Attach:
         self.linger = linger
         self.on_ready = on_ready
         self.inbox = Inbox()
-        # liveliness
-        self.robots_alive: set[int] = set()
-        self.robots_seen: set[int] = set()
-        self.alive_max = 0
-        self.world_seen = False
-        self.world_alive = False
-        self.world_gone_at: float | None = None
-        # ticks
-        self.tick: int | None = None
-        self.ticks_seen = 0
-        self.tick_gaps = 0
-        self.first_tick: int | None = None
-        self.active_first: int | None = None
-        self.active_last: int | None = None
-        self.active_ids: set[int] = set()
-        self.first_tick_time: float | None = None
-        self.last_tick_time: float | None = None
-        self.ended = False
-        self.end_time: float | None = None
-        # events (deduplicated by what makes them unique: a robot collides at most once a
-        # tick, is lost once and joins once per id, since ids are never reused)
-        self.collisions: dict[tuple[int, int], dict[str, Any]] = {}
-        self.lost: dict[int, dict[str, Any]] = {}
-        self.joined: dict[int, dict[str, Any]] = {}
-        self.duplicates = 0
-        self.malformed = 0
-        self._logged: set[str] = set()
-        self._events = None
+        self.mon = RunMonitor(self.run, clock=lambda: asyncio.get_running_loop().time(),
+                              on_tick=self._on_tick, on_event=lambda kind, rec: self._record(rec),
+                              on_liveliness=self._on_liveliness)
+        self._events: Any = None
         self._t0 = 0.0
         self._last_log = 0.0
         self.status = "interrupted"
+
+    @property
+    def ended(self) -> bool:
+        return self.mon.ended
 
     # -- the loop --------------------------------------------------------------------
     async def run_async(self) -> dict[str, Any]:
@@ -133,128 +115,51 @@ class Attach:
 
     async def _pump(self) -> str:
         loop = asyncio.get_running_loop()
+        mon = self.mon
         hard = self._t0 + self.timeout if self.timeout is not None else None
         while True:
             now = loop.time()
-            if self.ended and (not self.world_alive or now >= self.end_time + self.linger):
+            end_by = mon.end_time + self.linger if mon.end_time is not None else None
+            lost_by = mon.world_gone_at + self.world_grace if mon.world_gone_at is not None and not mon.ended else None
+            if mon.ended and (not mon.world_alive or (end_by is not None and now >= end_by)):
                 return "complete"  # the world has exited (its world.json is written) or lingered
-            if not self.ended and self.world_gone_at is not None and now >= self.world_gone_at + self.world_grace:
+            if lost_by is not None and now >= lost_by:
                 return "world lost"
             if hard is not None and now >= hard:
                 return "timeout"
-            wake = [t for t in (hard,
-                                self.end_time + self.linger if self.ended else None,
-                                self.world_gone_at + self.world_grace
-                                if self.world_gone_at is not None and not self.ended else None)
-                    if t is not None]
+            wake = [t for t in (hard, end_by, lost_by) if t is not None]
             try:
                 async with asyncio.timeout(max(0.0, min(wake) - now) if wake else None):
                     item = await self.inbox.get()
             except TimeoutError:
                 continue
-            self._handle(item)
+            mon.handle(item)
             self._progress()
 
-    # -- inbound ---------------------------------------------------------------------
-    def _bad(self, what: str, err: Exception) -> None:
-        self.malformed += 1
-        if what not in self._logged:
-            self._logged.add(what)
-            log.warning("dropped a malformed %s message (counting further ones silently): %s", what, err)
-
+    # -- the record ------------------------------------------------------------------
     def _record(self, rec: dict[str, Any]) -> None:
         rec = {"recv_time": round(time.time(), 6), **rec}
         self._events.write(json.dumps(rec) + "\n")
         self._events.flush()
 
-    def _handle(self, item: Sample) -> None:
-        try:
-            key = wire.parse_key(self.run, item.key)
-        except wire.WireError as e:
-            self._bad("key", e)
-            return
-        try:
-            if key.kind == "alive":
-                self._liveliness(*key.args, alive=item.kind == "put")
-            elif key.kind == "tick":
-                self._tick(wire.decode("tick", item.payload))
-            elif key.kind == "event":
-                self._event(key.args[0], wire.decode(key.args[0], item.payload))
-        except wire.WireError as e:
-            self._bad(key.kind if key.kind != "event" else key.args[0], e)
-
-    def _liveliness(self, role: str, ident: str, *, alive: bool) -> None:
-        now = asyncio.get_running_loop().time()
-        if role == "robot":
-            if not ident.isdigit():
-                raise wire.WireError(f"robot token with a non-numeric id {ident!r}")
-            rid = int(ident)
-            if alive:
-                self.robots_alive.add(rid)
-                self.robots_seen.add(rid)
-                self.alive_max = max(self.alive_max, len(self.robots_alive))
-            else:
-                self.robots_alive.discard(rid)
-        elif role == "world":
-            self.world_alive = alive
-            if alive:
-                self.world_seen = True
-                self.world_gone_at = None
-            elif self.world_gone_at is None:
-                self.world_gone_at = now
+    def _on_liveliness(self, role: str, ident: str, alive: bool) -> None:
         self._record({"event": "liveliness", "role": role, "id": ident, "alive": alive})
 
-    def _tick(self, msg: dict[str, Any]) -> None:
-        t = msg["t"]
-        if self.tick is not None and t <= self.tick:
-            self.duplicates += 1  # not newer than the last one: stale or replayed
-            return
-        now = asyncio.get_running_loop().time()
+    def _on_tick(self, msg: dict[str, Any]) -> None:
+        mon = self.mon
         if msg["end"]:
-            self.ended = True
-            self.end_time = now
-            self.tick = t
-            self._record({"event": "end", "tick": t})
-            log.info("the world ended the run at tick %d", t)
-            return
-        if self.tick is not None and t != self.tick + 1:
-            self.tick_gaps += t - self.tick - 1
-        self.tick = t
-        self.ticks_seen += 1
-        if self.first_tick is None:
-            self.first_tick = t
-        ids = [rid for cell in msg["cells"] for rid in cell[2]]
-        self.active_ids.update(ids)
-        self.active_last = len(ids)
-        if self.first_tick_time is None:
-            self.first_tick_time = now
-            self.active_first = len(ids)
-            self._record({"event": "start", "tick": t, "active": len(ids)})
-        self.last_tick_time = now
-
-    def _event(self, kind: str, msg: dict[str, Any]) -> None:
-        rec = {k: v for k, v in msg.items() if k not in ("v", "seq", "time")}
-        if kind == "collision":
-            store, ident = self.collisions, (msg["tick"], msg["robot"])
-        elif kind == "lost":
-            store, ident = self.lost, msg["robot"]
-        else:
-            store, ident = self.joined, msg["robot"]
-        if ident in store:
-            self.duplicates += 1
-            return
-        rec = {"event": kind, **{k: list(v) if isinstance(v, tuple) else v for k, v in rec.items()},
-               "sent_time": msg["time"]}
-        store[ident] = rec
-        self._record(rec)
+            self._record({"event": "end", "tick": msg["t"]})
+            log.info("the world ended the run at tick %d", msg["t"])
+        elif mon.ticks_seen == 1:
+            self._record({"event": "start", "tick": msg["t"], "active": mon.active_first})
 
     def _progress(self) -> None:
         now = time.monotonic()
         if now - self._last_log >= 5.0:
             self._last_log = now
-            log.info("tick %s  collisions %d  robots alive %d  lost %d",
-                     "-" if self.tick is None else self.tick, len(self.collisions), len(self.robots_alive),
-                     len(self.lost))
+            mon = self.mon
+            log.info("tick %s  collisions %d  robots alive %d  lost %d", "-" if mon.tick is None else mon.tick,
+                     len(mon.collisions), len(mon.robots_alive), len(mon.lost))
 
     # -- the result ------------------------------------------------------------------
     def _world_record(self) -> dict[str, Any] | None:
@@ -270,18 +175,15 @@ class Attach:
     def finish(self) -> dict[str, Any]:
         """Write summary.json (atomically) and return it."""
         world = self._world_record()
-        cfg = self.cfg
-        span = (self.last_tick_time or 0.0) - (self.first_tick_time or 0.0)
-        rate = (self.ticks_seen - 1) / span if self.ticks_seen > 1 and span > 0 else None
+        cfg, mon = self.cfg, self.mon
+        rate = mon.ticks_per_second()
 
         def param(section: str, key: str, world_key: str) -> Any:
             if cfg is not None:
                 return getattr(getattr(cfg, section), key)
             return world.get(world_key) if world else None
 
-        collisions = sorted(self.collisions.values(), key=lambda e: (e["tick"], e["robot"]))
-        lost = sorted(self.lost.values(), key=lambda e: (e["tick"], e["robot"]))
-        joined = sorted(self.joined.values(), key=lambda e: (e["tick"], e["robot"]))
+        collisions, lost, joined = (mon.sorted_events(k) for k in ("collision", "lost", "joined"))
         summary: dict[str, Any] = {
             "run": self.run, "status": self.status,
             "method": param("run", "method", "method"), "robots": param("run", "robots", "robots"),
@@ -289,19 +191,19 @@ class Attach:
             "seed": param("run", "seed", "seed"), "mode": "lockstep",
             "collisions": len(collisions),
             "mean_potential": world.get("mean_potential") if world else None,
-            "agents_seen": len(self.robots_seen), "agent_ids": sorted(self.robots_seen),
-            "agents_alive_max": self.alive_max, "agents_alive_at_end": len(self.robots_alive),
-            "agents_active_first_tick": self.active_first, "agents_active_last_tick": self.active_last,
-            "agents_active_ever": len(self.active_ids),
+            "agents_seen": len(mon.robots_seen), "agent_ids": sorted(mon.robots_seen),
+            "agents_alive_max": mon.alive_max, "agents_alive_at_end": len(mon.robots_alive),
+            "agents_active_first_tick": mon.active_first, "agents_active_last_tick": mon.active_last,
+            "agents_active_ever": len(mon.active_ids),
             "agents_lost": len(lost), "agents_replaced": len(joined), "lost": lost, "joined": joined,
-            "ticks": self.tick if self.ended else (self.tick + 1 if self.tick is not None else 0),
-            "first_tick": self.first_tick, "ticks_seen": self.ticks_seen, "tick_gaps": self.tick_gaps,
-            "ended": self.ended,
+            "ticks": mon.tick if mon.ended else (mon.tick + 1 if mon.tick is not None else 0),
+            "first_tick": mon.first_tick, "ticks_seen": mon.ticks_seen, "tick_gaps": mon.tick_gaps,
+            "ended": mon.ended,
             "ticks_per_second": round(rate, 2) if rate else None,
-            "startup_seconds": round(self.first_tick_time - self._t0, 3) if self.first_tick_time else None,
+            "startup_seconds": round(mon.first_tick_time - self._t0, 3) if mon.first_tick_time else None,
             "wall_seconds": round(asyncio.get_running_loop().time() - self._t0, 3),
             "router": list(self.bus_config.connect),
-            "malformed": self.malformed, "duplicates": self.duplicates, "inbox_overflow": self.inbox.overflow,
+            "malformed": mon.malformed, "duplicates": mon.duplicates, "inbox_overflow": self.inbox.overflow,
             "world_record": None, "events": "events.jsonl", "provenance": "provenance.json",
         }
         if world is not None:

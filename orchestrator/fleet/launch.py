@@ -25,11 +25,12 @@ from pathlib import Path
 from typing import Any
 
 from core import wire
-from core.bus import Bus, BusConfig, Inbox, Sample
+from core.bus import Bus, BusConfig, Inbox
 from core.bus.spawn import SpawnerClient
 from core.params import Config
 from core.provenance import provenance
 
+from .monitor import RunMonitor
 from .supervise import (
     INTERRUPTS,
     Child,
@@ -196,7 +197,7 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
         if progress:
             progress({"event": "started", "run": run, "router": endpoint,
                       "pids": {c.name: c.pid for c in fleet.children}})
-        monitor = _Monitor(fleet, world, run, run_dir, endpoint, cfg, o, progress, spawner, t0, view)
+        monitor = _Supervisor(fleet, world, run, run_dir, endpoint, cfg, o, progress, spawner, t0, view)
         asyncio.run(monitor.supervise())
         fleet.end_all()
         if spawner is not None:
@@ -207,9 +208,10 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     return _aggregate(run, run_dir, cfg, o, endpoint, codes, monitor, time.monotonic() - t0)
 
 
-class _Monitor:
-    """Watches the run over Zenoh (ticks, events, liveliness) until the world exits; with a
-    live observer (o.live) also every cell state, for the view (orchestrator/view/fleet_view.py)."""
+class _Supervisor:
+    """Watches the run it launched until the world exits: a RunMonitor fed from the bus,
+    plus what only a launcher does: fault plans on ticks, replacements for lost robots, the
+    live view (o.live: every cell state, orchestrator/view/fleet_view.py) and progress."""
 
     def __init__(self, fleet: Fleet, world: Child, run: str, run_dir: Path, endpoint: str,
                  cfg: Config, o: LaunchOptions, progress, spawner: SpawnerClient | None = None,
@@ -218,44 +220,41 @@ class _Monitor:
         self.endpoint, self.cfg, self.o, self.progress = endpoint, cfg, o, progress
         self.spawner = spawner
         self.t0 = time.monotonic() if t0 is None else t0
-        self.fleet_up: float | None = None  # seconds from the launch to the first tick seen
         self.faults = o.faults.runner(self._pids) if o.faults is not None else None
-        self.tick = 0
-        self.collisions = 0
-        self.collision_keys: set[tuple[int, int]] = set()  # (tick, robot): a duplicate shows up
-        self.ended = False  # the world's end tick was seen
-        self.alive: set[str] = set()
-        self.lost: list[dict[str, Any]] = []
+        self.mon = RunMonitor(run, on_tick=self._on_tick, on_event=self._on_event)
         self.replacements = 0
-        self.malformed = 0
-        self._first_tick: float | None = None
-        self._last_tick = 0.0
-        self.view = view  # an orchestrator.live_fleet.FleetView, or None
+        self.view = view  # an orchestrator.view.fleet_view.FleetView, or None
+
+    @property
+    def fleet_up(self) -> float | None:
+        """Seconds from the launch to the first tick seen."""
+        return self.mon.first_tick_time - self.t0 if self.mon.first_tick_time is not None else None
 
     async def supervise(self) -> None:
         inbox = Inbox()
+        mon = self.mon
         stop = watch_exit(self.world.popen, lambda: inbox.offer(_WORLD_EXITED))
         try:
             async with Bus(BusConfig(mode="client", connect=(self.endpoint,), lease_ms=self.o.lease_ms)) as bus:
                 bus.subscribe(wire.tick_key(self.run), inbox)
                 bus.subscribe(wire.event_sub(self.run), inbox)
-                bus.watch_liveliness(wire.alive_sub(self.run, "robot"), inbox)
+                bus.watch_liveliness(wire.alive_sub(self.run, "*"), inbox)
                 bus.declare_token(wire.alive_key(self.run, "orchestrator", 0))
                 if self.view is not None:
                     self.view.attach(bus)
                 async with asyncio.timeout(self.o.timeout):
                     while (item := await inbox.get()) is not _WORLD_EXITED:
-                        self._handle(item)
+                        mon.handle(item)
                         if self.view is not None and not len(inbox):  # caught up: show the newest tick
                             self.view.flush()
                 # the process may be seen gone before its last messages (events, the end
                 # tick) have come through the router: take them, briefly
                 with contextlib.suppress(TimeoutError):
                     async with asyncio.timeout(3.0 if self.world.popen.returncode == 0 else 0.5):
-                        while not self.ended:
-                            self._handle(await inbox.get())
+                        while not mon.ended:
+                            mon.handle(await inbox.get())
                 for item in inbox.drain():
-                    self._handle(item)
+                    mon.handle(item)
                 if self.view is not None:
                     self.view.finish()
                 agents = [c for c in self.fleet.children if c.name.startswith("agent")]
@@ -265,62 +264,43 @@ class _Monitor:
             raise LaunchError(f"the run did not finish within {self.o.timeout} s") from None
         finally:
             stop()
-        self._report(force=True)
+        self._report(final=True)
 
-    def _handle(self, item: Sample) -> None:
-        try:
-            key = wire.parse_key(self.run, item.key)
-            if key.kind == "alive":
-                (self.alive.add if item.kind == "put" else self.alive.discard)(key.args[1])
-            elif key.kind == "tick":
-                msg = wire.decode("tick", item.payload)
-                self.tick = msg["t"]
-                self.ended = self.ended or msg["end"]
-                self._last_tick = time.monotonic()
-                if self._first_tick is None:
-                    self._first_tick = self._last_tick
-                    self.fleet_up = self._first_tick - self.t0
-                if self.faults is not None and not msg["end"]:
-                    self.faults.on_tick(msg["t"], self._last_tick - self._first_tick)
-                if self.view is not None:
-                    self.view.on_tick(msg)
-                self._report()
-            elif key.kind == "event":
-                kind = key.args[0]
-                msg = wire.decode(kind, item.payload)
-                if kind == "collision":
-                    self.collisions += 1
-                    self.collision_keys.add((msg["tick"], msg["robot"]))
-                    if self.view is not None:
-                        self.view.on_collision(msg)
-                elif kind == "lost":
-                    self.lost.append(msg)
-                    if self.o.replace_lost and msg["reason"] != "never joined":
-                        self.replacements += 1
-                        job = (f"agent-r{self.replacements}",
-                               agent_args(self.run, self.endpoint, self.run_dir, self.o.lease_ms))
-                        if self.spawner is not None:
-                            self.fleet.fork_agents(self.spawner, [job])
-                        else:
-                            self.fleet.start(job[0], "agent", job[1])
-        except wire.WireError:
-            self.malformed += 1
+    def _on_tick(self, msg: dict[str, Any]) -> None:
+        if msg["end"]:
+            return
+        if self.faults is not None:
+            self.faults.on_tick(msg["t"], (self.mon.last_tick_time or 0.0) - (self.mon.first_tick_time or 0.0))
+        if self.view is not None:
+            self.view.on_tick(msg)
+        self._report()
+
+    def _on_event(self, kind: str, rec: dict[str, Any]) -> None:
+        if kind == "collision" and self.view is not None:
+            self.view.on_collision(rec)
+        elif kind == "lost" and self.o.replace_lost and rec["reason"] != "never joined":
+            self.replacements += 1
+            job = (f"agent-r{self.replacements}", agent_args(self.run, self.endpoint, self.run_dir, self.o.lease_ms))
+            if self.spawner is not None:
+                self.fleet.fork_agents(self.spawner, [job])
+            else:
+                self.fleet.start(job[0], "agent", job[1])
 
     def _pids(self) -> dict[str, Child]:
         return {c.name: c for c in self.fleet.children}
 
-    def _report(self, force: bool = False) -> None:
+    def _report(self, final: bool = False) -> None:
         if self.progress is None:
             return
-        span = self._last_tick - (self._first_tick or 0.0)
-        rate = self.tick / span if self._first_tick is not None and span > 0 else 0.0
-        self.progress({"event": "tick", "tick": self.tick, "steps": self.cfg.run.steps,
-                       "collisions": self.collisions, "alive": len(self.alive), "lost": len(self.lost),
-                       "ticks_per_second": round(rate, 1), "final": force})
+        mon = self.mon
+        rate = mon.ticks_per_second() or 0.0
+        self.progress({"event": "tick", "tick": mon.tick or 0, "steps": self.cfg.run.steps,
+                       "collisions": len(mon.collisions), "alive": len(mon.robots_alive), "lost": len(mon.lost),
+                       "ticks_per_second": round(rate, 1), "final": final})
 
 
 def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint: str,
-               codes: dict[str, int], monitor: _Monitor, wall: float) -> dict[str, Any]:
+               codes: dict[str, int], monitor: _Supervisor, wall: float) -> dict[str, Any]:
     world = json.loads((run_dir / "world.json").read_text())
     agents = [json.loads(p.read_text()) for p in sorted((run_dir / "agents").glob("agent-*.json"))]
     summary = {
@@ -328,13 +308,13 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
         "steps": cfg.run.steps, "seed": cfg.run.seed, "mode": o.mode,
         "collisions": world["collisions"], "mean_potential": world["mean_potential"],
         # what the orchestrator heard on the bus: messages, and distinct (tick, robot)
-        "collisions_heard": monitor.collisions, "collisions_heard_distinct": len(monitor.collision_keys),
+        "collisions_heard": monitor.mon.collision_messages, "collisions_heard_distinct": len(monitor.mon.collisions),
         "agents_lost": len(world["lost"]), "agents_replaced": len(world["joined"]),
         "lost": world["lost"], "ticks_per_second": world["ticks_per_second"], "ticks": world["ticks"],
         "startup_seconds": world["startup_seconds"], "wall_seconds": round(wall, 2),
         "router": endpoint, "exit_codes": codes,
         "malformed": {"world": world["malformed"], "agents": sum(a["malformed"] for a in agents),
-                      "orchestrator": monitor.malformed},
+                      "orchestrator": monitor.mon.malformed},
         "move_misses": world["move_misses"], "pose_timeouts": sum(a["pose_timeouts"] for a in agents),
         "fleet_up_seconds": round(monitor.fleet_up, 3) if monitor.fleet_up is not None else None,
         "tick_p50_ms": world.get("tick_p50_ms"), "tick_p99_ms": world.get("tick_p99_ms"),

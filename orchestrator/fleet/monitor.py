@@ -1,0 +1,166 @@
+"""What the orchestrator knows of a run from the bus alone: ticks, events, liveliness.
+
+One monitor for both ways in: `launch` (which also supervises the processes it started,
+replaces lost robots and runs fault plans) and `attach` (which also keeps a record of a
+fleet someone else started). Both feed it every sample they receive; it validates each
+(wire.decode), counts and drops what is malformed, drops what is stale or repeated (a
+tick not newer than the last one; an event whose natural id was seen: a robot collides at
+most once a tick, is lost once and joins once, since ids are never reused) and tells its
+owner about the rest through three hooks.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from typing import Any
+
+from core import wire
+from core.bus import Sample
+
+__all__ = ["RunMonitor"]
+
+log = logging.getLogger("monitor")
+
+EventHook = Callable[[str, dict[str, Any]], None]
+
+
+class RunMonitor:
+    """The state of one run as heard on the bus; `handle(sample)` for every sample.
+
+    Hooks: on_tick(msg) for every new tick (the end tick too), on_event(kind, record) for
+    every new collision / lost / joined event (record: the message without its envelope,
+    plus "event" and "sent_time"), on_liveliness(role, ident, alive) for every token change.
+    """
+
+    def __init__(self, run: str, *, clock: Callable[[], float] = time.monotonic,
+                 on_tick: Callable[[dict[str, Any]], None] | None = None, on_event: EventHook | None = None,
+                 on_liveliness: Callable[[str, str, bool], None] | None = None) -> None:
+        self.run = wire.check_run_id(run)
+        self.clock = clock
+        self.on_tick, self.on_event, self.on_liveliness = on_tick, on_event, on_liveliness
+        # liveliness
+        self.robots_alive: set[int] = set()
+        self.robots_seen: set[int] = set()
+        self.alive_max = 0
+        self.world_seen = False
+        self.world_alive = False
+        self.world_gone_at: float | None = None
+        # ticks
+        self.tick: int | None = None
+        self.ticks_seen = 0
+        self.tick_gaps = 0
+        self.first_tick: int | None = None
+        self.first_tick_time: float | None = None
+        self.last_tick_time: float | None = None
+        self.active_first: int | None = None
+        self.active_last: int | None = None
+        self.active_ids: set[int] = set()
+        self.ended = False
+        self.end_time: float | None = None
+        # events, by natural id
+        self.collisions: dict[tuple[int, int], dict[str, Any]] = {}
+        self.collision_messages = 0  # every collision message heard, repeats included
+        self.lost: dict[int, dict[str, Any]] = {}
+        self.joined: dict[int, dict[str, Any]] = {}
+        self.duplicates = 0
+        self.malformed = 0
+        self._logged: set[str] = set()
+
+    # -- inbound ---------------------------------------------------------------------
+    def handle(self, item: Sample) -> None:
+        try:
+            key = wire.parse_key(self.run, item.key)
+        except wire.WireError as e:
+            self._bad("key", e)
+            return
+        try:
+            if key.kind == "alive":
+                self._liveliness(*key.args, alive=item.kind == "put")
+            elif key.kind == "tick":
+                self._tick(wire.decode("tick", item.payload))
+            elif key.kind == "event":
+                self._event(key.args[0], wire.decode(key.args[0], item.payload))
+        except wire.WireError as e:
+            self._bad(key.kind if key.kind != "event" else key.args[0], e)
+
+    def _bad(self, what: str, err: Exception) -> None:
+        self.malformed += 1
+        if what not in self._logged:
+            self._logged.add(what)
+            log.warning("dropped a malformed %s message (counting further ones silently): %s", what, err)
+
+    def _liveliness(self, role: str, ident: str, *, alive: bool) -> None:
+        if role == "robot":
+            if not ident.isdigit():
+                raise wire.WireError(f"robot token with a non-numeric id {ident!r}")
+            rid = int(ident)
+            if alive:
+                self.robots_alive.add(rid)
+                self.robots_seen.add(rid)
+                self.alive_max = max(self.alive_max, len(self.robots_alive))
+            else:
+                self.robots_alive.discard(rid)
+        elif role == "world":
+            self.world_alive = alive
+            if alive:
+                self.world_seen = True
+                self.world_gone_at = None
+            elif self.world_gone_at is None:
+                self.world_gone_at = self.clock()
+        if self.on_liveliness is not None:
+            self.on_liveliness(role, ident, alive)
+
+    def _tick(self, msg: dict[str, Any]) -> None:
+        t = msg["t"]
+        if self.tick is not None and t <= self.tick:
+            self.duplicates += 1  # not newer than the last one: stale or replayed
+            return
+        now = self.clock()
+        if msg["end"]:
+            self.ended, self.end_time, self.tick = True, now, t
+        else:
+            if self.tick is not None and t != self.tick + 1:
+                self.tick_gaps += t - self.tick - 1
+            self.tick = t
+            self.ticks_seen += 1
+            if self.first_tick is None:
+                self.first_tick = t
+            ids = [rid for cell in msg["cells"] for rid in cell[2]]
+            self.active_ids.update(ids)
+            self.active_last = len(ids)
+            if self.first_tick_time is None:
+                self.first_tick_time = now
+                self.active_first = len(ids)
+            self.last_tick_time = now
+        if self.on_tick is not None:
+            self.on_tick(msg)
+
+    def _event(self, kind: str, msg: dict[str, Any]) -> None:
+        if kind == "collision":
+            self.collision_messages += 1
+            store: dict[Any, dict[str, Any]] = self.collisions
+            ident: Any = (msg["tick"], msg["robot"])
+        elif kind == "lost":
+            store, ident = self.lost, msg["robot"]
+        else:
+            store, ident = self.joined, msg["robot"]
+        if ident in store:
+            self.duplicates += 1
+            return
+        rec = {"event": kind, **{k: list(v) if isinstance(v, tuple) else v for k, v in msg.items()
+                                 if k not in ("v", "seq", "time")}, "sent_time": msg["time"]}
+        store[ident] = rec
+        if self.on_event is not None:
+            self.on_event(kind, rec)
+
+    # -- what it adds up to ----------------------------------------------------------
+    def ticks_per_second(self) -> float | None:
+        """The observed tick rate between the first and the last tick seen."""
+        span = (self.last_tick_time or 0.0) - (self.first_tick_time or 0.0)
+        return (self.ticks_seen - 1) / span if self.ticks_seen > 1 and span > 0 else None
+
+    def sorted_events(self, kind: str) -> list[dict[str, Any]]:
+        store = {"collision": self.collisions, "lost": self.lost, "joined": self.joined}[kind]
+        return sorted(store.values(), key=lambda e: (e["tick"], e["robot"]))
