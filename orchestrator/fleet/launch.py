@@ -4,16 +4,14 @@ The children are started and ended by `orchestrator.fleet.Fleet`: every exit pat
 `launch` — normal end, exception, Ctrl-C, SIGTERM — ends every child by PID (SIGTERM, then
 SIGKILL after a grace period), and each child dies with its parent (PR_SET_PDEATHSIG).
 
-The run directory runs/<run-id>/ gets config.json, provenance.json, events.jsonl,
-trajectory.npz and world.json (from the world), agents/agent-<id>.json, logs/*.log and
-summary.json.
+The run directory runs/<run-id>/ (its files: core/rundir.py) gets config.json and
+provenance.json first, then the world's and the agents' files, and summary.json last.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import math
 import secrets
 import socket
@@ -29,6 +27,7 @@ from core.bus import Bus, BusConfig, Inbox
 from core.bus.spawn import SpawnerClient
 from core.params import Config
 from core.provenance import provenance
+from core.rundir import RunDir
 
 from .monitor import RunMonitor
 from .supervise import (
@@ -171,10 +170,10 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     o.check()
     run = wire.check_run_id(o.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}"
                                          f"-n{cfg.run.robots}-{secrets.token_hex(2)}")
-    run_dir = Path(o.out_root).resolve() / run
-    run_dir.mkdir(parents=True, exist_ok=False)
-    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
-    (run_dir / "provenance.json").write_text(json.dumps(provenance(run=run, mode=o.mode), indent=1))
+    rd = RunDir(Path(o.out_root) / run).create()
+    run_dir = rd.path
+    rd.write_json(rd.CONFIG, cfg.to_dict())
+    rd.write_json(rd.PROVENANCE, provenance(run=run, mode=o.mode))
     view = None
     if o.live is not None:  # before the fleet: it has its start-up costs
         from orchestrator.view.fleet_view import FleetView
@@ -301,8 +300,9 @@ class _Supervisor:
 
 def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint: str,
                codes: dict[str, int], monitor: _Supervisor, wall: float) -> dict[str, Any]:
-    world = json.loads((run_dir / "world.json").read_text())
-    agents = [json.loads(p.read_text()) for p in sorted((run_dir / "agents").glob("agent-*.json"))]
+    rd = RunDir(run_dir)
+    world = rd.read_json(rd.WORLD)
+    agents = rd.read_agents()
     summary = {
         "run": run, "method": cfg.run.method, "robots": cfg.run.robots, "obstacles": cfg.obstacles.count,
         "steps": cfg.run.steps, "seed": cfg.run.seed, "mode": o.mode,
@@ -328,7 +328,7 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
            if monitor.view is not None else {}),
         "events": "events.jsonl", "provenance": "provenance.json", "run_dir": str(run_dir),
     }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    rd.write_json(rd.SUMMARY, summary)
     return summary
 
 

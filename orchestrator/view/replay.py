@@ -10,7 +10,6 @@ replay are the ones the agents fitted. This is what `foresight launch --record` 
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from core.geometry import make_arena
 from core.memory import ObstacleMemory
 from core.obstacles import trajectories
 from core.params import Config, config_from_mapping
+from core.rundir import RunDir
 from core.scene import Predictions, StepState, predict_traces
 from core.seeds import stream
 
@@ -85,14 +85,13 @@ class PredictionTracker:
 
 
 def _load(run_dir: Path) -> tuple[Config, np.ndarray, np.ndarray, list[dict]]:
-    for name in ("config.json", "trajectory.npz", "events.jsonl"):
-        if not (run_dir / name).exists():
+    rd = RunDir(run_dir)
+    for name in (rd.CONFIG, rd.TRAJECTORY, rd.EVENTS):
+        if not (rd / name).exists():
             raise FileNotFoundError(f"{run_dir}: no {name}; is this a `foresight launch` run directory?")
-    cfg = config_from_mapping(json.loads((run_dir / "config.json").read_text()), str(run_dir / "config.json"))
-    with np.load(run_dir / "trajectory.npz") as z:
-        robots, potential = z["robots"], z["potential"]
-    events = [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines() if line.strip()]
-    return cfg, robots, potential, events
+    cfg = config_from_mapping(rd.read_json(rd.CONFIG), str(rd / rd.CONFIG))
+    traj = rd.read_trajectory()
+    return cfg, traj["robots"], traj["potential"], rd.read_events()
 
 
 def replay_run(run_dir: str | Path) -> tuple[Config, Iterator[StepState]]:
