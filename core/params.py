@@ -29,6 +29,7 @@ __all__ = [
     "SpawnParams",
     "load_config",
     "parse_set_items",
+    "read_toml",
 ]
 
 Method = Literal["voro", "naive", "pred"]
@@ -256,18 +257,24 @@ def apply_overrides(cfg: Config, dotted: dict[str, Any], source: str = "override
     return config_from_mapping(nested, source, base=cfg)
 
 
+def read_toml(path: str | Path, error: type[Exception] = ConfigError, what: str = "config file") -> dict[str, Any]:
+    """A TOML file as a dict; a missing or malformed file raises `error` naming the file."""
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise error(f"{what} not found: {p}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise error(f"{p}: cannot read it: {e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{p}: not valid TOML: {e}") from None
+
+
 def load_config(path: str | Path | None = None, **overrides: Any) -> Config:
     """Load a TOML config (missing keys keep their defaults); unknown keys raise ConfigError."""
     cfg = Config()
     if path is not None:
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"config file not found: {p}") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"{p}: not valid TOML: {e}") from None
-        cfg = config_from_mapping(data, str(p))
+        cfg = config_from_mapping(read_toml(path), str(path))
     if overrides:
         cfg = cfg.replace(**overrides)
     return cfg

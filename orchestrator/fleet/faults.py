@@ -36,13 +36,13 @@ import json
 import random
 import signal
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from core.errors import ForesightError
+from core.params import read_toml
 
 __all__ = ["Action", "FaultPlan", "FaultPlanError", "FaultRunner", "load_plan", "parse_plan"]
 
@@ -171,14 +171,7 @@ class FaultRunner:
 
 # -- parsing -------------------------------------------------------------------------------
 def load_plan(path: str | Path) -> FaultPlan:
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise FaultPlanError(f"fault plan not found: {p}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise FaultPlanError(f"{p}: not valid TOML: {e}") from None
-    return parse_plan(data, str(p))
+    return parse_plan(read_toml(path, FaultPlanError, "fault plan"), str(path))
 
 
 def _int(v: Any, where: str, key: str, lo: int = 0) -> int:

@@ -23,7 +23,6 @@ import json
 import os
 import re
 import selectors
-import shutil
 import signal
 import socket
 import subprocess
@@ -34,6 +33,7 @@ from pathlib import Path
 import pytest
 
 from core.bus.proc import PARENT_ENV
+from tests.integration.test_compose_file import compose_binary
 from tests.procs import wait_gone
 
 REPO = Path(__file__).resolve().parents[2]
@@ -48,16 +48,6 @@ pytestmark = pytest.mark.timeout(600)
 
 
 # -- compose.yaml -> host command lines -------------------------------------------------
-def compose_binary() -> str | None:
-    for cand in (Path(sys.executable).parent / "docker-compose", shutil.which("docker-compose")):
-        if cand and os.access(cand, os.X_OK):
-            out = subprocess.run([str(cand), "version", "--short"], capture_output=True, text=True, timeout=30)
-            m = re.match(r"v?(\d+)\.", out.stdout.strip())
-            if out.returncode == 0 and m and int(m.group(1)) >= 2:
-                return str(cand)
-    return None
-
-
 def compose_model(**foresight: object) -> dict:
     binary = compose_binary()
     if binary is None:
