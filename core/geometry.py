@@ -108,7 +108,7 @@ def make_arena(params: ArenaParams) -> Arena:
     return _arena_cached(float(params.radius), int(params.sides), float(params.rotation_deg))
 
 
-def _edge_frames(p: np.ndarray, arena: Arena):
+def _edge_frames(p: np.ndarray, arena: Arena) -> tuple[np.ndarray, np.ndarray]:
     """Per edge: along-edge foot coordinate x and perpendicular distance d, (..., E)."""
     rel = p[..., None, :] - arena.starts
     x = np.sum(rel * arena.dirs, axis=-1)
@@ -116,7 +116,8 @@ def _edge_frames(p: np.ndarray, arena: Arena):
     return x, d
 
 
-def _clip_interval(x, d, arena: Arena, sensing_range: float | None):
+def _clip_interval(x: np.ndarray, d: np.ndarray, arena: Arena, sensing_range: float | None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Interval [w0, w1] of the edge (w = u - x), cut to the sensing disk when given."""
     w0 = -x
     w1 = arena.lengths - x
@@ -128,7 +129,7 @@ def _clip_interval(x, d, arena: Arena, sensing_range: float | None):
     return np.where(valid, w0, 0.0), np.where(valid, w1, 0.0), valid
 
 
-def _int_cos_pow(h: float, th0, th1):
+def _int_cos_pow(h: float, th0: np.ndarray, th1: np.ndarray) -> np.ndarray:
     """Integral of cos(theta)^h from th0 to th1 (elementwise), Gauss-Legendre."""
     mid = 0.5 * (th0 + th1)
     half = 0.5 * (th1 - th0)

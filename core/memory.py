@@ -60,13 +60,15 @@ class ObstacleMemory:
         self.count[where] = 0
         self.time[where] = NEVER
 
-    def records(self, now: float, params: PredictionParams, sensed_now: np.ndarray):
+    def records(self, now: float, params: PredictionParams, sensed_now: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The three records for the predictor, see `select_records`."""
         cnt = np.where(sensed_now, self.count, 0)
         return select_records(self.pos, self.time, cnt, params.record_spacing)
 
 
-def select_records(pos: np.ndarray, time: np.ndarray, count: np.ndarray, spacing: int):
+def select_records(pos: np.ndarray, time: np.ndarray, count: np.ndarray, spacing: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pick p(0), p(-k), p(-2k) from a ring (newest first): the samples whose times are
     closest to t0 - k and t0 - 2k (exactly those when sampling is regular). With fewer
     samples than needed, the oldest ones available stand in (non-successive records).

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["Perception", "PerceptionError"]
 
@@ -55,8 +56,9 @@ class Perception:
             raise PerceptionError(f"obs_count must be {self.obs_pos.shape[:-2]}, got {self.obs_count.shape}")
 
     @classmethod
-    def build(cls, pos, nbr_pos=None, nbr_mask=None, obs_pos=None, obs_time=None,
-              obs_count=None, now=0.0) -> Perception:
+    def build(cls, pos: ArrayLike, nbr_pos: ArrayLike | None = None, nbr_mask: ArrayLike | None = None,
+              obs_pos: ArrayLike | None = None, obs_time: ArrayLike | None = None,
+              obs_count: ArrayLike | None = None, now: ArrayLike = 0.0) -> Perception:
         """Convenience constructor: missing sets become empty (K = 0 or M = 0)."""
         pos = np.asarray(pos, dtype=float)
         lead = pos.shape[:-1]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .kernels import fit_kernel, predicted_kernel, spread, trace_force_kernel
 from .params import PredictionParams
@@ -29,7 +30,7 @@ __all__ = [
 _TINY = 1e-12
 
 
-def fit_trace(pos: np.ndarray, times: np.ndarray, count: np.ndarray, now) -> tuple[np.ndarray, ...]:
+def fit_trace(pos: np.ndarray, times: np.ndarray, count: np.ndarray, now: ArrayLike) -> tuple[np.ndarray, ...]:
     """Coefficients of p(t) = c0 + c1 t + c2 t^2 (t relative to `now`) through the records.
 
     pos: (..., H, 2) records, newest first; times: (..., H) their times (steps);
@@ -46,7 +47,8 @@ def fit_trace(pos: np.ndarray, times: np.ndarray, count: np.ndarray, now) -> tup
     return out[..., 0, :], out[..., 1, :], out[..., 2, :]
 
 
-def _rows(pos, times, count, now, more_lead: tuple[int, ...] = ()):
+def _rows(pos: ArrayLike, times: ArrayLike, count: ArrayLike, now: ArrayLike, more_lead: tuple[int, ...] = ()
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
     """Flat contiguous rows (P, H, 2), (P, H), (P,), (P,) of broadcast inputs, and the lead
     shape (broadcast with `more_lead` too)."""
     pos = np.asarray(pos, dtype=float)
@@ -131,7 +133,7 @@ def trace_scaling(p: np.ndarray, c0: np.ndarray, c1: np.ndarray,
     return horizon(params, tau0), rho
 
 
-def predicted_force(p: np.ndarray, pos: np.ndarray, times: np.ndarray, count: np.ndarray, now,
+def predicted_force(p: np.ndarray, pos: np.ndarray, times: np.ndarray, count: np.ndarray, now: ArrayLike,
                     w: float, h: float, params: PredictionParams) -> np.ndarray:
     """`predicted_repulsion` of the trace `fit_trace` gives, one obstacle per row, in one
     compiled pass (`kernels.trace_force_kernel`; bit-identical to the composition, tested).

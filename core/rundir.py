@@ -74,7 +74,7 @@ class RunDir:
 
     def write_trajectory(self, **arrays: np.ndarray) -> Path:
         tmp = self.path / (self.TRAJECTORY + ".tmp.npz")
-        np.savez(tmp, **arrays)
+        np.savez(tmp, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as allow_pickle
         os.replace(tmp, self.path / self.TRAJECTORY)
         return self.path / self.TRAJECTORY
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .params import PredictionParams
 from .prediction import fit_trace, scaling_weights, trace_scaling
@@ -71,8 +72,9 @@ class StepState:
     predictions: Predictions | None = None
 
     @classmethod
-    def build(cls, step: int, run_ids, robots, obstacles, collisions=(), potential=None,
-              predictions: Predictions | None = None, respawned=None) -> StepState:
+    def build(cls, step: int, run_ids: ArrayLike, robots: ArrayLike, obstacles: ArrayLike,
+              collisions: ArrayLike = (), potential: ArrayLike | None = None,
+              predictions: Predictions | None = None, respawned: ArrayLike | None = None) -> StepState:
         """From arrays and (run, robot, obstacle) tuples; respawned defaults to the collided robots."""
         hits = np.array(collisions, dtype=np.int64).reshape(-1, 3)
         resp = hits[:, :2] if respawned is None else np.array(respawned, dtype=np.int64).reshape(-1, 2)
@@ -94,7 +96,7 @@ def predict_traces(pos: np.ndarray, obs_pos: np.ndarray, obs_time: np.ndarray, o
     return Predictions(np.stack(idx, axis=-1).astype(np.int64), c0, c1, c2, tau, rho)
 
 
-def sample_traces(pred: Predictions, params: PredictionParams, points: int = 16):
+def sample_traces(pred: Predictions, params: PredictionParams, points: int = 16) -> tuple[np.ndarray, np.ndarray]:
     """`points` samples of each trace over t = 0..tau: positions (P, points, 2), weights (P, points).
 
     The samples are spaced quadratically, t_k = tau (k / (points - 1))^2: dense near t = 0,

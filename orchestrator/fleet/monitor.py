@@ -162,5 +162,6 @@ class RunMonitor:
         return (self.ticks_seen - 1) / span if self.ticks_seen > 1 and span > 0 else None
 
     def sorted_events(self, kind: str) -> list[dict[str, Any]]:
-        store = {"collision": self.collisions, "lost": self.lost, "joined": self.joined}[kind]
-        return sorted(store.values(), key=lambda e: (e["tick"], e["robot"]))
+        stores: dict[str, dict[Any, dict[str, Any]]] = {"collision": self.collisions, "lost": self.lost,
+                                                        "joined": self.joined}
+        return sorted(stores[kind].values(), key=lambda e: (e["tick"], e["robot"]))
