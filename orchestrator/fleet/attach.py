@@ -47,12 +47,14 @@ from core.bus import (
 from core.params import Config
 from core.provenance import provenance
 
+from .events import EventStore
 from .monitor import RunMonitor
 
 __all__ = ["EXIT_CODES", "Attach", "attach", "attach_async"]
 
 log = logging.getLogger("attach")
 
+EVENTS_DB = "events.sqlite"  # the durable record (orchestrator/fleet/events.py)
 EXIT_CODES = {"complete": 0, "timeout": 1, "world lost": 3, "interrupted": 130}
 
 
@@ -73,9 +75,8 @@ class Attach:
         self.linger = linger
         self.on_ready = on_ready
         self.inbox = Inbox()
-        self.mon = RunMonitor(self.run, clock=lambda: asyncio.get_running_loop().time(),
-                              on_tick=self._on_tick, on_event=lambda kind, rec: self._record(rec),
-                              on_liveliness=self._on_liveliness)
+        self.store: EventStore | None = None  # opened with the run directory, in run_async
+        self.mon: RunMonitor = RunMonitor(self.run)
         self._events: Any = None
         self._t0 = 0.0
         self._last_log = 0.0
@@ -98,7 +99,15 @@ class Attach:
             config=self.cfg.to_dict() if self.cfg is not None else None,
             image_revision=os.environ.get("FORESIGHT_REVISION")), indent=1))
         self._t0 = loop.time()
-        self._events = open(self.run_dir / "events.jsonl", "w")  # closed in the finally below
+        # started again on the same run directory (after a crash, a kill): carry on the same
+        # record. The store has every event once; events.jsonl is appended to.
+        self.store = EventStore(self.run_dir / EVENTS_DB)
+        self.mon = RunMonitor(self.run, clock=lambda: asyncio.get_running_loop().time(),
+                              on_tick=self._on_tick, on_event=lambda kind, rec: self._record(rec),
+                              on_liveliness=self._on_liveliness, store=self.store)
+        if self.mon.restored:
+            log.info("carrying on the record of run %s: %d events stored before", self.run, self.mon.restored)
+        self._events = open(self.run_dir / "events.jsonl", "a")  # closed in the finally below
         try:
             async with Bus(self.bus_config) as bus:
                 bus.subscribe(wire.tick_key(self.run), self.inbox)
@@ -112,6 +121,11 @@ class Attach:
         finally:
             self._events.close()
         return self.finish()
+
+    def close(self) -> None:
+        if self.store is not None:
+            self.store.close()
+            self.store = None
 
     async def _pump(self) -> str:
         loop = asyncio.get_running_loop()
@@ -204,7 +218,8 @@ class Attach:
             "wall_seconds": round(asyncio.get_running_loop().time() - self._t0, 3),
             "router": list(self.bus_config.connect),
             "malformed": mon.malformed, "duplicates": mon.duplicates, "inbox_overflow": self.inbox.overflow,
-            "world_record": None, "events": "events.jsonl", "provenance": "provenance.json",
+            "world_record": None, "events": "events.jsonl", "events_db": EVENTS_DB,
+            "events_restored": mon.restored, "provenance": "provenance.json",
         }
         if world is not None:
             summary["world_record"] = {
@@ -249,6 +264,8 @@ async def attach_async(router_endpoint: str, run_id: str, out_dir: str | Path, *
         # the run itself is over and fully recorded
         a.status = "complete"
         return a.finish()
+    finally:
+        a.close()
 
 
 def attach(router_endpoint: str, run_id: str, out_dir: str | Path, **kw: Any) -> dict[str, Any]:

@@ -6,7 +6,9 @@ fleet someone else started). Both feed it every sample they receive; it validate
 (wire.decode), counts and drops what is malformed, drops what is stale or repeated (a
 tick not newer than the last one; an event whose natural id was seen: a robot collides at
 most once a tick, is lost once and joins once, since ids are never reused) and tells its
-owner about the rest through three hooks.
+owner about the rest through three hooks. With an EventStore, every new event is
+committed to it as it comes, and a monitor started on the same store carries on the same
+record (what it hears again counts as a duplicate).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from typing import Any
 
 from core import wire
 from core.bus import Sample
+
+from .events import EventStore
 
 __all__ = ["RunMonitor"]
 
@@ -36,8 +40,10 @@ class RunMonitor:
 
     def __init__(self, run: str, *, clock: Callable[[], float] = time.monotonic,
                  on_tick: Callable[[dict[str, Any]], None] | None = None, on_event: EventHook | None = None,
-                 on_liveliness: Callable[[str, str, bool], None] | None = None) -> None:
+                 on_liveliness: Callable[[str, str, bool], None] | None = None,
+                 store: EventStore | None = None) -> None:
         self.run = wire.check_run_id(run)
+        self.store = store
         self.clock = clock
         self.on_tick, self.on_event, self.on_liveliness = on_tick, on_event, on_liveliness
         # liveliness
@@ -67,6 +73,19 @@ class RunMonitor:
         self.duplicates = 0
         self.malformed = 0
         self._logged: set[str] = set()
+        self.restored = 0  # events an earlier monitor of this run had stored
+        if store is not None:  # a monitor started again carries on the same record
+            for rec in store.events():
+                self._stores[rec["event"]][self._ident(rec["event"], rec)] = rec
+                self.restored += 1
+
+    @property
+    def _stores(self) -> dict[str, dict[Any, dict[str, Any]]]:
+        return {"collision": self.collisions, "lost": self.lost, "joined": self.joined}
+
+    @staticmethod
+    def _ident(kind: str, msg: dict[str, Any]) -> Any:
+        return (msg["tick"], msg["robot"]) if kind == "collision" else msg["robot"]
 
     # -- inbound ---------------------------------------------------------------------
     def handle(self, item: Sample) -> None:
@@ -140,18 +159,15 @@ class RunMonitor:
     def _event(self, kind: str, msg: dict[str, Any]) -> None:
         if kind == "collision":
             self.collision_messages += 1
-            store: dict[Any, dict[str, Any]] = self.collisions
-            ident: Any = (msg["tick"], msg["robot"])
-        elif kind == "lost":
-            store, ident = self.lost, msg["robot"]
-        else:
-            store, ident = self.joined, msg["robot"]
+        store, ident = self._stores[kind], self._ident(kind, msg)
         if ident in store:
             self.duplicates += 1
             return
         rec = {"event": kind, **{k: list(v) if isinstance(v, tuple) else v for k, v in msg.items()
                                  if k not in ("v", "seq", "time")}, "sent_time": msg["time"]}
         store[ident] = rec
+        if self.store is not None:
+            self.store.add(kind, rec)  # committed before anyone is told
         if self.on_event is not None:
             self.on_event(kind, rec)
 
@@ -162,6 +178,4 @@ class RunMonitor:
         return (self.ticks_seen - 1) / span if self.ticks_seen > 1 and span > 0 else None
 
     def sorted_events(self, kind: str) -> list[dict[str, Any]]:
-        stores: dict[str, dict[Any, dict[str, Any]]] = {"collision": self.collisions, "lost": self.lost,
-                                                        "joined": self.joined}
-        return sorted(stores[kind].values(), key=lambda e: (e["tick"], e["robot"]))
+        return sorted(self._stores[kind].values(), key=lambda e: (e["tick"], e["robot"]))
