@@ -87,11 +87,11 @@ class BusConfig:
 
 def add_bus_args(parser) -> None:
     """The flags every node takes: --mode, --connect (repeatable), --listen, --lease-ms."""
-    parser.add_argument("--mode", choices=["client", "peer", "router"], default="client")
+    parser.add_argument("--mode", choices=["client", "peer", "router"], default=BusConfig.mode)
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                         help="e.g. tcp/127.0.0.1:7447 (repeatable)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
-    parser.add_argument("--lease-ms", type=int, default=3000)
+    parser.add_argument("--lease-ms", type=int, default=BusConfig.lease_ms)
 
 
 def bus_config_from_args(args) -> BusConfig:
