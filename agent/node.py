@@ -31,16 +31,13 @@ def fault_windows(opts: AgentOptions):
         raise NodeOptionsError(f"faults (--faults-json): {e}") from None
 
 
-async def run_agent(opts: AgentOptions, bus, clock: Clock | None = None, stats: list | None = None) -> str:
-    """Join the run on `bus` and follow it to the end; returns the exit reason (see above).
-    `stats`, if given, receives the session's AgentStats (also on an exception)."""
+async def run_agent(opts: AgentOptions, bus, clock: Clock | None = None) -> str:
+    """Join the run on `bus` and follow it to the end; returns the exit reason (see above)."""
     windows, seed = fault_windows(opts)
     session = AgentSession(opts, bus, clock)
     if windows:
         session.bus = FaultyBus(bus, windows, seed, lambda: session.t)
         session.faults = session.bus.counters
-    if stats is not None:
-        stats.append(session.stats)
     reason = "stopped"
     try:
         await session.join()

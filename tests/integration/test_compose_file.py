@@ -132,8 +132,8 @@ def test_commands_parse_with_the_entry_points_own_parsers():
         assert svc.get("entrypoint") is None, f"{name} must not override the image's entrypoint"
         assert importlib.util.find_spec(svc["command"][0]) is not None, name
     run = "fleet"
-    a = agent_parse(m["services"]["agent"]["command"][1:])
-    assert a.run == run and a.id is None and str(a.stats_dir).startswith("/runs/")
+    a, _ = agent_parse(m["services"]["agent"]["command"][1:])
+    assert a.run == run and a.want_id is None and str(a.stats_dir).startswith("/runs/")
     w = world_parse(m["services"]["world"]["command"][1:])
     assert w.run == run and str(w.out) == f"/runs/{run}/world"
     assert m["services"]["orchestrator"]["command"][1] == "attach"

@@ -1,0 +1,320 @@
+"""A robot's session with the run: every message it sends or receives goes through here.
+
+`AgentSession` joins (the join query, then subscriptions, then the liveliness token), keeps
+its cell focus, decodes and validates every inbound sample (a malformed one is counted,
+logged once per kind and dropped), applies respawn orders, sends moves, readies and poses,
+and keeps the robot's counters (`AgentStats`). What a tick or a control period does with
+the cell states and poses is its clock's business: the loop beside it (agent/lockstep.py,
+agent/realtime.py) registers itself as the session's `sink` and is handed every valid one.
+
+Ticks, respawn orders and the world's liveliness land in one inbox, handled by one task (the
+loop's), so no state needs a lock. The world's cell states wait in one Zenoh ring channel per
+subscribed cell and are drained (`collect`) when the loop wants them. The protocol is in
+docs/protocol.md; the decision itself is agent/robot.py.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import json
+import logging
+import math
+import operator
+import os
+import socket
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from core import wire
+from core.bus import Inbox, Sample
+from core.bus.clock import Clock, LoopClock
+from core.nodeopts import AgentOptions
+from core.params import ConfigError, config_from_mapping
+
+from .robot import Robot, warm_up
+
+__all__ = ["AgentSession", "AgentStats", "CellSink", "JoinError", "WorldGone"]
+
+log = logging.getLogger("agent")
+
+
+class JoinError(RuntimeError):
+    pass
+
+
+class WorldGone(RuntimeError):
+    pass
+
+
+@dataclass
+class AgentStats:
+    id: int = -1
+    pid: int = 0
+    ticks: int = 0  # ticks we moved in
+    skipped: int = 0  # ticks abandoned because a newer tick arrived
+    pose_timeouts: int = 0  # ticks where some expected cell state never came
+    malformed: int = 0
+    stale: int = 0
+    duplicate: int = 0
+    lives: int = 1
+    exit: str = ""
+    inbox_overflow: int = 0
+    deliveries: int = 0  # samples received (ticks, cell states, orders)
+    first_tick: int = -1
+    last_tick: int = -1
+    # robot id -> [first tick, last tick] it was within range (in our perception)
+    sensed: dict[str, list[int]] = field(default_factory=dict)
+    # CPU seconds: whole process, and the loop thread's share in each phase of a tick
+    cpu: dict[str, float] = field(default_factory=dict)
+    # the realtime clock: achieved control rate, age of the data decided on (now - sample
+    # time), a thinned sample of those ages, neighbours forgotten, and robot id -> the
+    # last clock time its pose was used
+    control_rate_hz: float | None = None
+    data_age_ms: dict[str, float] = field(default_factory=dict)
+    data_age_sample: list[float] = field(default_factory=list)
+    expired: int = 0
+    sensed_time: dict[str, float] = field(default_factory=dict)
+    faults: dict[str, int] = field(default_factory=dict)  # injected message faults (core.bus.faults)
+
+
+class CellSink(Protocol):
+    """What a loop takes from the session: every valid cell state and (realtime, direct) pose."""
+
+    def cell(self, cell: tuple[int, int], msg: dict[str, Any]) -> None: ...
+
+    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None: ...
+
+
+class AgentSession:
+    def __init__(self, opts: AgentOptions, bus, clock: Clock | None = None) -> None:
+        self.o = opts
+        self.bus = bus
+        self.clock = clock or LoopClock()  # deadlines, periods, and the `time` stamps we send
+        self.run_id = wire.check_run_id(opts.run)
+        self.inbox = Inbox()
+        self.stats = AgentStats(pid=os.getpid())
+        self.keys = wire.KeyCache(self.run_id)
+        self.seq = 0
+        self.t = 0  # our clock for injected message faults: the tick (lockstep) or the period (realtime)
+        self.robot: Robot | None = None
+        self.sink: CellSink | None = None
+        self.mode = "lockstep"  # the run's clock, from the join reply
+        self.direct_poses = False
+        self.latest_tick: dict[str, Any] | None = None
+        self.respawned_at: int | None = None
+        self.world_gone_since: float | None = None
+        self.rings: dict[tuple[str, tuple[int, int]], Any] = {}  # ("cell" | "pose", cell) -> ring
+        self.faults = None  # counters of a FaultyBus, when faults are injected
+        self.cpu_start: tuple[float, float] | None = None  # process and thread CPU when the run started
+        self._logged: set[str] = set()
+
+    # -- sending ---------------------------------------------------------------------
+    def send(self, key: str, kind: str, drop: bool = False, **fields: Any) -> None:
+        self.seq += 1
+        self.bus.put(key, wire.encode(kind, seq=self.seq, time=self.clock.now(), **fields), drop)
+
+    def send_move(self, t: int, pos) -> None:
+        rid = self.robot.id
+        self.send(wire.move_key(self.run_id, rid), "move", t=t, id=rid, pos=[float(pos[0]), float(pos[1])])
+
+    def send_pose(self, pos) -> None:
+        """Realtime: our pose under its cell, dropped under congestion (a newer one follows)."""
+        r = self.robot
+        self.send(wire.pose_key(self.run_id, wire.cell_of(pos, self.cell_size), r.id), "pose", drop=True,
+                  t=self.stats.ticks, id=r.id, pos=[float(pos[0]), float(pos[1])], life=r.lives)
+
+    def malformed(self, what: str, err: Exception) -> None:
+        self.stats.malformed += 1
+        if what not in self._logged:
+            self._logged.add(what)
+            log.warning("dropped a malformed %s message (counting further ones silently): %s", what, err)
+
+    # -- joining ---------------------------------------------------------------------
+    async def join(self) -> None:
+        """Ask the world for an id until it answers, then declare our subscriptions (focus
+        around our spawn pose) and, last, our liveliness token."""
+        bus, run = self.bus, self.run_id
+        bus.watch_liveliness(wire.alive_sub(run, "world"), self.inbox)
+        await self._ask()
+        rid = self.robot.id
+        # realtime: only the tick's `end` matters, read once per period (no wake-up per tick)
+        bus.subscribe(wire.tick_key(run), self.inbox, urgent=self.mode == "lockstep")
+        bus.subscribe(wire.respawn_key(run, rid), self.inbox)
+        self.focus(self.robot.pos)
+        # Declared last: when the world sees it, our subscriptions are already in place.
+        bus.declare_token(wire.alive_key(run, "robot", rid))
+
+    async def _ask(self) -> None:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.o.join_timeout
+        req = dict(want=self.o.want_id, pid=os.getpid(), host=socket.gethostname()[:128])
+        delay = 0.1
+        while True:
+            self.seq += 1
+            replies = await self.bus.get(wire.join_key(self.run_id),
+                                         wire.encode("join_request", seq=self.seq, time=time.time(), **req),
+                                         timeout=2.0)
+            for r in replies:
+                if r.kind == "error":
+                    continue
+                try:
+                    rep = wire.decode("join_reply", r.payload)
+                    cfg = config_from_mapping(rep["config"], "join reply") if rep["ok"] else None
+                except (wire.WireError, ConfigError) as e:
+                    self.malformed("join_reply", e)
+                    continue
+                if not rep["ok"]:
+                    raise JoinError(f"the world refused us: {rep['error']}")
+                self.joined(rep, cfg)
+                return
+            if loop.time() + delay > deadline:
+                raise JoinError(f"no world answered on {wire.join_key(self.run_id)} within {self.o.join_timeout} s")
+            await asyncio.sleep(delay)  # the world is not up yet: back off and ask again
+            delay = min(2 * delay, 1.0)
+
+    def joined(self, rep: dict[str, Any], cfg) -> None:
+        """Take a (decoded, accepted) join reply: our id, pose, the run's parameters and clock."""
+        self.robot = Robot(rep["id"], rep["pos"], cfg, rep["m"])
+        self.stats.id = rep["id"]
+        self.cell_size = rep["cell_size"]
+        self.sensing_range = cfg.robot.sensing_range
+        self.focus_radius = cfg.robot.sensing_range + cfg.robot.step * (1.0 + 1e-6)
+        self.pose_deadline = rep["pose_deadline"]
+        self.t = rep["t"]
+        self.mode = rep.get("clock", "lockstep")
+        self.rate = rep.get("rate", 10.0)
+        self.expire = rep.get("expire", 0.5)
+        self.relay = rep.get("relay", False)  # realtime: the others' poses come in the cell states
+        self.direct_poses = self.mode == "realtime" and not self.relay  # we read the others' pose keys
+        log.info("joined as robot %d at %s, method %s, m=%d", rep["id"], rep["pos"], cfg.run.method, rep["m"])
+        warm_up(cfg)
+
+    # -- focus -----------------------------------------------------------------------
+    def focus(self, pos: np.ndarray) -> None:
+        """Subscribe to the cells within sensing range + one step of pos, release the others.
+
+        Called before the move (or the ready, or the token) is sent: wherever the world puts
+        us next (our move, or where we are if the move is not accepted) is within one step,
+        so the next tick's cells within sensing range are all among these, and the router
+        handles our declarations before our move, so before the next tick's cell states
+        (protocol.md, section 8). New cells are declared before old ones are released.
+        """
+        cells = wire.cells_covering(pos, self.focus_radius, self.cell_size)
+        want = {("cell", c) for c in cells}
+        if self.direct_poses:  # read the others' own poses, per cell
+            want |= {("pose", c) for c in cells}
+        for k in want - self.rings.keys():
+            kind, c = k
+            key = wire.cell_key(self.run_id, c) if kind == "cell" else wire.pose_sub(self.run_id, c)
+            self.rings[k] = self.bus.ring(key)
+        gone = [k for k in self.rings if k not in want]
+        if gone:
+            self.collect()  # keep what already arrived through them
+        for k in gone:
+            self.rings.pop(k).undeclare()
+
+    # -- inbound ---------------------------------------------------------------------
+    def dispatch(self, item: Sample) -> None:
+        """One inbox item: a tick, a respawn order, the world's liveliness (or garbage)."""
+        self.stats.deliveries += 1
+        try:
+            key = self.keys.parse(item.key)
+        except wire.WireError as e:
+            self.malformed("key", e)
+            return
+        try:
+            if key.kind == "alive":
+                if key.args[0] == "world":
+                    self.world_gone_since = None if item.kind == "put" else time.monotonic()
+            elif key.kind == "tick":
+                msg = wire.decode("tick", item.payload)
+                if self.latest_tick is None or msg["t"] > self.latest_tick["t"] or msg["end"]:
+                    self.latest_tick = msg
+                else:
+                    self.stats.stale += 1
+            elif key.kind == "respawn":
+                self._respawn_order(wire.decode("respawn", item.payload))
+            elif key.kind == "cell":
+                self._cell(key.args, wire.decode("cell", item.payload))
+        except wire.WireError as e:
+            self.malformed(key.kind, e)
+
+    def dispatch_all(self) -> None:
+        for item in self.inbox.drain():
+            self.dispatch(item)
+
+    def collect(self) -> None:
+        """Take every cell state (and pose) waiting in the rings, handing the valid ones to the sink."""
+        for ring in list(self.rings.values()):
+            for s in ring.drain():
+                self.stats.deliveries += 1
+                try:
+                    k = self.keys.parse(s.key)
+                    if k.kind not in ("cell", "pose") or (k.kind == "pose" and not self.direct_poses):
+                        raise wire.WireError(f"not a key we subscribed to: {s.key!r}")
+                except wire.WireError as e:
+                    self.malformed("key", e)
+                    continue
+                try:
+                    msg = wire.decode(k.kind, s.payload)
+                    if k.kind == "pose":
+                        if wire.cell_of(msg["pos"], self.cell_size) != k.args[:2]:
+                            raise wire.WireError(f"pose at {msg['pos']} on the key of cell {k.args[:2]}")
+                        self.sink.pose(k.args, msg)
+                    else:
+                        self._cell(k.args, msg)
+                except wire.WireError as e:
+                    self.malformed(k.kind, e)
+
+    def _cell(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
+        cx, cy = cell
+        if (msg["cx"], msg["cy"]) != (cx, cy):
+            raise wire.WireError(f"cell state for {(msg['cx'], msg['cy'])} on the key of cell {cell}")
+        size = itertools.repeat(self.cell_size)
+        for xy in (msg["robot_xy"], msg["obstacle_xy"]):
+            if xy and (set(map(math.floor, map(operator.truediv, xy[0::2], size))) != {cx}
+                       or set(map(math.floor, map(operator.truediv, xy[1::2], size))) != {cy}):
+                raise wire.WireError(f"cell {cell}: positions outside the cell in {xy!r:.80}")
+        self.sink.cell(cell, msg)
+
+    def check_world(self) -> None:
+        """Raise WorldGone once the world's token has been gone for the grace period."""
+        since = self.world_gone_since
+        if since is not None and time.monotonic() - since > self.o.world_grace:
+            raise WorldGone(f"the world's liveliness token has been gone for {self.o.world_grace} s")
+
+    def _respawn_order(self, msg: dict[str, Any]) -> None:
+        if msg["id"] != self.robot.id:
+            raise wire.WireError(f"respawn order for robot {msg['id']} on our key")
+        self.apply_respawn(msg["t"], msg["pos"])
+        self.send(wire.ready_key(self.run_id, self.robot.id), "ready", t=msg["t"], id=self.robot.id)
+
+    def apply_respawn(self, t: int, pos) -> None:
+        """A new life at pos from tick t (the order and the tick both carry it: applied once)."""
+        if self.respawned_at == t:
+            return
+        self.respawned_at = t
+        self.robot.respawn(pos)
+        self.stats.lives += 1
+        self.focus(self.robot.pos)
+
+    # -- the record ------------------------------------------------------------------
+    def add_cpu(self, phase: str, seconds: float) -> None:
+        self.stats.cpu[phase] = self.stats.cpu.get(phase, 0.0) + seconds
+
+    def write_stats(self, reason: str) -> None:
+        self.stats.exit = reason
+        if self.faults is not None:
+            self.stats.faults = self.faults.as_dict()
+        if self.cpu_start is not None:
+            self.stats.cpu["process"] = time.process_time() - self.cpu_start[0]
+            self.stats.cpu["loop_thread"] = time.thread_time() - self.cpu_start[1]
+        self.stats.cpu = {k: round(v, 4) for k, v in self.stats.cpu.items()}
+        self.stats.inbox_overflow = self.inbox.overflow
+        if self.o.stats_dir is not None and self.stats.id >= 0:
+            self.o.stats_dir.mkdir(parents=True, exist_ok=True)
+            (self.o.stats_dir / f"agent-{self.stats.id}.json").write_text(json.dumps(asdict(self.stats)))
