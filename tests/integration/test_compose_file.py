@@ -134,7 +134,7 @@ def test_commands_parse_with_the_entry_points_own_parsers():
     run = "fleet"
     a, _ = agent_parse(m["services"]["agent"]["command"][1:])
     assert a.run == run and a.want_id is None and str(a.stats_dir).startswith("/runs/")
-    w = world_parse(m["services"]["world"]["command"][1:])
+    w, _ = world_parse(m["services"]["world"]["command"][1:])
     assert w.run == run and str(w.out) == f"/runs/{run}/world"
     assert m["services"]["orchestrator"]["command"][1] == "attach"
     o = attach_parser().parse_args(m["services"]["orchestrator"]["command"][2:])

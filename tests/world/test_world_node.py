@@ -1,28 +1,43 @@
-"""World protocol logic against a fake bus: joins, move validation, deadlines, respawn orders."""
+"""World protocol logic against a fake bus: joins, move validation, deadlines, respawn orders.
+
+Only public interfaces: the session's `dispatch`, the lockstep loop driven tick by tick
+(`LockstepWorld.tick`)."""
 
 import asyncio
 
 import numpy as np
 
 from core import wire
-from core.bus import BusConfig, Sample
+from core.bus import Sample
+from core.nodeopts import WorldOptions
 from core.params import Config
 from tests.fakes import FakeBus, FakeQuery
-from world.node import WorldNode, WorldOptions
+from world.lockstep import LockstepWorld
+from world.session import WorldSession
 
 RUN = "w1"
 CFG = Config().replace(run__method="naive", run__robots=3, obstacles__count=2, run__steps=5)
 
 
+class _World:
+    """A lockstep world's session and loop, as one handle for the tests."""
+
+    def __init__(self, **kw):
+        self.bus = FakeBus()
+        self.s = WorldSession(WorldOptions(run=RUN, **kw), self.bus, CFG)
+        self.loop = LockstepWorld(self.s)
+        self.sim, self.c, self.inbox, self.cell_size = self.s.sim, self.s.c, self.s.inbox, self.s.cell_size
+        self.dispatch, self.tick, self.events = self.s.dispatch, self.loop.tick, self.s.record.events
+
+
 def _world(**kw):
-    opts = WorldOptions(run=RUN, bus=BusConfig(connect=("tcp/127.0.0.1:1",)), cfg=CFG, **kw)
-    bus = FakeBus()
-    return WorldNode(opts, bus), bus
+    w = _World(**kw)
+    return w, w.bus
 
 
 def _join(node, payload):
     q = FakeQuery(wire.join_key(RUN), payload)
-    node._dispatch(q)
+    node.dispatch(q)
     assert q.closed  # always finalized, answered or not
     return wire.decode("join_reply", q.replies[0][1])
 
@@ -42,7 +57,7 @@ def test_join_answers_and_garbage_join_is_refused():
 def _activate_all(node):
     for _ in range(3):
         rid, _ = node.sim.join()
-        node._dispatch(Sample(wire.alive_key(RUN, "robot", rid), b"", "put"))
+        node.dispatch(Sample(wire.alive_key(RUN, "robot", rid), b"", "put"))
     node.sim.start()
 
 
@@ -53,13 +68,13 @@ def _move(rid, t, pos, seq):
 def test_moves_are_validated():
     node, _ = _world()
     _activate_all(node)
-    node._dispatch(_move(0, 0, node.sim.pos[0], seq=1))
-    node._dispatch(_move(0, 0, node.sim.pos[0], seq=1))  # replayed
-    node._dispatch(_move(1, 7, node.sim.pos[1], seq=1))  # wrong tick
-    node._dispatch(Sample(wire.move_key(RUN, 2), wire.encode("move", seq=1, time=0.0, t=0, id=1, pos=[0.0, 0.0])))
-    node._dispatch(Sample(wire.move_key(RUN, 2), b"\xc1"))
-    node._dispatch(Sample(f"swarm/{RUN}/move/two", b""))
-    assert list(node.moves) == [0]
+    node.dispatch(_move(0, 0, node.sim.pos[0], seq=1))
+    node.dispatch(_move(0, 0, node.sim.pos[0], seq=1))  # replayed
+    node.dispatch(_move(1, 7, node.sim.pos[1], seq=1))  # wrong tick
+    node.dispatch(Sample(wire.move_key(RUN, 2), wire.encode("move", seq=1, time=0.0, t=0, id=1, pos=[0.0, 0.0])))
+    node.dispatch(Sample(wire.move_key(RUN, 2), b"\xc1"))
+    node.dispatch(Sample(f"swarm/{RUN}/move/two", b""))
+    assert list(node.loop.moves) == [0]
     assert node.c.duplicate == 1 and node.c.stale == 1 and node.c.malformed == 3
 
 
@@ -71,17 +86,17 @@ def test_a_silent_robot_is_held_then_dropped_and_the_tick_goes_on():
         t = node.sim.t
         for rid in (0, 1):  # robot 2 says nothing; moves are not urgent (the world wakes for all)
             node.inbox.push(_move(rid, t, node.sim.pos[rid], seq), urgent=False)
-        return await node._tick(respawns)
+        return await node.tick(respawns)
 
     async def two_ticks():
         respawns = await tick(1, [])
-        assert node.missed[2] == 1 and 2 in node.sim.pos
+        assert node.loop.missed[2] == 1 and 2 in node.sim.pos
         held = node.sim.pos[2].copy()
         await tick(2, respawns)
         return held
 
     held = asyncio.run(two_ticks())
-    assert node.missed == {0: 0, 1: 0} and node.c.move_misses == 2  # the two that moved were counted
+    assert node.loop.missed == {0: 0, 1: 0} and node.c.move_misses == 2  # the two that moved were counted
     assert 2 not in node.sim.pos
     assert [e for e in node.events if e["event"] == "lost"] == [
         {"event": "lost", "tick": 1, "robot": 2, "reason": "deadline"}]
@@ -104,7 +119,7 @@ def test_a_dead_robot_is_removed_without_waiting():
         node.inbox.offer(_move(1, 0, node.sim.pos[1], 1))
         node.inbox.offer(Sample(wire.alive_key(RUN, "robot", 2), b"", "delete"))
         async with asyncio.timeout(30):  # far below the 60 s deadline
-            return await node._tick([])
+            return await node.tick([])
 
     asyncio.run(tick())
     assert node.sim.t == 1 and 2 not in node.sim.pos
@@ -119,7 +134,7 @@ def test_cell_states_precede_the_tick_and_cover_every_robot_and_obstacle():
     async def tick():
         for rid in range(3):
             node.inbox.offer(_move(rid, 0, node.sim.pos[rid], 1))
-        await node._tick([])
+        await node.tick([])
 
     asyncio.run(tick())
     kinds = [wire.parse_key(RUN, k).kind for k, _ in bus.puts]

@@ -1,0 +1,106 @@
+"""The world on the lockstep clock: its tick drives everyone (docs/protocol.md, "The tick").
+
+Per tick the world sends one message per occupied cell (the poses of the robots and the
+states of the obstacles in it) and then the tick; it wakes once the expected moves are in
+(`Inbox.wait(want=...)`), not once per move. A robot whose move misses the move deadline
+stays where it was (and the next cell states say so); after `max_missed` misses in a row it
+is dropped. Then the world judges, steps the obstacles and orders the respawns, and waits
+(up to the ready deadline) until every respawned robot has refocused.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import Any
+
+import numpy as np
+
+from .session import WorldSession
+
+__all__ = ["LockstepWorld"]
+
+log = logging.getLogger("world")
+
+
+class LockstepWorld:
+    def __init__(self, session: WorldSession) -> None:
+        self.s = session
+        self.moves: dict[int, np.ndarray] = {}  # robot -> its move for the current tick
+        self.missed: dict[int, int] = {}  # robot -> move deadlines missed in a row
+        session.sink = self
+
+    # -- what the session hands us ---------------------------------------------------
+    def move(self, rid: int, msg: dict[str, Any]) -> None:
+        s = self.s
+        if not s.seqs.accept(("robot", rid), msg["seq"]):
+            s.c.duplicate += 1
+        elif msg["t"] != s.sim.t or rid not in s.sim.pos:
+            s.c.stale += 1
+        elif rid in self.moves:
+            s.c.duplicate += 1
+        else:
+            self.moves[rid] = np.array(msg["pos"], dtype=float)
+
+    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None:
+        self.s.c.unexpected += 1  # the realtime clock's message
+
+    def forget(self, rid: int) -> None:
+        self.moves.pop(rid, None)
+        self.missed.pop(rid, None)
+
+    # -- the run ---------------------------------------------------------------------
+    async def run(self) -> None:
+        s = self.s
+        respawns: list[list[float]] = []
+        for _ in range(s.cfg.run.steps):
+            # Yield once per tick: with no robot left a tick awaits nothing, and a loop
+            # that never yields never runs a cancellation (the stop signals) either.
+            await asyncio.sleep(0)
+            ts = s.clock.now()
+            respawns = await self.tick(respawns)
+            s.record.tick_seconds.append(s.clock.now() - ts)
+
+    def summary_extra(self) -> dict[str, Any]:
+        return {}
+
+    async def tick(self, respawns: list) -> list:
+        """One tick; returns the respawns decided at its end ([id, x, y], ascending id)."""
+        s, o, sim, clock = self.s, self.s.o, self.s.sim, self.s.clock
+        t = sim.t
+        if s.lost_at is not None and o.refill_timeout > 0:  # wait (bounded) for replacements of lost robots
+            await s.pump(lambda: len(sim.pos) + len(s.pending_activation) >= sim.n, s.lost_at + o.refill_timeout)
+        s.lost_at = None
+        s.activate_pending()
+        # 1. the state at t, cell by cell, then the tick (it tells robots which cells to expect)
+        cells = s.publish_cells(t)
+        self.moves = {}
+        s.record.tick_starts.append(clock.now())
+        s.send_tick(t, cells, respawns)
+        # 2. every robot's move for t, or the deadline (a dead robot is removed at once)
+        await s.pump(lambda: sim.pos.keys() <= self.moves.keys(), clock.now() + o.move_deadline,
+                     lambda: len(sim.pos.keys() - self.moves.keys()))
+        for rid in sorted(sim.pos.keys() - self.moves.keys()):
+            s.c.move_misses += 1
+            self.missed[rid] = self.missed.get(rid, 0) + 1
+            if self.missed[rid] >= o.max_missed:
+                s.lose(rid, "deadline")
+            else:  # it stays where it was: the next cell states say so
+                log.warning("robot %d missed the move deadline at tick %d", rid, t)
+        for rid in self.moves:
+            self.missed[rid] = 0
+        # 3. judge, step the obstacles, respawn the hit robots
+        hits = sim.advance(self.moves)
+        for h in hits:
+            s.event("collision", tick=h.tick, robot=h.robot, obstacle=h.obstacle, pos=list(h.respawn))
+        respawns = [[h.robot, *h.respawn] for h in hits if h.robot in sim.pos]
+        if respawns:
+            # the new life must have re-subscribed to its new cells before tick t + 1
+            s.readies = set()
+            for rid, x, y in respawns:
+                s.order_respawn(sim.t, rid, (x, y))
+            want = {r[0] for r in respawns}
+            await s.pump(lambda: want & sim.pos.keys() <= s.readies, clock.now() + o.ready_deadline,
+                         lambda: len((want & sim.pos.keys()) - s.readies))
+        s.record.frames.append(sim.positions(max(sim.n, sim.next_id)))
+        return respawns

@@ -1,0 +1,282 @@
+"""The world's session with the run: every message it sends or receives goes through here.
+
+`WorldSession` declares the world's subscriptions, queryable and token, answers joins,
+follows the robots' liveliness (activations and losses), decodes and validates every inbound
+sample (a malformed one is counted, logged once per kind and dropped), and publishes cell
+states, ticks, respawn orders and events (and records the events, world/record.py). What a
+tick or a period does with the robots' moves and poses is its clock's business: the loop
+beside it (world/lockstep.py, world/realtime.py) registers itself as the session's `sink`.
+
+Everything arrives in one inbox and is handled by one task (the loop's, through `pump`), so
+nothing needs a lock. The protocol is docs/protocol.md; the arithmetic is world/sim.py.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from core import wire
+from core.bus import Inbox, IncomingQuery, Sample
+from core.bus.clock import Clock, LoopClock, wait_inbox
+from core.nodeopts import WorldOptions
+from core.params import Config
+
+from .record import WorldRecord
+from .sim import WorldSim
+
+__all__ = ["Counters", "MoveSink", "WorldSession"]
+
+log = logging.getLogger("world")
+
+
+@dataclass
+class Counters:
+    malformed: int = 0
+    stale: int = 0
+    duplicate: int = 0
+    unexpected: int = 0
+    move_misses: int = 0
+    logged: set[str] = field(default_factory=set)
+
+
+class MoveSink(Protocol):
+    """What a loop takes from the session: robots' moves (lockstep) and poses (realtime)."""
+
+    def move(self, rid: int, msg: dict[str, Any]) -> None: ...
+
+    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None: ...
+
+    def forget(self, rid: int) -> None:
+        """Robot rid is no longer part of the run."""
+        ...
+
+
+class WorldSession:
+    def __init__(self, opts: WorldOptions, bus, cfg: Config, clock: Clock | None = None) -> None:
+        self.o = opts
+        self.bus = bus
+        self.cfg = cfg
+        self.clock = clock or LoopClock()  # deadlines, periods, and the `time` stamps we send
+        self.run_id = wire.check_run_id(opts.run)
+        self.sim = WorldSim(cfg)
+        self.cell_size = opts.cell_size or cfg.robot.sensing_range * (1.0 + 1e-6)
+        self.inbox = Inbox()
+        self.c = Counters()
+        self.seqs = wire.SeqTracker()
+        self.keys = wire.KeyCache(self.run_id)
+        self.seq = 0
+        self.readies: set[int] = set()  # robots whose `ready` for the current respawns came in
+        self.pending_activation: list[int] = []  # joined mid-run: active from the next tick
+        self.lost_at: float | None = None  # clock time of the first loss not yet waited for (refill)
+        self.record = WorldRecord(opts.out)
+        self.sink: MoveSink | None = None
+        self.reply_extra: dict[str, Any] = ({"clock": "realtime", "rate": opts.rate, "expire": opts.expire,
+                                             "relay": opts.relay} if opts.clock == "realtime" else {})
+
+    # -- sending ---------------------------------------------------------------------
+    def send(self, key: str, kind: str, drop: bool = False, **fields: Any) -> None:
+        self.seq += 1
+        self.bus.put(key, wire.encode(kind, seq=self.seq, time=self.clock.now(), **fields), drop)
+
+    def event(self, kind: str, **fields: Any) -> None:
+        self.send(wire.event_key(self.run_id, kind), kind, **fields)
+        self.record.event(kind, fields)
+
+    def send_tick(self, t: int, cells: list, respawns: list, end: bool = False, drop: bool = False) -> None:
+        self.send(wire.tick_key(self.run_id), "tick", drop=drop, t=t, end=end, cells=cells, respawns=respawns)
+
+    def order_respawn(self, t: int, rid: int, pos) -> None:
+        self.send(wire.respawn_key(self.run_id, rid), "respawn", t=t, id=rid, pos=list(pos))
+
+    def malformed(self, what: str, err: Exception) -> None:
+        self.c.malformed += 1
+        if what not in self.c.logged:  # log once per kind of garbage
+            self.c.logged.add(what)
+            log.warning("dropped a malformed %s message (counting further ones silently): %s", what, err)
+
+    def publish_cells(self, t: int, robots: bool = True, drop: bool = False,
+                      times: dict[int, float] | None = None) -> list[list]:
+        """One `cell` message per occupied cell (ascending (cx, cy)); returns the tick's
+        `cells` list. robots=False (realtime without relay): the messages carry the
+        obstacles only, and only cells with obstacles get one; the returned list still has
+        the robots. times: robot id -> pose sample time, sent as `robot_time`."""
+        sim, size = self.sim, self.cell_size
+        by_cell: dict[tuple[int, int], tuple[list, list, list, list]] = {}
+        ids = sorted(sim.pos)
+        if ids:
+            pos = np.array([sim.pos[i] for i in ids], dtype=float)
+            cxy = np.floor(pos / size).astype(np.int64).tolist()  # == wire.cell_of, vectorized
+            for rid, (x, y), (cx, cy) in zip(ids, pos.tolist(), cxy, strict=True):
+                c = by_cell.get((cx, cy)) or by_cell.setdefault((cx, cy), ([], [], [], []))
+                c[0].append(rid)
+                c[1].extend((x, y))
+        if sim.m:
+            obs = np.asarray(sim.obstacle_pos, dtype=float)
+            cxy = np.floor(obs / size).astype(np.int64).tolist()
+            for j, ((x, y), (cx, cy)) in enumerate(zip(obs.tolist(), cxy, strict=True)):
+                c = by_cell.get((cx, cy)) or by_cell.setdefault((cx, cy), ([], [], [], []))
+                c[2].append(j)
+                c[3].extend((x, y))
+        out = []
+        for (cx, cy), (rob, rxy, obs_, oxy) in sorted(by_cell.items()):
+            if robots:
+                extra = {} if times is None else {"robot_time": [times[i] for i in rob]}
+                self.send(wire.cell_key(self.run_id, (cx, cy)), "cell", drop=drop, t=t, cx=cx, cy=cy,
+                          robots=rob, robot_xy=rxy, obstacles=obs_, obstacle_xy=oxy, **extra)
+            elif obs_:
+                self.send(wire.cell_key(self.run_id, (cx, cy)), "cell", drop=drop, t=t, cx=cx, cy=cy,
+                          robots=[], robot_xy=[], obstacles=obs_, obstacle_xy=oxy)
+            out.append([cx, cy, rob, obs_])
+        return out
+
+    # -- the run's frame -------------------------------------------------------------
+    def declare(self) -> None:
+        """Subscriptions (moves or, realtime, poses; readies; the robots' liveliness), the
+        join queryable, then the world's token."""
+        bus, run = self.bus, self.run_id
+        bus.subscribe(wire.pose_all(run) if self.o.clock == "realtime" else wire.move_sub(run), self.inbox,
+                      urgent=False)
+        bus.subscribe(wire.ready_sub(run), self.inbox, urgent=False)
+        bus.watch_liveliness(wire.alive_sub(run, "robot"), self.inbox)
+        bus.queryable(wire.join_key(run), self.inbox)
+        bus.declare_token(wire.alive_key(run, "world", 0))
+
+    async def pump(self, done: Callable[[], bool], until: float, want: Callable[[], int] = lambda: 1) -> bool:
+        """Handle inbox items until done() or the clock passes `until`. want(): how many more
+        items can make done() true (the loop sleeps until that many are queued, or an urgent
+        one arrives: liveliness, a join)."""
+        inbox = self.inbox
+        while not done():
+            in_time = await wait_inbox(inbox, self.clock, until, want())
+            for item in inbox.drain():  # at the deadline too: what came in counts
+                self.dispatch(item)
+            if not in_time:
+                return done()
+        return True
+
+    async def wait_for_robots(self) -> float:
+        """Until all n robots are present, or the startup timeout (the missing ones are then
+        recorded as lost, "never joined"); then the run starts. Returns the seconds waited."""
+        sim, n = self.sim, self.sim.n
+        t0 = self.clock.now()
+        if not await self.pump(lambda: len(sim.pos) >= n, t0 + self.o.startup_timeout):
+            log.warning("startup: %d of %d robots after %.0f s; starting without the rest",
+                        len(sim.pos), n, self.o.startup_timeout)
+            for rid in range(n):
+                if rid not in sim.pos:
+                    sim.remove(rid)
+                    self.event("lost", tick=0, robot=rid, reason="never joined")
+        startup = self.clock.now() - t0
+        sim.start()
+        self.record.frames.append(sim.positions(n))
+        return startup
+
+    def summary(self, startup: float, run_seconds: float, extra: dict[str, Any]) -> dict[str, Any]:
+        sim, o, c = self.sim, self.o, self.c
+        head = {"run": self.run_id, "method": self.cfg.run.method, "robots": sim.n, "obstacles": sim.m,
+                "steps": self.cfg.run.steps, "seed": self.cfg.run.seed, "mode": o.clock,
+                "startup_seconds": round(startup, 3), "run_seconds": round(run_seconds, 3)}
+        tail = {"cell_size": self.cell_size, "move_deadline": o.move_deadline, "pose_deadline": o.pose_deadline,
+                "malformed": c.malformed, "stale": c.stale, "duplicate": c.duplicate, "unexpected": c.unexpected,
+                "move_misses": c.move_misses, "inbox_overflow": self.inbox.overflow, "pid": os.getpid(), **extra}
+        return self.record.summary(sim, head, tail)
+
+    # -- inbound ---------------------------------------------------------------------
+    def dispatch(self, item: Any) -> None:
+        """One inbox item: a join query, a move, a pose, a ready, a robot's liveliness (or garbage)."""
+        if isinstance(item, IncomingQuery):
+            try:
+                self._answer_join(item)
+            finally:
+                item.close()
+            return
+        assert isinstance(item, Sample)
+        try:
+            key = self.keys.parse(item.key)
+        except wire.WireError as e:
+            self.malformed("key", e)
+            return
+        try:
+            if key.kind == "alive":
+                self._liveliness(key, item.kind == "put")
+            elif key.kind == "move":
+                msg = wire.decode("move", item.payload)
+                if msg["id"] != key.args[0]:
+                    raise wire.WireError(f"move on key of robot {key.args[0]} claims id {msg['id']}")
+                self.sink.move(key.args[0], msg)
+            elif key.kind == "pose":
+                msg = wire.decode("pose", item.payload)
+                if msg["id"] != key.args[2] or wire.cell_of(msg["pos"], self.cell_size) != key.args[:2]:
+                    raise wire.WireError(f"pose of robot {msg['id']} at {msg['pos']} on the key of {key.args}")
+                self.sink.pose(key.args, msg)
+            elif key.kind == "ready":
+                msg = wire.decode("ready", item.payload)
+                if msg["id"] == key.args[0] and msg["t"] == self.sim.t:
+                    self.readies.add(msg["id"])
+                else:
+                    self.c.stale += 1
+            else:
+                self.c.unexpected += 1
+        except wire.WireError as e:
+            self.malformed(key.kind, e)
+
+    def _liveliness(self, key: wire.Key, alive: bool) -> None:
+        role, ident = key.args
+        if role != "robot" or not ident.isdigit():
+            return
+        rid = int(ident)
+        if alive:
+            if rid in self.sim.reserved:
+                if self.sim.started:
+                    self.pending_activation.append(rid)  # takes part from the next tick
+                else:
+                    self.sim.activate(rid)
+        elif rid in self.sim.pos or rid in self.sim.reserved:
+            self.lose(rid, "liveliness")
+
+    def activate_pending(self) -> list[int]:
+        """Robots that joined mid-run take part from now (event `joined`); returns their ids."""
+        sim, out = self.sim, []
+        for rid in self.pending_activation:
+            if sim.activate(rid):
+                out.append(rid)
+                self.event("joined", tick=sim.t, robot=rid, pos=[float(v) for v in sim.pos[rid]])
+        self.pending_activation.clear()
+        return out
+
+    def lose(self, rid: int, reason: str) -> None:
+        self.sim.remove(rid)
+        self.sink.forget(rid)
+        self.seqs.forget([("robot", rid)])
+        if self.sim.started and self.lost_at is None:
+            self.lost_at = self.clock.now()
+        log.info("robot %d lost at tick %d (%s)", rid, self.sim.t, reason)
+        self.event("lost", tick=self.sim.t, robot=rid, reason=reason)
+
+    def _answer_join(self, q: IncomingQuery) -> None:
+        def reply(ok: bool, error: str = "", rid: int = 0, pos=(0.0, 0.0)) -> None:
+            self.seq += 1
+            q.reply(wire.join_key(self.run_id), wire.encode(
+                "join_reply", seq=self.seq, time=self.clock.now(), ok=ok, error=error, id=rid,
+                pos=[float(pos[0]), float(pos[1])], t=self.sim.t + int(self.sim.started),
+                m=self.sim.m, cell_size=self.cell_size, config=self.cfg.to_dict(),
+                pose_deadline=self.o.pose_deadline, steps=self.cfg.run.steps, **self.reply_extra))
+        try:
+            req = wire.decode("join_request", q.payload)
+        except wire.WireError as e:
+            self.malformed("join_request", e)
+            reply(False, f"malformed join request: {e}")
+            return
+        try:
+            rid, pos = self.sim.join(req["want"])
+        except ValueError as e:
+            reply(False, str(e))
+            return
+        log.info("robot %d joins (pid %d on %s) at %s", rid, req["pid"], req["host"], pos)
+        reply(True, rid=rid, pos=pos)
