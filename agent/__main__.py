@@ -13,15 +13,14 @@ import logging
 
 from core.bus import (
     Bus,
-    BusConfigError,
-    BusError,
     add_bus_args,
     bus_config_from_args,
     exit_now,
     install_stop_signals,
 )
 from core.bus.proc import run_node
-from core.nodeopts import AgentOptions, NodeOptionsError, node_parser, options_from_args
+from core.errors import ForesightError
+from core.nodeopts import AgentOptions, node_parser, options_from_args
 
 from .node import JoinError, WorldGone, fault_windows, run_agent
 
@@ -58,7 +57,7 @@ async def amain(argv: list[str] | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node("agent", lambda: amain(argv), (NodeOptionsError, BusConfigError, BusError))
+    return run_node("agent", lambda: amain(argv), (ForesightError,))
 
 
 if __name__ == "__main__":

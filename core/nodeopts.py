@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
 from . import wire
+from .errors import ForesightError
 
 __all__ = ["AgentOptions", "NodeOptionsError", "WorldOptions", "add_option_args", "given_options",
            "node_parser", "options_from_args", "options_from_data", "options_to_data", "write_options"]
@@ -30,7 +31,7 @@ __all__ = ["AgentOptions", "NodeOptionsError", "WorldOptions", "add_option_args"
 T = TypeVar("T")
 
 
-class NodeOptionsError(ValueError):
+class NodeOptionsError(ForesightError, ValueError):
     """A node option with a bad value; the message names the option and its flag."""
 
 

@@ -6,6 +6,7 @@
 |---|---|---|
 | config.json | the launcher (or attach) | the resolved `Config.to_dict()` |
 | provenance.json | the launcher (or attach) | code revision, versions, machine, command |
+| options/<node>.json | the launcher | each node's options (core.nodeopts), handed over with --options-json |
 | events.jsonl | the world (attach: its own record) | one JSON object a line, as things happen |
 | trajectory.npz | the world | robots (T + 1, n, 2), obstacles (T + 1, m, 2), ... |
 | world.json | the world | the world's own summary |
@@ -58,6 +59,9 @@ class RunDir:
 
     def log_file(self, name: str) -> Path:
         return self.logs / f"{name}.log"
+
+    def options_file(self, name: str) -> Path:
+        return self.path / "options" / f"{name}.json"
 
     # -- writers ---------------------------------------------------------------------
     def create(self, exist_ok: bool = False) -> RunDir:

@@ -11,15 +11,14 @@ import asyncio
 
 from core.bus import (
     Bus,
-    BusConfigError,
-    BusError,
     add_bus_args,
     bus_config_from_args,
     exit_now,
     install_stop_signals,
 )
 from core.bus.proc import run_node
-from core.nodeopts import NodeOptionsError, WorldOptions, node_parser, options_from_args
+from core.errors import ForesightError
+from core.nodeopts import WorldOptions, node_parser, options_from_args
 
 from .node import load_config, run_world
 
@@ -46,7 +45,7 @@ async def amain(argv: list[str] | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node("world", lambda: amain(argv), (NodeOptionsError, BusConfigError, BusError, OSError))
+    return run_node("world", lambda: amain(argv), (ForesightError, OSError))
 
 
 if __name__ == "__main__":

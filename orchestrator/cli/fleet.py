@@ -14,6 +14,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
+from core.nodeopts import WorldOptions, add_option_args, given_options
 from core.params import METHODS, config_from_mapping
 
 from .common import add_config_args, add_live_args, load_args_config, say, serve_live
@@ -22,29 +23,26 @@ __all__ = ["add_commands", "attach_main"]
 
 
 # -- launch ------------------------------------------------------------------------------
+_WORLD_FLAGS = ("clock", "rate", "poses", "move_deadline", "pose_deadline", "cell_size")
+
+
 def add_launch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", "-n", type=int)
     p.add_argument("--obstacles", "-m", type=int)
     p.add_argument("--method", choices=METHODS)
     p.add_argument("--steps", "-T", type=int)
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
-    p.add_argument("--rate", type=float, default=10.0, help="realtime: every node's period, Hz")
-    p.add_argument("--poses", choices=["relay", "direct"], default="relay",
-                   help="realtime: robots read each other from the world's cell states (relay, the "
-                        "default: fewer deliveries) or from each other's pose messages (direct: fresher)")
+    # the world's options a person sets here: their flags, helps and defaults are core.nodeopts'
+    add_option_args(p, WorldOptions, only=_WORLD_FLAGS, flags={"clock": "--mode"})
     p.add_argument("--seed", type=int)
     p.add_argument("--router", metavar="tcp/HOST:PORT", help="use this router instead of starting one")
     p.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
     add_config_args(p)
     p.add_argument("--run-id")
-    p.add_argument("--move-deadline", type=float, default=5.0)
-    p.add_argument("--pose-deadline", type=float, default=2.0)
     p.add_argument("--replace-lost", action="store_true", help="start a new agent for every lost one")
     p.add_argument("--faults", type=Path, metavar="PLAN.toml",
                    help="a fault plan: kill / stop / cont / drop / delay at chosen ticks (orchestrator/fleet/faults.py)")
     p.add_argument("--spawn", choices=["fork", "exec"], default="fork",
                    help="fork agents from one warm zygote (default) or exec one python per agent")
-    p.add_argument("--cell-size", type=float, help="the world's cell size (default: the sensing range)")
     p.add_argument("--json", action="store_true", help="progress and summary as JSON lines")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--record", type=Path, metavar="FILE.mcap",
@@ -96,19 +94,18 @@ def cmd_launch(args: argparse.Namespace) -> int:
         if val is not None:
             over[key] = val
     cfg = cfg.replace(**over)
+    world = WorldOptions(**given_options(WorldOptions, args))  # NodeOptionsError names a bad one
     plan = None
     if args.faults is not None:
         from orchestrator.fleet.faults import load_plan
 
-        plan = load_plan(args.faults).resolve(cfg.run.robots, args.mode)
-    if args.live and args.mode != "lockstep":
+        plan = load_plan(args.faults).resolve(cfg.run.robots, world.clock)
+    if args.live and world.clock != "lockstep":
         raise _usage(LIVE_NEEDS_LOCKSTEP)
     if args.record and not args.run_id:  # the recording is replayed from the run directory
         args.run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}-{secrets.token_hex(2)}"
-    opts = LaunchOptions(mode=args.mode, router=args.router, out_root=args.out, run_id=args.run_id,
-                         move_deadline=args.move_deadline, pose_deadline=args.pose_deadline,
-                         replace_lost=args.replace_lost, spawn=args.spawn, cell_size=args.cell_size,
-                         rate=args.rate, poses=args.poses, faults=plan)
+    opts = LaunchOptions(world=world, router=args.router, out_root=args.out, run_id=args.run_id,
+                         replace_lost=args.replace_lost, spawn=args.spawn, faults=plan)
     opts.check()  # every option a person can get wrong, before anything starts
     show = None if args.no_progress and not args.json else _Progress(args.json)
     with ExitStack() as stack:
@@ -165,7 +162,6 @@ def add_bench_fleet_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--barrier-ticks", type=int, help="barrier ticks per size (default: 600 / 400 / 200)")
     p.add_argument("--repeat", type=int, default=1, help="alternate barrier and fleet this many times (median)")
     p.add_argument("--spawn", choices=["fork", "exec"], default="fork")
-    p.add_argument("--cell-size", type=float, help="the world's cell size (default: the sensing range)")
     p.add_argument("--timeout", type=float, default=600.0, help="per phase, seconds")
     p.add_argument("--keep", type=Path, help="keep the run directories here (default: a temporary directory)")
     p.add_argument("--out", type=Path, help="write the results as JSON here")

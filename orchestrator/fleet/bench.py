@@ -30,6 +30,7 @@ from typing import Any
 
 import psutil
 
+from core.nodeopts import WorldOptions
 from core.params import Config
 from core.provenance import provenance
 
@@ -99,7 +100,7 @@ def run_fleet(n: int, steps: int, method: str, obstacles: int, work: Path, spawn
                 state["spawner_mem"] = memory_kib(state["spawner"])
 
     opts = LaunchOptions(out_root=work, run_id=f"fleet-{method}-n{n}-{int(time.time())}", timeout=timeout,
-                         spawn=spawn, cell_size=cell_size)
+                         spawn=spawn, world=WorldOptions(cell_size=cell_size))
     s = launch(cfg, opts, progress)
     if s["ticks"] != steps or s["agents_lost"]:
         raise LaunchError(f"fleet N={n}: {s['ticks']} of {steps} ticks, {s['agents_lost']} agents lost")

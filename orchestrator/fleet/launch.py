@@ -5,26 +5,29 @@ The children are started and ended by `orchestrator.fleet.Fleet`: every exit pat
 SIGKILL after a grace period), and each child dies with its parent (PR_SET_PDEATHSIG).
 
 The run directory runs/<run-id>/ (its files: core/rundir.py) gets config.json and
-provenance.json first, then the world's and the agents' files, and summary.json last.
+provenance.json first, then options/<node>.json (what each node is started with), the
+world's and the agents' files, and summary.json last.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import math
 import secrets
 import socket
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from core import wire
 from core.bus import Bus, BusConfig, Inbox
 from core.bus.spawn import SpawnerClient
+from core.nodeopts import AgentOptions, WorldOptions, options_to_data
 from core.params import Config
 from core.provenance import provenance
 from core.rundir import RunDir
@@ -50,69 +53,77 @@ _WORLD_EXITED = object()
 
 @dataclass(frozen=True, kw_only=True)
 class LaunchOptions:
-    """Deadlines in seconds (see docs/protocol.md). router: an existing router endpoint to
-    use instead of starting one. timeout: wall-clock limit for the whole run (None: the
-    world's own deadlines bound it)."""
+    """router: an existing router endpoint to use instead of starting one. timeout:
+    wall-clock limit for the whole run (None: the world's own deadlines bound it).
 
-    mode: str = "lockstep"
+    world / agent: the nodes' own options (core.nodeopts: deadlines, the clock, timeouts,
+    each validated where it is made); the launcher fills in what is the run's (run id,
+    config, output places, robot ids, fault windows) and hands each node its options as a
+    JSON file (runs/<run-id>/options/<node>.json, --options-json)."""
+
+    world: WorldOptions = field(default_factory=WorldOptions)
+    agent: AgentOptions = field(default_factory=AgentOptions)
     router: str | None = None
     out_root: Path = Path("runs")
     run_id: str | None = None
-    move_deadline: float = 5.0
-    pose_deadline: float = 2.0
-    ready_deadline: float = 5.0
-    startup_timeout: float = 120.0
-    max_missed: int = 2
-    lease_ms: int = 3000
+    lease_ms: int = BusConfig.lease_ms
     replace_lost: bool = False  # start a new agent (a new id) for every lost one
-    refill_timeout: float = 60.0  # with replace_lost: how long the world waits for it to join
+    # with replace_lost: how long the world waits for it to join (the world's refill_timeout)
+    refill_timeout: float = 60.0
     agent_grace: float = 30.0  # after the world ends, agents get this long to exit
     timeout: float | None = None
     python: str = sys.executable
     # "fork": agents are forked from one warm zygote (python -m agent.spawner): start-up
     # and memory paid once. "exec": one `python -m agent` per robot (what compose runs).
     spawn: str = "fork"
-    cell_size: float | None = None  # the world's cell size (None: its default, the sensing range)
-    # the realtime clock (mode="realtime"): every node's period, and how long a robot's pose
-    # stays valid for its neighbours / for the world
-    rate: float = 10.0
-    expire: float = 0.5
-    silent_timeout: float = 2.0
-    poses: str = "relay"  # realtime: "relay" (through the world's cell states) or "direct"
     faults: Any = None  # an orchestrator.fleet.faults.FaultPlan, or None
     # the live view (lockstep only): an observer(step, StepState), e.g. an
     # orchestrator.live.LiveServer, fed with every tick the launcher can show
     # (orchestrator/view/fleet_view.py); summary.json then reports its frames under "live"
     live: Any = None
 
+    @property
+    def mode(self) -> str:
+        """The run's clock: lockstep or realtime (the world's)."""
+        return self.world.clock
+
     def check(self) -> None:
         """Raise LaunchError, naming the option, for any value that cannot work: before any
-        process is started, so an operator's mistake costs nothing."""
-        if self.mode not in ("lockstep", "realtime"):
-            raise LaunchOptionError(f"mode must be lockstep or realtime, got {self.mode!r}")
+        process is started, so an operator's mistake costs nothing. (The nodes' options
+        were checked when they were made.)"""
         if self.spawn not in ("fork", "exec"):
             raise LaunchOptionError(f"spawn must be 'fork' or 'exec', got {self.spawn!r}")
-        if self.poses not in ("relay", "direct"):
-            raise LaunchOptionError(f"--poses must be relay or direct, got {self.poses!r}")
-        positive = {"--move-deadline": self.move_deadline, "--pose-deadline": self.pose_deadline,
-                    "ready deadline": self.ready_deadline, "start-up timeout": self.startup_timeout,
-                    "--rate": self.rate, "expire": self.expire, "silent timeout": self.silent_timeout,
-                    "agent grace": self.agent_grace, "lease (ms)": self.lease_ms}
-        if self.cell_size is not None:
-            positive["--cell-size"] = self.cell_size
+        positive = {"agent grace": self.agent_grace, "lease (ms)": self.lease_ms,
+                    "refill timeout": self.refill_timeout}
         if self.timeout is not None:
             positive["timeout"] = self.timeout
         for name, v in positive.items():
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise LaunchOptionError(f"{name} must be a positive number, got {v!r}")
-        if self.mode == "realtime" and self.rate > 1000:
-            raise LaunchOptionError(f"--rate {self.rate:g} Hz: at most 1000 Hz (one period is at least 1 ms)")
-        if self.max_missed < 1:
-            raise LaunchOptionError(f"max missed must be at least 1, got {self.max_missed}")
         if self.live is not None and self.mode != "lockstep":
             raise LaunchOptionError(LIVE_NEEDS_LOCKSTEP)
         if self.router is not None:
             check_router(self.router)
+
+    def bus_args(self, endpoint: str) -> list[str]:
+        """A node's bus flags: a client of the run's router."""
+        return BusConfig(mode="client", connect=(endpoint,), lease_ms=self.lease_ms).to_args()
+
+    def world_options(self, run: str, run_dir: Path) -> WorldOptions:
+        return dataclasses.replace(self.world, run=run, config_json=run_dir / "config.json", out=run_dir,
+                                   refill_timeout=self.refill_timeout if self.replace_lost else 0.0)
+
+    def agent_options(self, run: str, run_dir: Path, want_id: int | None = None) -> AgentOptions:
+        """Robot want_id's options (None: a replacement, any id), with its fault windows."""
+        faults = self.faults.agent_json(want_id) if self.faults is not None and want_id is not None else None
+        return dataclasses.replace(self.agent, run=run, want_id=want_id, stats_dir=run_dir / "agents",
+                                   faults=faults)
+
+
+def node_args(o: LaunchOptions, endpoint: str, run_dir: Path, name: str, opts: Any) -> list[str]:
+    """The command line of node `name`: its bus flags and its options, as data in a file."""
+    rd = RunDir(run_dir)
+    return [*o.bus_args(endpoint), "--options-json", str(rd.write_json(rd.options_file(name), options_to_data(opts)))]
 
 
 def check_router(endpoint: str, timeout: float = 3.0) -> None:
@@ -127,32 +138,6 @@ def check_router(endpoint: str, timeout: float = 3.0) -> None:
     except OSError as e:
         raise LaunchOptionError(f"--router {endpoint}: no router answers there ({e.strerror or e}); start one, "
                           "or leave out --router to have the launcher start its own") from None
-
-
-def _world_args(run: str, endpoint: str, run_dir: Path, o: LaunchOptions) -> list[str]:
-    return ["--run", run, "--connect", endpoint, "--lease-ms", str(o.lease_ms),
-            "--config-json", str(run_dir / "config.json"), "--out", str(run_dir),
-            "--move-deadline", str(o.move_deadline), "--pose-deadline", str(o.pose_deadline),
-            "--ready-deadline", str(o.ready_deadline), "--startup-timeout", str(o.startup_timeout),
-            "--max-missed", str(o.max_missed),
-            "--refill-timeout", str(o.refill_timeout if o.replace_lost else 0.0),
-            *(["--cell-size", repr(o.cell_size)] if o.cell_size else []),
-            *(["--clock", "realtime", "--rate", repr(o.rate), "--expire", repr(o.expire),
-               "--silent-timeout", repr(o.silent_timeout), "--poses", o.poses] if o.mode == "realtime" else [])]
-
-
-def agent_args(run: str, endpoint: str, run_dir: Path, lease_ms: int, want_id: int | None = None,
-               faults: str | None = None) -> list[str]:
-    args = ["--run", run, "--connect", endpoint, "--lease-ms", str(lease_ms),
-            "--stats-dir", str(run_dir / "agents")]
-    if faults:
-        args += ["--faults-json", faults]
-    return args + (["--id", str(want_id)] if want_id is not None else [])
-
-
-def _agent_faults(o: LaunchOptions, rid: int) -> str | None:
-    """The message faults (drop / delay) robot rid applies to itself, as JSON (or None)."""
-    return o.faults.agent_json(rid) if o.faults is not None else None
 
 
 def launch(cfg: Config, opts: LaunchOptions | None = None,
@@ -182,10 +167,11 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     t0 = time.monotonic()
     with INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
         endpoint = o.router or fleet.start_router()
-        world = fleet.start("world", "world", _world_args(run, endpoint, run_dir, o))
+        world = fleet.start("world", "world", node_args(o, endpoint, run_dir, "world", o.world_options(run, run_dir)))
         # agent-i asks for robot id i: the fault plan's robot ids name these processes
-        jobs = [(f"agent-{i}", agent_args(run, endpoint, run_dir, o.lease_ms, i, _agent_faults(o, i)))
-                for i in range(cfg.run.robots)]
+        names = [f"agent-{i}" for i in range(cfg.run.robots)]
+        jobs = [(name, node_args(o, endpoint, run_dir, name, o.agent_options(run, run_dir, i)))
+                for i, name in enumerate(names)]
         spawner = None
         if o.spawn == "fork":
             spawner = fleet.start_spawner()
@@ -279,7 +265,8 @@ class _Supervisor:
             self.view.on_collision(rec)
         elif kind == "lost" and self.o.replace_lost and rec["reason"] != "never joined":
             self.replacements += 1
-            job = (f"agent-r{self.replacements}", agent_args(self.run, self.endpoint, self.run_dir, self.o.lease_ms))
+            name = f"agent-r{self.replacements}"
+            job = (name, node_args(self.o, self.endpoint, self.run_dir, name, self.o.agent_options(self.run, self.run_dir)))
             if self.spawner is not None:
                 self.fleet.fork_agents(self.spawner, [job])
             else:

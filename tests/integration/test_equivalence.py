@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from core.nodeopts import WorldOptions
 from core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.sim.batch import simulate
@@ -30,8 +31,8 @@ def test_distributed_lockstep_equals_batch(method, tmp_path):
 
     pids = []
     t0 = time.monotonic()
-    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=f"eq-{method}", move_deadline=60.0,
-                                        pose_deadline=30.0, ready_deadline=60.0),
+    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=f"eq-{method}", world=WorldOptions(
+                                        move_deadline=60.0, pose_deadline=30.0, ready_deadline=60.0)),
                      progress=lambda info: pids.extend(info.get("pids", {}).values()))
     wall = time.monotonic() - t0
     assert wait_gone(pids, 10) == []  # every child has ended

@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pytest
 
+from core.nodeopts import WorldOptions
 from core.params import Config
 from orchestrator.fleet.faults import parse_plan
 from orchestrator.fleet.launch import LaunchOptions, launch
@@ -23,10 +24,12 @@ BASE = Config().replace(run__runs=1, run__robots=8, obstacles__count=3, run__ste
 SLACK = 2.0  # seconds of scheduling noise on a loaded 2-core machine
 
 
-def _run(tmp_path, run_id, cfg, plan, **opts):
+def _run(tmp_path, run_id, cfg, plan, world, **opts):
+    """world: the world's options (core.nodeopts.WorldOptions); opts: the launcher's."""
     pids = []
     plan = parse_plan(plan, f"{run_id}.toml").resolve(cfg.run.robots)
-    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run_id, faults=plan, **opts),
+    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run_id, faults=plan, world=WorldOptions(**world),
+                                        **opts),
                      progress=lambda info: pids.extend(info.get("pids", {}).values()))
     d = tmp_path / run_id
     events = [json.loads(x) for x in (d / "events.jsonl").read_text().splitlines()]
@@ -48,7 +51,7 @@ def test_killed_agents_are_recorded_replaced_and_never_stall_the_tick(tmp_path):
                                   {"at": 90, "do": "kill", "random": 2}]}
     move_deadline, refill = 3.0, 20.0
     summary, events, _, world, ticks = _run(
-        tmp_path, "kills", BASE, plan, move_deadline=move_deadline, pose_deadline=1.0, replace_lost=True,
+        tmp_path, "kills", BASE, plan, dict(move_deadline=move_deadline, pose_deadline=1.0), replace_lost=True,
         refill_timeout=refill)
     assert summary["ticks"] == BASE.run.steps  # the run finished
     sent = [r for r in summary["faults"] if "skipped" not in r]
@@ -79,7 +82,7 @@ def test_a_stopped_agent_is_detected_and_its_neighbours_stop_using_it(tmp_path):
     deadline = 1.0
     # a long lease, so the move deadline (not the transport lease) is what catches the hang
     summary, events, agents, world, ticks = _run(
-        tmp_path, "stop", cfg, plan, move_deadline=deadline, pose_deadline=0.4, max_missed=2, lease_ms=20000,
+        tmp_path, "stop", cfg, plan, dict(move_deadline=deadline, pose_deadline=0.4, max_missed=2), lease_ms=20000,
         agent_grace=5.0)
     assert summary["ticks"] == cfg.run.steps
     stop, cont = summary["faults"]
@@ -112,7 +115,7 @@ def test_message_faults_delay_and_drop_are_absorbed_by_the_deadlines(tmp_path):
     ]}
     move_deadline = 1.0
     summary, events, agents, world, ticks = _run(
-        tmp_path, "msgs", cfg, plan, move_deadline=move_deadline, pose_deadline=0.3, max_missed=2)
+        tmp_path, "msgs", cfg, plan, dict(move_deadline=move_deadline, pose_deadline=0.3, max_missed=2))
     assert summary["ticks"] == cfg.run.steps
     lost = {e["robot"]: e for e in events if e["event"] == "lost"}
     # robot 3 sent nothing from tick 30: held at 30, dropped at 31 by the deadline logic

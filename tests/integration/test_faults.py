@@ -9,6 +9,7 @@ import zenoh
 
 from core import wire
 from core.bus import BusConfig
+from core.nodeopts import WorldOptions
 from core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import wait_gone
@@ -76,8 +77,8 @@ def test_a_killed_agent_is_recorded_replaced_and_does_not_stall_the_world(tmp_pa
         os.kill(started["pids"]["agent-3"], signal.SIGKILL)
 
     inj = Injector(kill)
-    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id="kill", move_deadline=10.0, pose_deadline=4.0,
-                                        replace_lost=True), progress=inj)
+    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id="kill", replace_lost=True,
+                                        world=WorldOptions(move_deadline=10.0, pose_deadline=4.0)), progress=inj)
     assert summary["ticks"] == cfg.run.steps  # the run finished
     (lost,) = summary["lost"]
     assert lost["reason"] == "liveliness" and 0 < lost["tick"] < cfg.run.steps
@@ -104,8 +105,8 @@ def test_a_hung_agent_costs_at_most_its_deadlines_then_is_dropped(tmp_path):
 
     inj = Injector(stop)
     # a long lease, so the move deadline (not the transport lease) is what catches the hang
-    opts = LaunchOptions(out_root=tmp_path, run_id="hang", move_deadline=deadline, pose_deadline=0.4,
-                         max_missed=2, lease_ms=20000, agent_grace=3.0)
+    opts = LaunchOptions(out_root=tmp_path, run_id="hang", lease_ms=20000, agent_grace=3.0,
+                         world=WorldOptions(move_deadline=deadline, pose_deadline=0.4, max_missed=2))
     try:
         summary = launch(cfg, opts, progress=inj)
     finally:

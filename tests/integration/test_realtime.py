@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pytest
 
+from core.nodeopts import WorldOptions
 from core.params import Config
 from orchestrator.fleet.faults import parse_plan
 from orchestrator.fleet.launch import LaunchOptions, launch
@@ -22,11 +23,12 @@ CFG = Config().replace(run__runs=1, run__robots=8, obstacles__count=3, run__step
 RATE = 20.0
 
 
-def _run(tmp_path, run_id, cfg, plan=None, **opts):
+def _run(tmp_path, run_id, cfg, plan=None, world=None, **opts):
+    """world: the world's options beyond the realtime clock at RATE; opts: the launcher's."""
     pids = []
     faults = parse_plan(plan, f"{run_id}.toml").resolve(cfg.run.robots, "realtime") if plan else None
-    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run_id, mode="realtime", rate=RATE, faults=faults,
-                                        **opts),
+    world = WorldOptions(clock="realtime", rate=RATE, **(world or {}))
+    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run_id, world=world, faults=faults, **opts),
                      progress=lambda info: pids.extend(info.get("pids", {}).values()))
     d = tmp_path / run_id
     events = [json.loads(x) for x in (d / "events.jsonl").read_text().splitlines()]
@@ -37,7 +39,7 @@ def _run(tmp_path, run_id, cfg, plan=None, **opts):
 
 @pytest.mark.parametrize("poses", ["relay", "direct"])
 def test_a_realtime_run_reports_its_control_rate_and_the_age_of_its_data(tmp_path, poses):
-    summary, events, agents, traj = _run(tmp_path, "rt", CFG, poses=poses)
+    summary, events, agents, traj = _run(tmp_path, "rt", CFG, world=dict(poses=poses))
     assert summary["mode"] == "realtime" and summary["ticks"] == CFG.run.steps
     assert set(summary["exit_codes"].values()) == {0} and summary["agents_lost"] == 0
     assert sum(summary["malformed"].values()) == 0
@@ -64,7 +66,7 @@ def test_realtime_faults_kill_and_stop_are_detected_and_stale_poses_expire(tmp_p
                        {"at_seconds": 4.0, "do": "cont", "robots": [2]},
                        {"at": 30, "do": "drop", "robots": [3], "share": 1.0},  # at its 30th period: mute
                        {"at": 10, "until": 60, "do": "delay", "robots": [4], "seconds": 0.05}]}
-    summary, events, agents, _ = _run(tmp_path, "rtf", CFG, plan, expire=expire, silent_timeout=1.5,
+    summary, events, agents, _ = _run(tmp_path, "rtf", CFG, plan, dict(expire=expire, silent_timeout=1.5),
                                       lease_ms=20000, replace_lost=True, agent_grace=5.0)
     assert summary["ticks"] == CFG.run.steps
     kill, stop, cont = sorted(summary["faults"], key=lambda r: r["at"])  # the signals

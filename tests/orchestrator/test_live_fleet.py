@@ -226,6 +226,7 @@ def test_ticks_that_never_came_are_counted(view):
 
 
 def test_live_is_refused_for_the_realtime_clock_before_anything_starts(tmp_path, capsys):
+    from core.nodeopts import WorldOptions
     from orchestrator.cli import main
     from orchestrator.fleet.launch import LaunchError, LaunchOptions, launch
 
@@ -235,5 +236,5 @@ def test_live_is_refused_for_the_realtime_clock_before_anything_starts(tmp_path,
     assert code == 2 and "--mode lockstep" in err and "live view on" not in err
     assert list(tmp_path.iterdir()) == []  # no run directory: nothing was started
     with pytest.raises(LaunchError, match="lockstep"):
-        launch(CFG, LaunchOptions(mode="realtime", out_root=tmp_path, live=lambda step, state: None))
+        launch(CFG, LaunchOptions(world=WorldOptions(clock="realtime"), out_root=tmp_path, live=lambda step, state: None))
     assert list(tmp_path.iterdir()) == []
