@@ -17,17 +17,24 @@ from tests.procs import wait_gone
 BASE = Config().replace(run__runs=1, obstacles__count=2, run__seed=3, run__method="naive")
 
 
-class Injector:
-    """progress callback: on the first tick report, does `action(info, started)` once."""
+AT = 5  # every fault here happens when the launcher sees this tick
 
-    def __init__(self, action):
-        self.action, self.started, self.fired_at, self.pids = action, None, None, []
+
+class Injector:
+    """progress callback: at the launcher's report of tick AT (it reports every tick), does
+    `action(info, started)` once. `prepare(started)`, if given, runs at the start (before any
+    tick), so that what the action does at AT is only the fault itself."""
+
+    def __init__(self, action, prepare=None):
+        self.action, self.prepare, self.started, self.fired_at, self.pids = action, prepare, None, None, []
 
     def __call__(self, info):
         if info["event"] == "started":
             self.started = info
             self.pids = list(info["pids"].values())
-        elif self.fired_at is None and 5 <= info["tick"] < info["steps"] - 20:
+            if self.prepare is not None:
+                self.prepare(info)
+        elif self.fired_at is None and info["tick"] == AT and not info["final"]:
             self.fired_at = info["tick"]
             self.action(info, self.started)
 
@@ -38,9 +45,11 @@ def test_garbage_on_real_keys_is_counted_and_the_run_completes(tmp_path):
     run = "garbage"
     sessions = []
 
+    def connect(started):
+        sessions.append(zenoh.open(BusConfig(mode="client", connect=(started["router"],)).zenoh_config()))
+
     def inject(info, started):
-        s = zenoh.open(BusConfig(mode="client", connect=(started["router"],)).zenoh_config())
-        sessions.append(s)
+        (s,) = sessions
         junk = b"\xc1 not msgpack"
         s.put(wire.tick_key(run), junk)
         for cx in range(-3, 3):
@@ -52,16 +61,19 @@ def test_garbage_on_real_keys_is_counted_and_the_run_completes(tmp_path):
         s.put(wire.event_key(run, "collision"), junk)
         for rid in range(6):
             s.put(wire.respawn_key(run, rid), junk)
+        # Last, and answered: the world has taken everything above (one session, one router:
+        # in order) and the rest went out before the world's later ticks, so it all lands
+        # while the run goes on, however fast it ticks.
         replies = list(s.get(wire.join_key(run), payload=junk, timeout=5.0))
         assert replies and not wire.decode("join_reply", replies[0].ok.payload.to_bytes())["ok"]
 
-    inj = Injector(inject)
+    inj = Injector(inject, prepare=connect)
     try:
         summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run), progress=inj)
     finally:
         for s in sessions:
             s.close()
-    assert inj.fired_at is not None and inj.fired_at < cfg.run.steps
+    assert inj.fired_at == AT
     assert summary["ticks"] == cfg.run.steps
     assert set(summary["exit_codes"].values()) == {0}
     m = summary["malformed"]
@@ -82,7 +94,7 @@ def test_a_killed_agent_is_recorded_replaced_and_does_not_stall_the_world(tmp_pa
     assert summary["ticks"] == cfg.run.steps  # the run finished
     (lost,) = summary["lost"]
     assert lost["reason"] == "liveliness" and 0 < lost["tick"] < cfg.run.steps
-    assert inj.fired_at - 2 <= lost["tick"] <= inj.fired_at + 20  # recorded when it happened
+    assert inj.fired_at == AT <= lost["tick"]  # killed once the world had published tick AT
     # the token vanished at once: nobody waited for the deadline (world) or the pose (agents)
     assert summary["move_misses"] == 0 and summary["pose_timeouts"] == 0
     assert summary["exit_codes"]["agent-3"] == -signal.SIGKILL
@@ -117,7 +129,7 @@ def test_a_hung_agent_costs_at_most_its_deadlines_then_is_dropped(tmp_path):
                 pass
     assert summary["ticks"] == cfg.run.steps
     (lost,) = summary["lost"]
-    assert lost["reason"] == "deadline" and 0 < lost["tick"] < cfg.run.steps
+    assert lost["reason"] == "deadline" and AT <= lost["tick"] < cfg.run.steps and inj.fired_at == AT
     assert summary["move_misses"] == 2  # held once ("place"), dropped at the second miss
     world = json.loads((tmp_path / "hang" / "world.json").read_text())
     assert world["max_tick_seconds"] >= deadline  # it did wait for the deadline, and went on
