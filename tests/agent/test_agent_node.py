@@ -14,7 +14,7 @@ from core import wire
 from core.bus import Sample
 from core.nodeopts import AgentOptions
 from core.params import Config
-from tests.fakes import FakeBus
+from tests.fakes import FakeBus, ManualClock
 
 RUN = "t1"
 CFG = Config().replace(run__method="naive", obstacles__count=1)
@@ -27,17 +27,17 @@ def join_reply(pos, cfg=CFG, pose_deadline=1.0, t=0, **extra):
                        cell_size=SIZE, config=cfg.to_dict(), pose_deadline=pose_deadline, steps=100, **extra)
 
 
-def joined(pos=(1.0, 1.0), clock=None, **reply):
-    """A session that has joined as robot 3 at pos (through the fake bus)."""
+def joined(pos=(1.0, 1.0), node_clock=None, **reply):
+    """A session that has joined as robot 3 at pos (through the fake bus), on node_clock."""
     bus = FakeBus()
     bus.answer(wire.join_key(RUN), join_reply(pos, **reply))
-    session = AgentSession(AgentOptions(run=RUN), bus, clock)
+    session = AgentSession(AgentOptions(run=RUN), bus, node_clock)
     asyncio.run(session.join())
     return session, bus
 
 
-def _node(pos=(1.0, 1.0), **reply):
-    session, bus = joined(pos, **reply)
+def _node(pos=(1.0, 1.0), node_clock=None, **reply):
+    session, bus = joined(pos, node_clock, **reply)
     return LockstepLoop(session), bus
 
 
@@ -48,13 +48,13 @@ def test_joining_declares_the_focus_before_the_token():
     assert session.robot.id == 3 and session.mode == "lockstep"
 
 
-def _cell(t, cell, robots=(), obstacles=(), seq=1):
+def _cell(t, cell, robots=(), obstacles=(), seq=1, time=0.0, **extra):
     """A cell state: robots / obstacles as {id: (x, y)}."""
     rob, obs = dict(robots), dict(obstacles)
     return Sample(wire.cell_key(RUN, cell), wire.encode(
-        "cell", seq=seq, time=0.0, t=t, cx=cell[0], cy=cell[1],
+        "cell", seq=seq, time=time, t=t, cx=cell[0], cy=cell[1],
         robots=sorted(rob), robot_xy=[c for k in sorted(rob) for c in rob[k]],
-        obstacles=sorted(obs), obstacle_xy=[c for k in sorted(obs) for c in obs[k]]))
+        obstacles=sorted(obs), obstacle_xy=[c for k in sorted(obs) for c in obs[k]], **extra))
 
 
 def test_garbage_is_counted_and_dropped():
@@ -93,7 +93,8 @@ def test_focus_covers_range_plus_a_step_and_follows_the_robot():
 
 
 def test_one_tick_uses_the_world_s_cells_and_moves_like_the_robot():
-    node, bus = _node((1.0, 1.0))
+    clock = ManualClock()
+    node, bus = _node((1.0, 1.0), clock)
     twin = Robot(3, [1.0, 1.0], CFG, 1)
     others = {7: np.array([2.0, 3.0]), 8: np.array([-4.0, 1.5])}
     obstacle = np.array([3.0, 1.0])
@@ -102,13 +103,12 @@ def test_one_tick_uses_the_world_s_cells_and_moves_like_the_robot():
     bus.deliver(_cell(0, (0, 0), {3: (1.0, 1.0), 7: tuple(others[7])}, {0: tuple(obstacle)}))
 
     async def go():
-        async def late():  # the other cell comes while the node waits for it
-            await asyncio.sleep(0.05)
-            bus.deliver(_cell(0, (-1, 0), {8: tuple(others[8])}))
-        task = asyncio.create_task(late())
-        ok = await node.tick(tick)
-        await task
-        return ok
+        task = asyncio.create_task(node.tick(tick))
+        await clock.advance(0.05)
+        assert not task.done()  # it waits for the other cell it needs
+        bus.deliver(_cell(0, (-1, 0), {8: tuple(others[8])}))  # ... which comes late
+        await clock.advance(0.05)  # its next look at the rings
+        return await asyncio.wait_for(task, 5)
 
     assert asyncio.run(go())
     assert node.s.stats.pose_timeouts == 0 and node.s.stats.ticks == 1 and node.s.stats.malformed == 0
@@ -133,11 +133,20 @@ def test_the_world_s_position_wins_over_our_own_belief():
 
 
 def test_a_missing_cell_state_costs_the_pose_deadline_then_the_tick_goes_on():
-    node, bus = _node((1.0, 1.0), pose_deadline=0.2)
+    clock = ManualClock()
+    node, bus = _node((1.0, 1.0), clock, pose_deadline=0.2)
     tick = {"t": 0, "end": False, "respawns": [], "cells": [[0, 0, [3], []], [-1, 0, [8], []]]}
     node.s.latest_tick = tick
     bus.deliver(_cell(0, (0, 0), {3: (1.0, 1.0)}))
-    assert asyncio.run(node.tick(tick))
+
+    async def go():
+        task = asyncio.create_task(node.tick(tick))
+        await clock.advance(0.199)
+        assert not task.done() and node.s.stats.pose_timeouts == 0  # still waiting, within the deadline
+        await clock.advance(0.002)
+        return await asyncio.wait_for(task, 5)
+
+    assert asyncio.run(go())
     assert node.s.stats.pose_timeouts == 1 and node.s.stats.ticks == 1  # moved with what it had
 
 
@@ -147,3 +156,59 @@ def test_a_robot_missing_from_its_cell_after_being_counted_leaves():
     tick = {"t": 4, "end": False, "respawns": [], "cells": [[0, 0, [1], []]]}
     node.s.latest_tick = tick
     assert asyncio.run(node.tick(tick)) is False
+
+
+# -- the realtime loop, on a clock the test moves -----------------------------------------
+def _tick(t, cells, end=False, seq=1):
+    return Sample(wire.tick_key(RUN), wire.encode("tick", seq=seq, time=0.0, t=t, end=end, cells=cells, respawns=[]))
+
+
+def test_a_realtime_robot_controls_once_per_period_and_forgets_a_silent_neighbour():
+    from agent.realtime import RealtimeLoop
+
+    clock = ManualClock()
+    session, bus = joined((1.0, 1.0), clock, clock="realtime", rate=10.0, expire=0.5, relay=True)
+    loop = RealtimeLoop(session)
+    cells = [[0, 0, [3, 7], []]]
+
+    async def go():
+        task = asyncio.create_task(loop.run())
+        session.inbox.offer(_tick(0, cells))  # the world's first period: the run is on
+        await clock.advance(0.0)
+        t0 = clock.now()
+        # robot 7's pose, relayed by the world with its sample time: heard now, then never again
+        bus.deliver(_cell(0, (0, 0), {3: (1.0, 1.0), 7: (2.0, 3.0)}, time=t0, robot_time=[t0, t0]))
+        await clock.advance(1.0)  # ten periods
+        ticks_1s = session.stats.ticks
+        sensed = session.stats.sensed_time.get("7")
+        session.inbox.offer(_tick(1, cells, end=True))
+        await clock.advance(0.1)
+        return await asyncio.wait_for(task, 5), ticks_1s, sensed, t0
+
+    reason, ticks_1s, sensed, t0 = asyncio.run(go())
+    assert reason == "end"
+    assert ticks_1s == 10  # one control per period, on absolute deadlines (no drift, no burst)
+    # robot 7 was used while its pose was fresh, and forgotten once it was `expire` old
+    assert sensed is not None and t0 < sensed <= t0 + 0.5 and 7 not in loop.nbrs and loop.expired >= 1
+    assert session.stats.control_rate_hz is not None and session.stats.data_age_ms["p99"] <= 500
+    poses = [wire.decode("pose", p) for k, p in bus.puts if wire.parse_key(RUN, k).kind == "pose"]
+    assert len(poses) == session.stats.ticks and all(p["id"] == 3 for p in poses)
+    assert [p["time"] for p in poses] == sorted(p["time"] for p in poses)  # stamped by the test's clock
+
+
+def test_a_realtime_robot_the_world_no_longer_counts_leaves():
+    from agent.realtime import RealtimeLoop
+
+    clock = ManualClock()
+    session, _ = joined((1.0, 1.0), clock, clock="realtime", rate=10.0, expire=0.5, relay=True)
+    loop = RealtimeLoop(session)
+
+    async def go():
+        task = asyncio.create_task(loop.run())
+        session.inbox.offer(_tick(0, [[0, 0, [3], []]]))
+        await clock.advance(0.25)
+        session.inbox.offer(_tick(1, [[0, 0, [5], []]], seq=2))  # we are gone from the world's count
+        await clock.advance(0.0)
+        return await asyncio.wait_for(task, 5)
+
+    assert asyncio.run(go()) == "removed"

@@ -149,3 +149,45 @@ def test_cell_states_precede_the_tick_and_cover_every_robot_and_obstacle():
         for k, rid in enumerate(s["robots"]):
             assert s["robot_xy"][2 * k:2 * k + 2] == before[rid]
             assert wire.cell_of(s["robot_xy"][2 * k:2 * k + 2], node.cell_size) == (s["cx"], s["cy"])
+
+
+# -- the realtime loop, on a clock the test moves -----------------------------------------
+def _pose(rid, pos, seq, time, life=1):
+    cx, cy = wire.cell_of(pos, CFG.robot.sensing_range * (1 + 1e-6))
+    return Sample(wire.pose_key(RUN, (cx, cy), rid),
+                  wire.encode("pose", seq=seq, time=time, t=seq, id=rid, pos=[float(pos[0]), float(pos[1])], life=life))
+
+
+def test_the_realtime_world_ticks_on_its_clock_and_drops_a_silent_robot():
+    from tests.fakes import ManualClock
+    from world.realtime import RealtimeWorld
+
+    clock = ManualClock()
+    bus = FakeBus()
+    session = WorldSession(WorldOptions(run=RUN, clock="realtime", rate=10.0, silent_timeout=0.35), bus,
+                           CFG.replace(run__steps=10), clock)
+    world = RealtimeWorld(session)
+    sim = session.sim
+    for _ in range(3):
+        rid, _ = sim.join()
+        session.dispatch(Sample(wire.alive_key(RUN, "robot", rid), b"", "put"))
+    sim.start()
+    for rid in range(3):  # heard at the start (as a robot joining mid-run is)
+        world.heard[rid] = (clock.now(), 1)
+
+    async def go():
+        task = asyncio.create_task(world.run())
+        for k in range(10):  # robots 0 and 1 report every period; robot 2 stays silent
+            for rid in (0, 1):
+                session.inbox.push(_pose(rid, sim.pos[rid], k + 1, clock.now()), urgent=False)
+            await clock.advance(0.1)
+        return await asyncio.wait_for(task, 5)
+
+    asyncio.run(go())
+    ticks = [wire.decode("tick", p) for k, p in bus.puts if k == wire.tick_key(RUN)]
+    assert [t["t"] for t in ticks] == list(range(10))  # one period per 0.1 s of its clock
+    lost = [e for e in session.record.events if e["event"] == "lost"]
+    assert [(e["robot"], e["reason"]) for e in lost] == [(2, "silent")]
+    # silent for more than 0.35 s: dropped at the first period after that, not before
+    assert 0.35 < session.record.tick_starts[lost[0]["tick"]] - session.record.tick_starts[0] <= 0.45
+    assert set(sim.pos) == {0, 1} and session.c.malformed == 0
