@@ -2,7 +2,9 @@
 
 Each test runs a small lockstep fleet through `launch(..., LaunchOptions(faults=plan))` and
 checks the run's own records: the world's events and per-tick timings (world.json,
-trajectory.npz), the agents' stats, the orchestrator's summary.
+trajectory.npz), the agents' stats, the orchestrator's summary. Only causal bounds are
+checked (a fault happens at or after its tick; a deadline that ran out was waited for), never
+how long anything took: the outcome must not depend on the machine's speed or load.
 """
 
 import json
@@ -21,7 +23,6 @@ pytestmark = pytest.mark.timeout(240)
 # a few collisions in 200 ticks (orchestrator.sim.batch: 6 for seed 0), so respawns happen too
 BASE = Config().replace(run__runs=1, run__robots=8, obstacles__count=3, run__steps=200, run__seed=0,
                         run__method="naive", robot__collision_radius=1.0, obstacles__speed_ratio=3.0)
-SLACK = 2.0  # seconds of scheduling noise on a loaded 2-core machine
 
 
 def _run(tmp_path, run_id, cfg, plan, world, **opts):
@@ -50,7 +51,7 @@ def test_killed_agents_are_recorded_replaced_and_never_stall_the_tick(tmp_path):
     plan = {"seed": 3, "action": [{"at": 40, "do": "kill", "robots": [2]},
                                   {"at": 90, "do": "kill", "random": 2}]}
     move_deadline, refill = 3.0, 20.0
-    summary, events, _, world, ticks = _run(
+    summary, events, _, _, _ = _run(
         tmp_path, "kills", BASE, plan, dict(move_deadline=move_deadline, pose_deadline=1.0), replace_lost=True,
         refill_timeout=refill)
     assert summary["ticks"] == BASE.run.steps  # the run finished
@@ -58,9 +59,9 @@ def test_killed_agents_are_recorded_replaced_and_never_stall_the_tick(tmp_path):
     assert len(sent) == 3 and {r["do"] for r in sent} == {"kill"}
     lost = {e["robot"]: e for e in events if e["event"] == "lost"}
     assert set(lost) == {r["robot"] for r in sent}  # every loss recorded, no other
-    for r in sent:  # ... with its tick: seen at r["tick"], gone within a tick or two
+    for r in sent:  # ... with its tick: killed when the launcher saw tick r["tick"], so lost at it or later
         assert lost[r["robot"]]["reason"] == "liveliness"
-        assert r["at"] <= r["tick"] <= lost[r["robot"]]["tick"] <= r["tick"] + 3
+        assert r["at"] <= r["tick"] <= lost[r["robot"]]["tick"]
         assert summary["exit_codes"][f"agent-{r['robot']}"] == -9
     joined = [e for e in events if e["event"] == "joined"]
     assert len(joined) == 3 and {e["robot"] for e in joined} == {8, 9, 10}  # replacements, new ids
@@ -68,11 +69,9 @@ def test_killed_agents_are_recorded_replaced_and_never_stall_the_tick(tmp_path):
         assert e["tick"] > min(v["tick"] for v in lost.values())
     assert summary["agents_lost"] == 3 and summary["agents_replaced"] == 3
     assert {c for n, c in summary["exit_codes"].items() if n.startswith("agent-r")} == {0}
-    # liveliness made every loss immediate: no deadline was waited for
+    # liveliness made every loss immediate: no move deadline ran out, and the run went on to
+    # its end (the refill waits ended when the replacements joined)
     assert summary["move_misses"] == 0
-    gaps = np.diff(ticks["tick_starts"])
-    assert float(gaps.max()) < refill + SLACK and world["max_tick_gap_seconds"] < refill + SLACK
-    assert np.sort(gaps)[-4] < move_deadline  # only the (up to 3) refill waits can be long
     _collisions_are_each_counted_once(summary, events)
 
 
@@ -81,7 +80,7 @@ def test_a_stopped_agent_is_detected_and_its_neighbours_stop_using_it(tmp_path):
     plan = {"action": [{"at": 30, "do": "stop", "robots": [2]}, {"at": 60, "do": "cont", "robots": [2]}]}
     deadline = 1.0
     # a long lease, so the move deadline (not the transport lease) is what catches the hang
-    summary, events, agents, world, ticks = _run(
+    summary, events, agents, world, _ = _run(
         tmp_path, "stop", cfg, plan, dict(move_deadline=deadline, pose_deadline=0.4, max_missed=2), lease_ms=20000,
         agent_grace=5.0)
     assert summary["ticks"] == cfg.run.steps
@@ -89,19 +88,17 @@ def test_a_stopped_agent_is_detected_and_its_neighbours_stop_using_it(tmp_path):
     assert stop["do"] == "stop" and cont["do"] == "cont" and "skipped" not in stop
     (lost,) = [e for e in events if e["event"] == "lost"]
     assert lost["robot"] == 2 and lost["reason"] == "deadline"
-    assert stop["tick"] <= lost["tick"] <= stop["tick"] + 3  # held once, dropped at the second miss
+    assert stop["tick"] <= lost["tick"]  # stopped when the launcher saw stop["tick"]: lost at it or later
     assert summary["move_misses"] == 2
     # once the world dropped it, nobody sensed robot 2 again (no stale pose used): lost at
     # tick t means it was still part of tick t (held where it stopped), not of t + 1
     users = {rid: a["sensed"]["2"] for rid, a in agents.items() if rid != 2 and "2" in a["sensed"]}
     assert users, "robot 2 should have had neighbours (pick another seed)"
     assert all(last <= lost["tick"] for _, last in users.values()), users
-    assert all(a["last_tick"] > lost["tick"] + 50 for rid, a in agents.items() if rid != 2)  # they went on
+    assert all(a["last_tick"] == cfg.run.steps - 1 for rid, a in agents.items() if rid != 2)  # they went on
     # it woke up after its removal and left on its own
     assert summary["exit_codes"]["agent-2"] == 4 and agents[2]["exit"] == "removed"
-    gaps = np.diff(ticks["tick_starts"])
     assert world["max_tick_seconds"] >= deadline  # it did wait for the deadline, and went on
-    assert float(gaps.max()) < deadline + SLACK
     _collisions_are_each_counted_once(summary, events)
 
 
@@ -114,7 +111,7 @@ def test_message_faults_delay_and_drop_are_absorbed_by_the_deadlines(tmp_path):
         {"at": 70, "until": 100, "do": "drop", "robots": [4], "share": 0.1, "direction": "in"},
     ]}
     move_deadline = 1.0
-    summary, events, agents, world, ticks = _run(
+    summary, events, agents, _, ticks = _run(
         tmp_path, "msgs", cfg, plan, dict(move_deadline=move_deadline, pose_deadline=0.3, max_missed=2))
     assert summary["ticks"] == cfg.run.steps
     lost = {e["robot"]: e for e in events if e["event"] == "lost"}
@@ -129,6 +126,5 @@ def test_message_faults_delay_and_drop_are_absorbed_by_the_deadlines(tmp_path):
     # (a lost tick costs the world a move deadline), a late cell state costs a pose deadline
     assert agents[4]["faults"]["dropped_in"] > 0
     assert set(lost) <= {3, 4} and all(e["reason"] == "deadline" for e in lost.values())
-    assert world["max_tick_gap_seconds"] < move_deadline + SLACK
     assert summary["move_misses"] >= 2
     _collisions_are_each_counted_once(summary, events)

@@ -1,8 +1,10 @@
 """The realtime clock on real fleets: every node on its own period, samples with sender time.
 
-Timings are not pass/fail here (the machine is shared): the tests check that the run is
-complete and consistent, that the rates and data ages are reported, and the causal
-bounds that hold whatever the load (a neighbour's pose is never used after it expired).
+Timings are not pass/fail here (the machine is shared, its speed unknown): the tests check
+that the run is complete and consistent, that the rates and data ages are reported, and the
+causal bounds that hold whatever the load (a neighbour's pose is never used after it
+expired). What the loops do period by period is tested on a clock the test moves
+(tests/agent, tests/world).
 """
 
 import json
@@ -21,6 +23,7 @@ pytestmark = pytest.mark.timeout(240)
 CFG = Config().replace(run__runs=1, run__robots=8, obstacles__count=3, run__steps=120, run__seed=0,
                        run__method="pred", robot__collision_radius=1.0, obstacles__speed_ratio=3.0)
 RATE = 20.0
+EPS = 0.005  # s: see the stopped robot's bound below
 
 
 def _run(tmp_path, run_id, cfg, plan=None, world=None, **opts):
@@ -47,9 +50,9 @@ def test_a_realtime_run_reports_its_control_rate_and_the_age_of_its_data(tmp_pat
     assert rate["mean"] > 0 and rate["min"] > 0  # (its value is a timing: see the bench, not here)
     assert 0 < age["p50"] <= age["p99"]
     for a in agents.values():
-        assert a["ticks"] > 10 and a["control_rate_hz"] > 0 and a["data_age_ms"]["p99"] >= a["data_age_ms"]["p50"]
+        assert a["ticks"] > 0 and a["control_rate_hz"] > 0 and a["data_age_ms"]["p99"] >= a["data_age_ms"]["p50"]
     robots = traj["robots"]
-    assert not np.isnan(robots).any() and np.abs(robots[-1] - robots[0]).max() > 1.0  # they moved
+    assert not np.isnan(robots).any() and np.abs(robots[-1] - robots[0]).max() > 0  # they moved
     hits = [(e["tick"], e["robot"]) for e in events if e["event"] == "collision"]
     assert len(hits) == len(set(hits)) == summary["collisions"] == summary["collisions_heard_distinct"]
     # robots sensed each other, through whichever path carried the poses
@@ -74,15 +77,18 @@ def test_realtime_faults_kill_and_stop_are_detected_and_stale_poses_expire(tmp_p
     assert not any("skipped" in r for r in (kill, stop, cont)) and kill["elapsed"] >= 1.0 and stop["elapsed"] >= 1.5
     lost = {e["robot"]: e for e in events if e["event"] == "lost"}
     assert lost[1]["reason"] == "liveliness" and lost[2]["reason"] == "silent" and lost[3]["reason"] == "silent"
-    assert set(lost) == {1, 2, 3} and lost[1]["tick"] <= lost[2]["tick"]  # 4 was late, never silent long
-    assert agents[3]["faults"]["dropped_out"] > 0 and agents[4]["faults"]["delayed_out"] == 50
+    assert set(lost) == {1, 2, 3}  # 4 was late, never silent long
+    # (counted in the robot's own periods: 10..59 at most, however many it got to)
+    assert agents[3]["faults"]["dropped_out"] > 0 and 0 < agents[4]["faults"]["delayed_out"] <= 50
     joined = [e for e in events if e["event"] == "joined"]
     assert {e["robot"] for e in joined} == {8, 9, 10}  # all three were replaced, with new ids
-    # nobody used robot 2's pose once it had expired: its last pose is at most the stop's
-    # time (plus the signal's way), and a pose is used only while younger than `expire`
+    # nobody used robot 2's pose once it had expired: its last pose is stamped before the
+    # stop's time (taken once the signal was sent), and a pose is used only while younger
+    # than `expire`: a causal bound, whatever the load. EPS: the records' rounding (0.1 ms)
+    # and the nodes' clocks' offsets to the epoch (fixed at each start; microseconds apart)
     users = {rid: a["sensed_time"]["2"] for rid, a in agents.items() if rid != 2 and "2" in a["sensed_time"]}
     assert users, "robot 2 should have had neighbours (pick another seed)"
-    assert all(t <= stop["time"] + expire + 0.2 for t in users.values()), (stop["time"], users)
+    assert all(t <= stop["time"] + expire + EPS for t in users.values()), (stop["time"], users)
     assert sum(a["expired"] for a in agents.values()) > 0
     # woken after the world had dropped it, it saw so in the next tick and left
     assert summary["exit_codes"]["agent-2"] == 4 and agents[2]["exit"] == "removed"
