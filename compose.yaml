@@ -98,9 +98,9 @@ services:
       - --startup-timeout
       - "${FORESIGHT_STARTUP_TIMEOUT:-300}"
       - --move-deadline
-      - "${FORESIGHT_MOVE_DEADLINE:-5}"
+      - "${FORESIGHT_MOVE_DEADLINE:-}"    # unset: the world's default (core/nodeopts.py)
       - --pose-deadline
-      - "${FORESIGHT_POSE_DEADLINE:-2}"
+      - "${FORESIGHT_POSE_DEADLINE:-}"
     configs:
       - source: run_config
         target: /etc/foresight/run.json

@@ -261,8 +261,9 @@ def add_option_args(parser: argparse.ArgumentParser, cls: type, only: tuple[str,
 
 
 def given_options(cls: type, ns: argparse.Namespace) -> dict[str, Any]:
-    """The fields of `cls` given on the command line, as strings (the dataclass converts them)."""
-    return {f.name: getattr(ns, f.name) for f in fields(cls) if hasattr(ns, f.name)}
+    """The fields of `cls` given on the command line, as strings (the dataclass converts them).
+    An empty value is not given: the default holds (compose.yaml passes `${VAR:-}`)."""
+    return {f.name: v for f in fields(cls) if (v := getattr(ns, f.name, "")) != ""}
 
 
 def node_parser(cls: type, prog: str, description: str) -> argparse.ArgumentParser:

@@ -122,6 +122,7 @@ def test_every_node_is_an_explicit_client_of_the_router_with_multicast_off():
 
 def test_commands_parse_with_the_entry_points_own_parsers():
     from agent.__main__ import parse as agent_parse
+    from core.nodeopts import WorldOptions
     from orchestrator.cli.fleet import attach_parser
     from world.__main__ import parse as world_parse
 
@@ -136,6 +137,8 @@ def test_commands_parse_with_the_entry_points_own_parsers():
     assert a.run == run and a.want_id is None and str(a.stats_dir).startswith("/runs/")
     w, _ = world_parse(m["services"]["world"]["command"][1:])
     assert w.run == run and str(w.out) == f"/runs/{run}/world"
+    # unset deadline variables leave the world's own defaults (written once, in core/nodeopts.py)
+    assert (w.move_deadline, w.pose_deadline) == (WorldOptions().move_deadline, WorldOptions().pose_deadline)
     assert m["services"]["orchestrator"]["command"][1] == "attach"
     o = attach_parser().parse_args(m["services"]["orchestrator"]["command"][2:])
     assert o.run == run and str(o.out) == "/runs" and o.world_dir == w.out
