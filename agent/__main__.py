@@ -7,38 +7,25 @@ away, 4 the world dropped this robot, 5 idle timeout, 130 stopped by a signal.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import logging
 
-from core.bus import (
-    Bus,
-    add_bus_args,
-    bus_config_from_args,
-    exit_now,
-    install_stop_signals,
-)
+from core.bus import Bus, exit_now, install_stop_signals
+from core.bus.config import parse_node_command
 from core.bus.proc import run_node
 from core.errors import ForesightError
-from core.nodeopts import AgentOptions, node_parser, options_from_args
+from core.nodeopts import AgentOptions
 
 from .node import JoinError, WorldGone, fault_windows, run_agent
 
 _CODES = {"end": 0, "removed": 4, "idle timeout": 5}
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = node_parser(AgentOptions, "python -m agent", "One Foresight robot.")
-    add_bus_args(ap)
-    return ap
-
-
 def parse(argv: list[str] | None):
     """(AgentOptions, BusConfig) of a command line; NodeOptionsError / BusConfigError if bad."""
-    ns = parser().parse_args(argv)
-    opts = options_from_args(AgentOptions, ns)
+    opts, bus_config = parse_node_command(AgentOptions, "python -m agent", "One Foresight robot.", argv)
     fault_windows(opts)  # a bad fault spec is an operator's mistake too: say so before connecting
-    return opts, bus_config_from_args(ns)
+    return opts, bus_config
 
 
 async def amain(argv: list[str] | None) -> int:

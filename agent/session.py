@@ -32,6 +32,7 @@ import numpy as np
 from core import wire
 from core.bus import Inbox, Sample
 from core.bus.clock import Clock, LoopClock
+from core.inbound import receive
 from core.nodeopts import AgentOptions
 from core.params import ConfigError, config_from_mapping
 
@@ -221,27 +222,22 @@ class AgentSession:
     def dispatch(self, item: Sample) -> None:
         """One inbox item: a tick, a respawn order, the world's liveliness (or garbage)."""
         self.stats.deliveries += 1
-        try:
-            key = self.keys.parse(item.key)
-        except wire.WireError as e:
-            self.malformed("key", e)
-            return
-        try:
-            if key.kind == "alive":
-                if key.args[0] == "world":
-                    self.world_gone_since = None if item.kind == "put" else time.monotonic()
-            elif key.kind == "tick":
-                msg = wire.decode("tick", item.payload)
-                if self.latest_tick is None or msg["t"] > self.latest_tick["t"] or msg["end"]:
-                    self.latest_tick = msg
-                else:
-                    self.stats.stale += 1
-            elif key.kind == "respawn":
-                self._respawn_order(wire.decode("respawn", item.payload))
-            elif key.kind == "cell":
-                self._cell(key.args, wire.decode("cell", item.payload))
-        except wire.WireError as e:
-            self.malformed(key.kind, e)
+        receive(self.keys, item.key, lambda key: self._inbound(key, item), self.malformed)
+
+    def _inbound(self, key: wire.Key, item: Sample) -> None:
+        if key.kind == "alive":
+            if key.args[0] == "world":
+                self.world_gone_since = None if item.kind == "put" else time.monotonic()
+        elif key.kind == "tick":
+            msg = wire.decode("tick", item.payload)
+            if self.latest_tick is None or msg["t"] > self.latest_tick["t"] or msg["end"]:
+                self.latest_tick = msg
+            else:
+                self.stats.stale += 1
+        elif key.kind == "respawn":
+            self._respawn_order(wire.decode("respawn", item.payload))
+        elif key.kind == "cell":
+            self._cell(key.args, wire.decode("cell", item.payload))
 
     def dispatch_all(self) -> None:
         for item in self.inbox.drain():
@@ -252,23 +248,18 @@ class AgentSession:
         for ring in list(self.rings.values()):
             for s in ring.drain():
                 self.stats.deliveries += 1
-                try:
-                    k = self.keys.parse(s.key)
-                    if k.kind not in ("cell", "pose") or (k.kind == "pose" and not self.direct_poses):
-                        raise wire.WireError(f"not a key we subscribed to: {s.key!r}")
-                except wire.WireError as e:
-                    self.malformed("key", e)
-                    continue
-                try:
-                    msg = wire.decode(k.kind, s.payload)
-                    if k.kind == "pose":
-                        if wire.cell_of(msg["pos"], self.cell_size) != k.args[:2]:
-                            raise wire.WireError(f"pose at {msg['pos']} on the key of cell {k.args[:2]}")
-                        self.sink.pose(k.args, msg)
-                    else:
-                        self._cell(k.args, msg)
-                except wire.WireError as e:
-                    self.malformed(k.kind, e)
+                receive(self.keys, s.key, lambda key, s=s: self._drained(key, s.payload), self.malformed)
+
+    def _drained(self, key: wire.Key, payload: bytes) -> None:
+        if key.kind == "cell":
+            self._cell(key.args, wire.decode("cell", payload))
+        elif key.kind == "pose" and self.direct_poses:
+            msg = wire.decode("pose", payload)
+            if wire.cell_of(msg["pos"], self.cell_size) != key.args[:2]:
+                raise wire.WireError(f"pose at {msg['pos']} on the key of cell {key.args[:2]}")
+            self.sink.pose(key.args, msg)
+        else:
+            raise wire.WireError(f"not a key we subscribed to: {key!r}")
 
     def _cell(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
         cx, cy = cell

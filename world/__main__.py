@@ -6,33 +6,20 @@ option or an unreadable config is one line on stderr and exit code 2.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 
-from core.bus import (
-    Bus,
-    add_bus_args,
-    bus_config_from_args,
-    exit_now,
-    install_stop_signals,
-)
+from core.bus import Bus, exit_now, install_stop_signals
+from core.bus.config import parse_node_command
 from core.bus.proc import run_node
 from core.errors import ForesightError
-from core.nodeopts import WorldOptions, node_parser, options_from_args
+from core.nodeopts import WorldOptions
 
 from .node import load_config, run_world
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = node_parser(WorldOptions, "python -m world", "The world of a Foresight run.")
-    add_bus_args(ap)
-    return ap
-
-
 def parse(argv: list[str] | None):
     """(WorldOptions, BusConfig) of a command line; NodeOptionsError / BusConfigError if bad."""
-    ns = parser().parse_args(argv)
-    return options_from_args(WorldOptions, ns), bus_config_from_args(ns)
+    return parse_node_command(WorldOptions, "python -m world", "The world of a Foresight run.", argv)
 
 
 async def amain(argv: list[str] | None) -> int:

@@ -24,6 +24,7 @@ import numpy as np
 from core import wire
 from core.bus import Inbox, IncomingQuery, Sample
 from core.bus.clock import Clock, LoopClock, wait_inbox
+from core.inbound import receive
 from core.nodeopts import WorldOptions
 from core.params import Config
 
@@ -197,34 +198,29 @@ class WorldSession:
                 item.close()
             return
         assert isinstance(item, Sample)
-        try:
-            key = self.keys.parse(item.key)
-        except wire.WireError as e:
-            self.malformed("key", e)
-            return
-        try:
-            if key.kind == "alive":
-                self._liveliness(key, item.kind == "put")
-            elif key.kind == "move":
-                msg = wire.decode("move", item.payload)
-                if msg["id"] != key.args[0]:
-                    raise wire.WireError(f"move on key of robot {key.args[0]} claims id {msg['id']}")
-                self.sink.move(key.args[0], msg)
-            elif key.kind == "pose":
-                msg = wire.decode("pose", item.payload)
-                if msg["id"] != key.args[2] or wire.cell_of(msg["pos"], self.cell_size) != key.args[:2]:
-                    raise wire.WireError(f"pose of robot {msg['id']} at {msg['pos']} on the key of {key.args}")
-                self.sink.pose(key.args, msg)
-            elif key.kind == "ready":
-                msg = wire.decode("ready", item.payload)
-                if msg["id"] == key.args[0] and msg["t"] == self.sim.t:
-                    self.readies.add(msg["id"])
-                else:
-                    self.c.stale += 1
+        receive(self.keys, item.key, lambda key: self._inbound(key, item), self.malformed)
+
+    def _inbound(self, key: wire.Key, item: Sample) -> None:
+        if key.kind == "alive":
+            self._liveliness(key, item.kind == "put")
+        elif key.kind == "move":
+            msg = wire.decode("move", item.payload)
+            if msg["id"] != key.args[0]:
+                raise wire.WireError(f"move on key of robot {key.args[0]} claims id {msg['id']}")
+            self.sink.move(key.args[0], msg)
+        elif key.kind == "pose":
+            msg = wire.decode("pose", item.payload)
+            if msg["id"] != key.args[2] or wire.cell_of(msg["pos"], self.cell_size) != key.args[:2]:
+                raise wire.WireError(f"pose of robot {msg['id']} at {msg['pos']} on the key of {key.args}")
+            self.sink.pose(key.args, msg)
+        elif key.kind == "ready":
+            msg = wire.decode("ready", item.payload)
+            if msg["id"] == key.args[0] and msg["t"] == self.sim.t:
+                self.readies.add(msg["id"])
             else:
-                self.c.unexpected += 1
-        except wire.WireError as e:
-            self.malformed(key.kind, e)
+                self.c.stale += 1
+        else:
+            self.c.unexpected += 1
 
     def _liveliness(self, key: wire.Key, alive: bool) -> None:
         role, ident = key.args

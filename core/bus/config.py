@@ -15,8 +15,9 @@ from typing import Any, Literal
 import zenoh
 
 from core.errors import ForesightError
+from core.nodeopts import node_parser, options_from_args
 
-__all__ = ["BusConfig", "BusConfigError", "add_bus_args", "bus_config_from_args"]
+__all__ = ["BusConfig", "BusConfigError", "add_bus_args", "bus_config_from_args", "parse_node_command"]
 
 Mode = Literal["client", "peer", "router"]
 _ENDPOINT = re.compile(r"(tcp|udp|quic|tls)/[^\s/:]+:\d{1,5}")
@@ -92,6 +93,15 @@ def add_bus_args(parser) -> None:
                         help="e.g. tcp/127.0.0.1:7447 (repeatable)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
     parser.add_argument("--lease-ms", type=int, default=BusConfig.lease_ms)
+
+
+def parse_node_command(options_cls: type, prog: str, description: str, argv: list[str] | None):
+    """A node's command line: (its options, a core.nodeopts dataclass; its BusConfig).
+    A bad option raises NodeOptionsError or BusConfigError; a bad flag exits 2 in one line."""
+    ap = node_parser(options_cls, prog, description)
+    add_bus_args(ap)
+    ns = ap.parse_args(argv)
+    return options_from_args(options_cls, ns), bus_config_from_args(ns)
 
 
 def bus_config_from_args(args) -> BusConfig:
