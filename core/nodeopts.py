@@ -3,7 +3,7 @@
 Both are frozen keyword-only dataclasses, validated on construction (a bad value raises
 `NodeOptionsError` naming the option and its flag). They travel as data: the launcher
 builds them and hands each node its whole options object as a JSON file
-(`--options-json FILE`, `write_options`); the nodes' command lines (`python -m world ...`,
+(`--options-json FILE`, `options_to_data`); the nodes' command lines (`python -m world ...`,
 `python -m agent ...`, what compose.yaml and people type) are generated from the same
 fields (`node_parser`, `options_from_args`), so no default is written twice. The bus flags
 (`--connect`, `--mode`, `--lease-ms`, ...) are core.bus's, beside these.
@@ -26,7 +26,7 @@ from . import wire
 from .errors import ForesightError
 
 __all__ = ["AgentOptions", "NodeOptionsError", "WorldOptions", "add_option_args", "given_options",
-           "node_parser", "options_from_args", "options_from_data", "options_to_data", "write_options"]
+           "node_parser", "options_from_args", "options_from_data", "options_to_data"]
 
 T = TypeVar("T")
 
@@ -222,12 +222,6 @@ def options_from_data(cls: type[T], data: Any, source: str = "options") -> T:
         return cls(**data)
     except NodeOptionsError as e:
         raise NodeOptionsError(f"{source}: {e}") from None
-
-
-def write_options(path: Path, opts: Any) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(options_to_data(opts), indent=1))
-    return path
 
 
 def _read_options(cls: type[T], path: Path) -> T:

@@ -12,7 +12,6 @@ from core.nodeopts import (
     options_from_args,
     options_from_data,
     options_to_data,
-    write_options,
 )
 
 
@@ -45,7 +44,8 @@ def test_data_and_command_line_give_the_same_options(tmp_path):
 
 
 def test_options_json_with_flags_over_it_and_empty_flags_keep_the_default(tmp_path):
-    path = write_options(tmp_path / "w.json", WorldOptions(run="r2", move_deadline=9.0))
+    path = tmp_path / "w.json"
+    path.write_text(json.dumps(options_to_data(WorldOptions(run="r2", move_deadline=9.0))))
     w = _parse(WorldOptions, ["--options-json", str(path), "--pose-deadline", "4", "--ready-deadline", ""])
     assert (w.run, w.move_deadline, w.pose_deadline, w.ready_deadline) == ("r2", 9.0, 4.0, WorldOptions().ready_deadline)
     with pytest.raises(NodeOptionsError, match="unknown option 'nope'"):
