@@ -18,6 +18,7 @@ import dataclasses
 import json
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, NoReturn, TypeVar
@@ -25,10 +26,10 @@ from typing import Any, NoReturn, TypeVar
 from . import wire
 from .errors import ForesightError
 
-__all__ = ["AgentOptions", "NodeOptionsError", "WorldOptions", "add_option_args", "given_options",
+__all__ = ["AgentOptions", "NodeOptions", "NodeOptionsError", "WorldOptions", "add_option_args", "given_options",
            "node_parser", "options_from_args", "options_from_data", "options_to_data"]
 
-T = TypeVar("T")
+T = TypeVar("T", bound="NodeOptions")
 
 
 class NodeOptionsError(ForesightError, ValueError):
@@ -73,14 +74,14 @@ def _json_object(v: Any) -> str:
     return json.dumps(v, sort_keys=True)
 
 
-def opt(default: Any, help: str, kind=_float, *, flag: str | None = None, choices: tuple[str, ...] = (),
+def opt(default: Any, help: str, kind: Callable[[Any], Any] = _float, *, flag: str | None = None, choices: tuple[str, ...] = (),
         optional: bool = False, metavar: str | None = None) -> Any:
     """A node option: its default, its help, how to read it, its flag (default: --field-name)."""
     return field(default=default, metadata={"help": help, "kind": kind, "flag": flag, "choices": choices,
                                             "optional": optional, "metavar": metavar})
 
 
-def _flag(f: dataclasses.Field) -> str:
+def _flag(f: dataclasses.Field[Any]) -> str:
     return f.metadata["flag"] or "--" + f.name.replace("_", "-")
 
 
@@ -89,7 +90,7 @@ def _name(cls: type, key: str) -> str:
     return f"{key} ({_flag(f)})"
 
 
-def _convert(f: dataclasses.Field, v: Any) -> Any:
+def _convert(f: dataclasses.Field[Any], v: Any) -> Any:
     if v is None and f.metadata["optional"]:
         return None
     try:
@@ -102,8 +103,12 @@ def _convert(f: dataclasses.Field, v: Any) -> Any:
     return out
 
 
-class _Checked:
-    """Checks every field's value on construction; subclasses add their own rules (`_rules`)."""
+@dataclass(frozen=True, kw_only=True)
+class NodeOptions:
+    """What every node's options have: the run id. Checks every field's value on
+    construction; each node's class adds its own rules (`_rules`)."""
+
+    run: str = opt("", "run id: scopes every key (required)", _str)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -125,11 +130,10 @@ class _Checked:
 
 
 @dataclass(frozen=True, kw_only=True)
-class WorldOptions(_Checked):
+class WorldOptions(NodeOptions):
     """The world process. Deadlines in seconds: a robot whose move misses `move_deadline`
     stays where it was (and is told so); after `max_missed` misses in a row it is dropped."""
 
-    run: str = opt("", "run id: scopes every key (required)", _str)
     config_json: Path | None = opt(None, "resolved config (Config.to_dict() as JSON); default: the "
                                    "calibrated defaults", _path, optional=True, metavar="FILE")
     out: Path | None = opt(None, "write events.jsonl, world.json, trajectory.npz here", _path, optional=True,
@@ -173,10 +177,9 @@ class WorldOptions(_Checked):
 
 
 @dataclass(frozen=True, kw_only=True)
-class AgentOptions(_Checked):
+class AgentOptions(NodeOptions):
     """One robot process. Its clock, rate and deadlines come from the world (the join reply)."""
 
-    run: str = opt("", "run id: scopes every key (required)", _str)
     want_id: int | None = opt(None, "ask for this robot id (default: the world picks)", _int, flag="--id",
                               optional=True)
     stats_dir: Path | None = opt(None, "write agent-<id>.json with counters on exit", _path, optional=True,

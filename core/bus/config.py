@@ -7,19 +7,21 @@ it into a `zenoh.Config`. Every node of a run uses explicit endpoints on a known
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import zenoh
 
 from core.errors import ForesightError
-from core.nodeopts import node_parser, options_from_args
+from core.nodeopts import NodeOptions, node_parser, options_from_args
 
 __all__ = ["BusConfig", "BusConfigError", "add_bus_args", "bus_config_from_args", "parse_node_command"]
 
 Mode = Literal["client", "peer", "router"]
+T = TypeVar("T", bound=NodeOptions)
 _ENDPOINT = re.compile(r"(tcp|udp|quic|tls)/[^\s/:]+:\d{1,5}")
 
 
@@ -86,7 +88,7 @@ class BusConfig:
         return args
 
 
-def add_bus_args(parser) -> None:
+def add_bus_args(parser: argparse.ArgumentParser) -> None:
     """The flags every node takes: --mode, --connect (repeatable), --listen, --lease-ms."""
     parser.add_argument("--mode", choices=["client", "peer", "router"], default=BusConfig.mode)
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
@@ -95,7 +97,8 @@ def add_bus_args(parser) -> None:
     parser.add_argument("--lease-ms", type=int, default=BusConfig.lease_ms)
 
 
-def parse_node_command(options_cls: type, prog: str, description: str, argv: list[str] | None):
+def parse_node_command(options_cls: type[T], prog: str, description: str,
+                       argv: list[str] | None) -> tuple[T, BusConfig]:
     """A node's command line: (its options, a core.nodeopts dataclass; its BusConfig).
     A bad option raises NodeOptionsError or BusConfigError; a bad flag exits 2 in one line."""
     ap = node_parser(options_cls, prog, description)
@@ -104,6 +107,6 @@ def parse_node_command(options_cls: type, prog: str, description: str, argv: lis
     return options_from_args(options_cls, ns), bus_config_from_args(ns)
 
 
-def bus_config_from_args(args) -> BusConfig:
+def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
     return BusConfig(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
                      lease_ms=args.lease_ms)
