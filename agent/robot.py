@@ -1,6 +1,7 @@
 """One robot's decision, pure: what it sensed at tick t -> where it goes next.
 
-No I/O, no clock, no network: the node (agent/node.py) feeds it what arrived on the wire.
+No I/O, no clock, no network: the loops (agent/lockstep.py, agent/realtime.py) feed it
+what arrived on the wire.
 It calls the controller exactly like orchestrator/sim/batch.py does for one row of the batch:
 the same Perception layout, `velocity` + `displacement` unchanged, then `project_inside`.
 For bit-level agreement with the batch simulator the summation order must match, so

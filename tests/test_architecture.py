@@ -32,3 +32,18 @@ def test_no_source_file_is_longer_than_one_sitting():
             if n > MAX_LINES:
                 long[str(path.relative_to(ROOT))] = n
     assert not long, f"split these (over {MAX_LINES} lines): {long}"
+
+
+def test_node_tests_use_public_interfaces_only():
+    """The nodes are tested through what they offer (a session's dispatch, a loop's tick), so
+    their insides can change: no test of a node touches a _private name of another object."""
+    import ast
+
+    private = []
+    for sub in ("agent", "world", "integration"):
+        for path in (ROOT / "tests" / sub).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                        and not (isinstance(node.value, ast.Name) and node.value.id == "self")):
+                    private.append(f"{path.relative_to(ROOT)}:{node.lineno} .{node.attr}")
+    assert not private, f"private names used by node tests: {private}"

@@ -1,5 +1,6 @@
 """The world's lockstep state machine, pure: obstacles, robots' positions, the collision
-judge, respawns and joins. No I/O, no clock: world/node.py drives it from the wire.
+judge, respawns and joins. No I/O, no clock: world/lockstep.py and world/realtime.py
+drive it from the wire.
 
 It reproduces orchestrator/sim/batch.py's `simulate` for run 0 of a base seed: the same three
 random streams (re-derived here, the world never imports the orchestrator), the obstacles
