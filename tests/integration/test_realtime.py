@@ -23,7 +23,7 @@ pytestmark = pytest.mark.timeout(240)
 CFG = Config().replace(run__runs=1, run__robots=8, obstacles__count=3, run__steps=120, run__seed=0,
                        run__method="pred", robot__collision_radius=1.0, obstacles__speed_ratio=3.0)
 RATE = 20.0
-EPS = 0.005  # s: see the stopped robot's bound below
+EPS = 0.02  # s: see the stopped robot's bound below
 
 
 def _run(tmp_path, run_id, cfg, plan=None, world=None, **opts):
@@ -85,7 +85,8 @@ def test_realtime_faults_kill_and_stop_are_detected_and_stale_poses_expire(tmp_p
     # nobody used robot 2's pose once it had expired: its last pose is stamped before the
     # stop's time (taken once the signal was sent), and a pose is used only while younger
     # than `expire`: a causal bound, whatever the load. EPS: the records' rounding (0.1 ms)
-    # and the nodes' clocks' offsets to the epoch (fixed at each start; microseconds apart)
+    # and the nodes' clocks' offsets to the epoch, each fixed at its node's start (the wall
+    # clock may be slewed by up to 0.5 ms/s meanwhile): not a guess of any delay
     users = {rid: a["sensed_time"]["2"] for rid, a in agents.items() if rid != 2 and "2" in a["sensed_time"]}
     assert users, "robot 2 should have had neighbours (pick another seed)"
     assert all(t <= stop["time"] + expire + EPS for t in users.values()), (stop["time"], users)
