@@ -103,8 +103,16 @@ class AgentSession:
         self.t = 0  # our clock for injected message faults: the tick (lockstep) or the period (realtime)
         self.robot: Robot | None = None
         self.sink: CellSink | None = None
-        self.mode = "lockstep"  # the run's clock, from the join reply
-        self.direct_poses = False
+        # what the join reply tells us (`joined`): the run's geometry, deadline and clock
+        self.cell_size = 0.0
+        self.sensing_range = 0.0
+        self.focus_radius = 0.0  # sensing range + one step: the cells we subscribe to
+        self.pose_deadline = 0.0  # lockstep: how long a tick waits for its cell states (s)
+        self.mode = "lockstep"  # the run's clock
+        self.rate = 0.0  # realtime: control periods per second
+        self.expire = 0.0  # realtime: a neighbour's pose is used while younger than this (s)
+        self.relay = False  # realtime: the others' poses come in the world's cell states
+        self.direct_poses = False  # realtime without relay: we read the others' pose keys
         self.latest_tick: dict[str, Any] | None = None
         self.respawned_at: int | None = None
         self.world_gone_since: float | None = None
@@ -189,8 +197,8 @@ class AgentSession:
         self.mode = rep.get("clock", "lockstep")
         self.rate = rep.get("rate", 10.0)
         self.expire = rep.get("expire", 0.5)
-        self.relay = rep.get("relay", False)  # realtime: the others' poses come in the cell states
-        self.direct_poses = self.mode == "realtime" and not self.relay  # we read the others' pose keys
+        self.relay = rep.get("relay", False)
+        self.direct_poses = self.mode == "realtime" and not self.relay
         log.info("joined as robot %d at %s, method %s, m=%d", rep["id"], rep["pos"], cfg.run.method, rep["m"])
         warm_up(cfg)
 
