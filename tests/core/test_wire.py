@@ -74,34 +74,45 @@ def _raw(kind, **over):
     ("move", b"", "msgpack"),
     ("move", b"\xc1\x00\xff", "msgpack"),
     ("move", msgpack.packb([1, 2, 3]), "map"),
-    ("move", msgpack.packb({1: 2}), "msgpack"),
+    ("move", msgpack.packb({1: 2}), r"Expected `str`, got `int` - at `key`"),
     ("move", _raw("move", v=1), "version"),
     ("move", _raw("move", v=True), "version"),
-    ("move", _raw("move", pos=[float("nan"), 0.0]), "finite"),
-    ("move", _raw("move", pos=[math.inf, 0.0]), "finite"),
-    ("move", _raw("move", pos=[1.0]), "2 items"),
-    ("move", _raw("move", pos="here"), "2 items"),
-    ("move", _raw("move", id=-1), "integer"),
-    ("move", _raw("move", id=True), "integer"),
-    ("move", _raw("move", t=1.5), "integer"),
-    ("move", _raw("move", seq="1"), "integer"),
-    ("move", _raw("move", time=float("nan")), "finite"),
-    ("move", msgpack.packb({"v": wire.VERSION, "seq": 1, "time": 0.0, "t": 0, "id": 0}), "missing field 'pos'"),
+    ("move", _raw("move", pos=[float("nan"), 0.0]), r"finite .* at `\$\.pos\[0\]`"),
+    ("move", _raw("move", pos=[math.inf, 0.0]), r"finite .* at `\$\.pos\[0\]`"),
+    ("move", _raw("move", pos=[0.0, -math.inf]), r"finite .* at `\$\.pos\[1\]`"),
+    ("move", _raw("move", pos=[1.0]), r"length >= 2 - at `\$\.pos`"),
+    ("move", _raw("move", pos=[1.0, 2.0, 3.0]), r"length <= 2 - at `\$\.pos`"),
+    ("move", _raw("move", pos="here"), r"Expected `array`, got `str` - at `\$\.pos`"),
+    ("move", _raw("move", id=-1), r"`int` >= 0 - at `\$\.id`"),
+    ("move", _raw("move", id=2**31), r"`int` <= 2147483647 - at `\$\.id`"),
+    ("move", _raw("move", id=True), r"Expected `int`, got `bool` - at `\$\.id`"),
+    ("move", _raw("move", t=1.5), r"Expected `int`, got `float` - at `\$\.t`"),
+    ("move", _raw("move", seq="1"), r"Expected `int`, got `str` - at `\$\.seq`"),
+    ("move", _raw("move", time=float("nan")), r"finite .* at `\$\.time`"),
+    ("move", msgpack.packb({"v": wire.VERSION, "seq": 1, "time": 0.0, "t": 0, "id": 0}), "missing required field `pos`"),
     ("move", _raw("move") + b"\x00" * 300, "exceeds"),
-    ("tick", _raw("tick", end=1), "boolean"),
-    ("tick", _raw("tick", cells=[[0, 0, [1], "x"]]), "list"),
-    ("tick", _raw("tick", cells=[[0, 0, [1, True], []]]), "integers"),
+    ("move", _raw("move") + b"\x00", "trailing"),
+    ("tick", _raw("tick", end=1), r"Expected `bool`, got `int` - at `\$\.end`"),
+    ("tick", _raw("tick", cells=[[0, 0, [1], "x"]]), r"Expected `array`, got `str` - at `\$\.cells\[0\]\[3\]`"),
+    ("tick", _raw("tick", cells=[[0, 0, [1, True], []]]), r"got `bool` - at `\$\.cells\[0\]\[2\]\[1\]`"),
+    ("tick", _raw("tick", cells=[[0, 10**6 + 1, [], []]]), r"<= 1000000 - at `\$\.cells\[0\]\[1\]`"),
     ("tick", _raw("tick", respawns=[[4, 1.0, 2.0], [3, 1.0, 2.0]]), "ascending"),
+    ("tick", _raw("tick", respawns=[[4, 1.0, float("nan")]]), r"finite .* at `\$\.respawns\[0\]\[2\]`"),
     ("cell", _raw("cell", robots=[7, 2]), "ascending"),
     ("cell", _raw("cell", robots=[2, 2]), "ascending"),
-    ("cell", _raw("cell", robots=[2, -7]), "integers"),
+    ("cell", _raw("cell", obstacles=[0, 0], obstacle_xy=[0.0] * 4), "ascending"),
+    ("cell", _raw("cell", robots=[2, -7]), r">= 0 - at `\$\.robots\[1\]`"),
     ("cell", _raw("cell", robot_xy=[0.0, 1.0, 2.0]), "pairs"),
     ("cell", _raw("cell", robot_xy=[0.0, 1.0]), "one x, y pair per robot"),
-    ("cell", _raw("cell", robot_xy=[0.0, 1.0, float("inf"), 2.0]), "finite"),
-    ("cell", _raw("cell", robot_xy=[0.0, 1.0, "2", 2.0]), "finite"),
-    ("cell", _raw("cell", obstacle_xy=[True, 1.0]), "finite"),
-    ("join_reply", _raw("join_reply", config={"robot": {"step": [1, 2]}}), "finite"),
-    ("join_reply", _raw("join_reply", config=[1]), "map"),
+    ("cell", _raw("cell", robot_xy=[0.0, 1.0, float("inf"), 2.0]), r"finite .* at `\$\.robot_xy\[2\]`"),
+    ("cell", _raw("cell", robot_xy=[0.0, 1.0, "2", 2.0]), r"got `str` - at `\$\.robot_xy\[2\]`"),
+    ("cell", _raw("cell", obstacle_xy=[True, 1.0]), r"got `bool` - at `\$\.obstacle_xy\[0\]`"),
+    ("join_reply", _raw("join_reply", config={"robot": {"step": [1, 2]}}), r"got `array` - at `\$\.config"),
+    ("join_reply", _raw("join_reply", config={"robot": {"step": float("nan")}}), r"finite .* at `\$\.config"),
+    ("join_reply", _raw("join_reply", config=[1]), r"Expected `object`, got `array` - at `\$\.config`"),
+    ("join_request", _raw("join_request", host="h" * 129), r"length <= 128 - at `\$\.host`"),
+    ("lost", _raw("lost", reason="r" * 65), r"length <= 64 - at `\$\.reason`"),
+    ("pose", _raw("pose", life=0), r">= 1 - at `\$\.life`"),
 ])
 def test_rejects_malformed(kind, data, match):
     with pytest.raises(wire.WireError, match=match):
@@ -114,7 +125,7 @@ def test_optional_fields_are_checked_when_present():
     rt = wire.decode("join_reply", wire.encode("join_reply", seq=1, time=0.0, clock="realtime", rate=10.0,
                                                expire=0.5, **GOOD["join_reply"]))
     assert (rt["clock"], rt["rate"], rt["expire"]) == ("realtime", 10.0, 0.5)
-    with pytest.raises(wire.WireError, match=r"join_reply\.clock"):
+    with pytest.raises(wire.WireError, match=r"join_reply: .* at `\$\.clock`"):
         wire.decode("join_reply", _raw("join_reply", clock="sundial"))
     assert wire.parse_key(RUN, wire.pose_key(RUN, (-2, 3), 9)) == ("pose", (-2, 3, 9))
     assert wire.pose_sub(RUN, (-2, 3)) == f"swarm/{RUN}/pose/-2/3/*"
@@ -188,6 +199,6 @@ def test_relayed_cell_states_carry_one_sample_time_per_robot():
     assert msg["robot_time"] == [4.25, 4.5]
     assert "robot_time" not in wire.decode("cell", wire.encode("cell", **base))  # optional
     for bad, match in [([4.25], "one robot_time per robot"), ([4.25, float("nan")], "finite"),
-                       ("now", "list of times")]:
+                       ("now", r"got `str` - at `\$\.robot_time`")]:
         with pytest.raises(wire.WireError, match=match):
             wire.decode("cell", msgpack.packb({"v": wire.VERSION, **base, "robot_time": bad}))

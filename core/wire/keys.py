@@ -1,0 +1,205 @@
+"""Key expressions: builders, the parser, and the cells a robot subscribes to.
+
+Keys are scoped by a run id: ``swarm/<run>/...``. The state of the world at tick t is
+published per spatial cell, ``swarm/<run>/cell/<cx>/<cy>``: one message per occupied cell
+with the poses of the robots and the states of the obstacles in it (integer cell
+coordinates, written as plain decimal integers, negative ones with a leading "-"). A robot
+senses by subscribing to the cells that cover its sensing disk (`cells_covering`) and
+applying the exact range itself. docs/protocol.md, sections 2 and 3.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+from .errors import WireError
+
+ROOT = "swarm"
+ROLES = ("world", "robot", "orchestrator")
+EVENTS = ("collision", "lost", "joined")
+_RUN_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+_INT_RE = re.compile(r"-?(0|[1-9][0-9]{0,9})")
+MAX_ID = 2**31 - 1  # ids (robots, obstacles) are in [0, MAX_ID], in keys and in payloads
+MAX_CELL = 10**6  # cell coordinates are in [-MAX_CELL, MAX_CELL]
+
+Cell = tuple[int, int]
+
+
+def check_run_id(run: str) -> str:
+    if not isinstance(run, str) or not _RUN_RE.fullmatch(run):
+        raise WireError(f"run id must match {_RUN_RE.pattern}, got {run!r}")
+    return run
+
+
+def _seg(i: int) -> str:
+    return str(int(i))
+
+
+def cell_key(run: str, cell: Cell) -> str:
+    """The state of one cell at a tick (world -> robots); also the subscription key."""
+    return f"{ROOT}/{run}/cell/{_seg(cell[0])}/{_seg(cell[1])}"
+
+
+def cell_all(run: str) -> str:
+    """Every cell's state (an observer of the whole run: the live view)."""
+    return f"{ROOT}/{run}/cell/**"
+
+
+def pose_key(run: str, cell: Cell, rid: int) -> str:
+    """A robot's own pose (realtime clock), under the cell it is in."""
+    return f"{ROOT}/{run}/pose/{_seg(cell[0])}/{_seg(cell[1])}/{_seg(rid)}"
+
+
+def pose_sub(run: str, cell: Cell) -> str:
+    return f"{ROOT}/{run}/pose/{_seg(cell[0])}/{_seg(cell[1])}/*"
+
+
+def pose_all(run: str) -> str:
+    return f"{ROOT}/{run}/pose/**"
+
+
+def tick_key(run: str) -> str:
+    return f"{ROOT}/{run}/tick"
+
+
+def move_key(run: str, rid: int) -> str:
+    return f"{ROOT}/{run}/move/{_seg(rid)}"
+
+
+def move_sub(run: str) -> str:
+    return f"{ROOT}/{run}/move/*"
+
+
+def respawn_key(run: str, rid: int) -> str:
+    return f"{ROOT}/{run}/respawn/{_seg(rid)}"
+
+
+def ready_key(run: str, rid: int) -> str:
+    return f"{ROOT}/{run}/ready/{_seg(rid)}"
+
+
+def ready_sub(run: str) -> str:
+    return f"{ROOT}/{run}/ready/*"
+
+
+def join_key(run: str) -> str:
+    return f"{ROOT}/{run}/join"
+
+
+def alive_key(run: str, role: str, ident: int | str) -> str:
+    if role not in ROLES:
+        raise WireError(f"unknown role {role!r}")
+    return f"{ROOT}/{run}/alive/{role}/{ident}"
+
+
+def alive_sub(run: str, role: str = "*") -> str:
+    return f"{ROOT}/{run}/alive/{role}/*"
+
+
+def event_key(run: str, kind: str) -> str:
+    if kind not in EVENTS:
+        raise WireError(f"unknown event {kind!r}")
+    return f"{ROOT}/{run}/event/{kind}"
+
+
+def event_sub(run: str) -> str:
+    return f"{ROOT}/{run}/event/*"
+
+
+class Key(tuple):
+    """A parsed key: (kind, args), e.g. ("cell", (cx, cy)), ("alive", ("robot", "3"))."""
+
+    __slots__ = ()
+
+    def __new__(cls, kind: str, args: tuple = ()):
+        return super().__new__(cls, (kind, args))
+
+    @property
+    def kind(self) -> str:
+        return self[0]
+
+    @property
+    def args(self) -> tuple:
+        return self[1]
+
+
+def _int_seg(s: str, lo: int, hi: int, what: str) -> int:
+    if not _INT_RE.fullmatch(s):
+        raise WireError(f"{what}: not an integer segment: {s!r}")
+    v = int(s)
+    if not lo <= v <= hi:
+        raise WireError(f"{what}: {v} out of range [{lo}, {hi}]")
+    return v
+
+
+class KeyCache:
+    """parse_key with memory: a node sees the same few hundred keys every tick. Only keys
+    that parse are remembered (garbage keys are parsed, and rejected, every time)."""
+
+    def __init__(self, run: str, limit: int = 1 << 14) -> None:
+        self.run, self.limit = run, limit
+        self._known: dict[str, Key] = {}
+
+    def parse(self, key: str) -> Key:
+        k = self._known.get(key)
+        if k is None:
+            k = parse_key(self.run, key)
+            if len(self._known) < self.limit:
+                self._known[key] = k
+        return k
+
+
+def parse_key(run: str, key: str) -> Key:
+    """Split a concrete key of run `run` into its kind and typed arguments."""
+    parts = str(key).split("/")
+    if len(parts) < 3 or parts[0] != ROOT or parts[1] != run:
+        raise WireError(f"key {key!r} is not under {ROOT}/{run}/")
+    kind, rest = parts[2], parts[3:]
+    if kind == "pose" and len(rest) == 3:
+        return Key(kind, (_int_seg(rest[0], -MAX_CELL, MAX_CELL, "cell x"),
+                          _int_seg(rest[1], -MAX_CELL, MAX_CELL, "cell y"), _int_seg(rest[2], 0, MAX_ID, "id")))
+    if kind == "cell" and len(rest) == 2:
+        return Key(kind, (_int_seg(rest[0], -MAX_CELL, MAX_CELL, "cell x"),
+                          _int_seg(rest[1], -MAX_CELL, MAX_CELL, "cell y")))
+    if kind in ("move", "respawn", "ready") and len(rest) == 1:
+        return Key(kind, (_int_seg(rest[0], 0, MAX_ID, "id"),))
+    if kind in ("tick", "join") and not rest:
+        return Key(kind)
+    if kind == "alive" and len(rest) == 2 and rest[0] in ROLES and rest[1]:
+        return Key(kind, (rest[0], rest[1]))
+    if kind == "event" and len(rest) == 1 and rest[0] in EVENTS:
+        return Key(kind, (rest[0],))
+    raise WireError(f"unknown key layout {key!r}")
+
+
+def cell_of(pos, size: float) -> Cell:
+    """Integer cell (floor(x / size), floor(y / size)) of a position (2,)."""
+    x, y = float(pos[0]), float(pos[1])
+    return (math.floor(x / size), math.floor(y / size))
+
+
+def cells_around(cell: Cell) -> list[Cell]:
+    """The 3x3 block centred on `cell`: it covers a sensing disk when size >= range."""
+    cx, cy = cell
+    return [(cx + dx, cy + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+
+
+def cells_covering(pos, radius: float, size: float) -> list[Cell]:
+    """Every cell whose square [cx s, (cx+1) s) x [cy s, (cy+1) s) comes within `radius` of
+    pos (2,): the cells a disk of that radius touches, in (cx, cy) order. Conservative by a
+    hair (1e-9 relative) so float rounding in `cell_of` can never leave a point of the disk
+    outside the returned cells. At most 9 cells when size > radius (by more than the hair)."""
+    x, y = float(pos[0]), float(pos[1])
+    r = radius * (1.0 + 1e-9) + 1e-9 * size
+    r2 = r * r
+    out = []
+    for cx in range(math.floor((x - r) / size), math.floor((x + r) / size) + 1):
+        lo, hi = cx * size, (cx + 1) * size
+        dx = lo - x if x < lo else (x - hi if x > hi else 0.0)
+        for cy in range(math.floor((y - r) / size), math.floor((y + r) / size) + 1):
+            lo, hi = cy * size, (cy + 1) * size
+            dy = lo - y if y < lo else (y - hi if y > hi else 0.0)
+            if dx * dx + dy * dy <= r2:
+                out.append((cx, cy))
+    return out

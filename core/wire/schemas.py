@@ -1,0 +1,205 @@
+"""Every payload's schema: msgspec TypedDicts whose bounds are checked in C while decoding.
+
+A schema decodes into a plain dict, keys in the order they came on the wire; fields not
+in the schema are skipped (a newer minor sender), a missing one, a wrong type or a value
+out of its bounds is a `msgspec.ValidationError` (core.wire.codec turns it into
+`WireError`). What a type cannot say is checked after decoding, in `POST`: ids strictly
+ascending, one x, y pair per id. docs/protocol.md, sections 4 and 5, is the same in prose.
+
+Conventions, the same in every schema:
+- bool and int are distinct on the wire (msgpack has both): True is not an int.
+- `Float` is finite: the bounds ±DBL_MAX reject NaN and ±inf (every comparison with NaN
+  fails). An int is accepted where a float is expected and decodes as a float.
+- A pair like `pos` decodes as a list, as msgpack-python did; the mixed-type entries of a
+  tick (`cells`, `respawns`) decode as tuples and `POST` turns them back into lists.
+"""
+
+import itertools
+import operator
+import sys
+from collections.abc import Callable
+from typing import Annotated, Any, Literal, NotRequired, TypedDict
+
+from msgspec import Meta
+
+from .errors import WireError
+from .keys import MAX_CELL, MAX_ID
+
+VERSION = 2
+MAX_LIST = 1 << 16  # ids, cells, respawns, times per message
+
+_DBL = sys.float_info.max
+Float = Annotated[float, Meta(ge=-_DBL, le=_DBL)]
+Id = Annotated[int, Meta(ge=0, le=MAX_ID)]
+CellC = Annotated[int, Meta(ge=-MAX_CELL, le=MAX_CELL)]
+Tick = Annotated[int, Meta(ge=0, le=2**40)]
+Vec2 = Annotated[list[Float], Meta(min_length=2, max_length=2)]
+Ids = Annotated[list[Id], Meta(max_length=MAX_LIST)]
+Coords = Annotated[list[Float], Meta(max_length=2 * MAX_LIST)]  # flat [x0, y0, x1, y1, ...]
+Times = Annotated[list[Float], Meta(max_length=MAX_LIST)]
+
+
+Str64 = Annotated[str, Meta(max_length=64)]  # at most 64 characters (code points)
+Str128 = Annotated[str, Meta(max_length=128)]
+Str512 = Annotated[str, Meta(max_length=512)]
+
+
+# core.params.Config.to_dict(): {section: {key: scalar}}; ints are int64 (msgpack's uint64
+# above 2^63 - 1 and -2^63 itself are refused)
+Scalar = bool | str | Annotated[int, Meta(ge=-(2**63) + 1, le=2**63 - 1)] | Float
+Config = Annotated[dict[str, Annotated[dict[Str64, Scalar], Meta(max_length=64)]], Meta(max_length=32)]
+
+
+class Common(TypedDict):
+    v: Literal[VERSION]  # any other value is refused
+    seq: Annotated[int, Meta(ge=0, le=2**63 - 1)]
+    time: Float
+
+
+class CellMsg(Common):
+    """The world's state of one cell at tick t, on cell_key: the robots and obstacles in it;
+    sent for every occupied cell before the tick itself. Ids ascending, positions as a flat
+    [x0, y0, x1, y1, ...] in the same order."""
+
+    t: Tick
+    cx: CellC
+    cy: CellC
+    robots: Ids
+    robot_xy: Coords
+    obstacles: Ids
+    obstacle_xy: Coords
+    # realtime relay: each robot's pose sample time (its own clock), in `robots` order
+    robot_time: NotRequired[Times]
+
+
+class TickMsg(Common):
+    """The world's tick: who is in which cell, who starts a new life at t; end: run over."""
+
+    t: Tick
+    end: bool
+    cells: Annotated[list[tuple[CellC, CellC, Ids, Ids]], Meta(max_length=MAX_LIST)]
+    respawns: Annotated[list[tuple[Id, Float, Float]], Meta(max_length=MAX_LIST)]  # [id, x, y]
+
+
+class MoveMsg(Common):
+    """A robot's decided position for tick t + 1 (before the collision judge)."""
+
+    t: Tick
+    id: Id
+    pos: Vec2
+
+
+class RespawnMsg(Common):
+    """World -> robot: your new life starts at pos at tick t; reply with `ready`."""
+
+    t: Tick
+    id: Id
+    pos: Vec2
+
+
+class ReadyMsg(Common):
+    t: Tick
+    id: Id
+
+
+class JoinRequestMsg(Common):
+    want: Id | None
+    pid: Annotated[int, Meta(ge=0, le=2**31)]
+    host: Str128
+
+
+class JoinReplyMsg(Common):
+    ok: bool
+    error: Str512
+    id: Id
+    pos: Vec2
+    t: Tick
+    m: Annotated[int, Meta(ge=0, le=MAX_LIST)]
+    cell_size: Float
+    config: Config
+    pose_deadline: Float
+    steps: Tick
+    # the clock of the run (absent: lockstep); realtime: control rate (Hz), how long a
+    # neighbour's pose stays valid (s), and whether the world relays the robots' poses in
+    # its cell states (robots then read each other from the cells, not from the pose keys)
+    clock: NotRequired[Literal["lockstep", "realtime"]]
+    rate: NotRequired[Float]
+    expire: NotRequired[Float]
+    relay: NotRequired[bool]
+
+
+class PoseMsg(Common):
+    """Realtime clock: a robot's own pose, sampled at `time` (its wall clock), on pose_key;
+    t counts its control periods, life its lives (1 + respawns)."""
+
+    t: Tick
+    id: Id
+    pos: Vec2
+    life: Annotated[int, Meta(ge=1, le=2**31)]
+
+
+class CollisionMsg(Common):
+    tick: Tick
+    robot: Id
+    obstacle: Id
+    pos: Vec2
+
+
+class LostMsg(Common):
+    tick: Tick
+    robot: Id
+    reason: Str64
+
+
+class JoinedMsg(Common):
+    tick: Tick
+    robot: Id
+    pos: Vec2
+
+
+# kind -> (max payload bytes, schema)
+SCHEMAS: dict[str, tuple[int, type]] = {
+    "cell": (1 << 20, CellMsg),
+    "tick": (1 << 22, TickMsg),
+    "move": (256, MoveMsg),
+    "respawn": (256, RespawnMsg),
+    "ready": (256, ReadyMsg),
+    "join_request": (1024, JoinRequestMsg),
+    "join_reply": (1 << 16, JoinReplyMsg),
+    "pose": (256, PoseMsg),
+    "collision": (512, CollisionMsg),
+    "lost": (512, LostMsg),
+    "joined": (512, JoinedMsg),
+}
+KINDS = tuple(SCHEMAS)
+
+
+# ------------------------------------------------------------ checks across fields
+_lt, _islice = operator.lt, itertools.islice
+
+
+def _ascending(ids: list[int]) -> bool:
+    return all(map(_lt, ids, _islice(ids, 1, None)))
+
+
+def _cell_post(msg: dict[str, Any]) -> dict[str, Any]:
+    robots, obstacles = msg["robots"], msg["obstacles"]
+    if len(msg["robot_xy"]) != 2 * len(robots) or len(msg["obstacle_xy"]) != 2 * len(obstacles):
+        raise WireError("cell: need one x, y pair per robot and per obstacle (flat lists of x, y pairs)")
+    if not _ascending(robots) or not _ascending(obstacles):
+        raise WireError(f"cell: expected ids in strictly ascending order, got {robots!r:.80} {obstacles!r:.80}")
+    if "robot_time" in msg and len(msg["robot_time"]) != len(robots):
+        raise WireError("cell: need one robot_time per robot")
+    return msg
+
+
+def _tick_post(msg: dict[str, Any]) -> dict[str, Any]:
+    respawns = msg["respawns"]
+    if respawns and not _ascending([r[0] for r in respawns]):
+        raise WireError(f"tick.respawns: expected ids in strictly ascending order, got {respawns!r:.80}")
+    msg["cells"] = list(map(list, msg["cells"]))
+    msg["respawns"] = list(map(list, respawns))
+    return msg
+
+
+POST: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {"cell": _cell_post, "tick": _tick_post}
