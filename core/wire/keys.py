@@ -19,7 +19,7 @@ ROOT = "swarm"
 ROLES = ("world", "robot", "orchestrator")
 EVENTS = ("collision", "lost", "joined")
 _RUN_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
-_INT_RE = re.compile(r"-?(0|[1-9][0-9]{0,9})")
+_INT_RE = re.compile(r"0|-?[1-9][0-9]{0,9}")  # the builders' spelling: no "-0", no leading zeros
 MAX_ID = 2**31 - 1  # ids (robots, obstacles) are in [0, MAX_ID], in keys and in payloads
 MAX_CELL = 10**6  # cell coordinates are in [-MAX_CELL, MAX_CELL]
 

@@ -149,6 +149,7 @@ def test_keys_build_and_parse():
     assert wire.parse_key(RUN, wire.event_key(RUN, "collision")) == ("event", ("collision",))
     for bad in ("swarm/other/tick", f"swarm/{RUN}/cell/1", f"swarm/{RUN}/cell/01/2", f"swarm/{RUN}/cell/1/2/3",
                 f"swarm/{RUN}/cell/1/--2", f"swarm/{RUN}/move/x", f"swarm/{RUN}/what", "x",
+                f"swarm/{RUN}/cell/-0/0", f"swarm/{RUN}/move/-0", f"swarm/{RUN}/pose/0/-0/1",  # 0 is "0"
                 f"swarm/{RUN}/alive/king/1", f"swarm/{RUN}/event/boom"):
         with pytest.raises(wire.WireError):
             wire.parse_key(RUN, bad)
