@@ -203,3 +203,43 @@ def test_relayed_cell_states_carry_one_sample_time_per_robot():
                        ("now", r"got `str` - at `\$\.robot_time`")]:
         with pytest.raises(wire.WireError, match=match):
             wire.decode("cell", msgpack.packb({"v": wire.VERSION, **base, "robot_time": bad}))
+
+
+# Written by the encoder before msgspec (core/wire.py at 11aeb79: msgpack-python), seq 41,
+# time 1.7e9 + 0.125; the fields are below. The new encoder must write the same bytes and
+# the new decoder read them.
+OLD_BYTES = {
+    "move": "86a17602a373657129a474696d65cb41d954fc40080000a17403a2696407a3706f7392cb01a56e1fc2f8f359cb8000000000000000",
+    "pose": "87a17602a373657129a474696d65cb41d954fc40080000a1740ca2696407a3706f7392cbc00c000000000000cb3fd0000000000000"
+            "a46c69666502",
+    "cell": "8ba17602a373657129a474696d65cb41d954fc40080000a17403a26378ffa2637900a6726f626f7473920207a8726f626f745f78"
+            "7994cbbfe0000000000000cb3fb999999999999acbc01f99999999999acb4004000000000000a96f62737461636c65739100ab6f"
+            "62737461636c655f787992cbc00000000000000001aa726f626f745f74696d6592cb3ff8000000000000cb4004000000000000",
+    "tick": "87a17602a373657129a474696d65cb41d954fc40080000a17409a3656e64c2a563656c6c739294fd029201049100940000909101"
+            "a87265737061776e73919304cb3ff8000000000000cbc002000000000000",
+    "lost": "86a17602a373657129a474696d65cb41d954fc40080000a47469636b05a5726f626f7401a6726561736f6eaf6e65766572206a6f"
+            "696e656420c3a9",
+}
+OLD_FIELDS = {
+    "move": dict(t=3, id=7, pos=np.array([1e-300, -0.0])),
+    "pose": dict(t=12, id=7, pos=[-3.5, 0.25], life=2),
+    "cell": dict(t=3, cx=-1, cy=0, robots=[2, 7], robot_xy=np.array([-0.5, 0.1, -7.9, 2.5]), obstacles=[0],
+                 obstacle_xy=[-2.0, 1], robot_time=[1.5, 2.5]),
+    "tick": dict(t=9, end=False, cells=[[-3, 2, [1, 4], [0]], [0, 0, [], [1]]], respawns=[[4, 1.5, -2.25]]),
+    "lost": dict(tick=5, robot=1, reason="never joined é"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(OLD_BYTES))
+def test_bytes_of_the_previous_encoder(kind):
+    old = bytes.fromhex(OLD_BYTES[kind])
+    assert wire.encode(kind, seq=np.int64(41), time=1.7e9 + 0.125, **OLD_FIELDS[kind]) == old
+    msg = wire.decode(kind, old)
+    assert list(msg) == ["v", "seq", "time", *OLD_FIELDS[kind]]  # the wire's order, as before
+    for k, v in OLD_FIELDS[kind].items():
+        want = v.tolist() if isinstance(v, np.ndarray) else v
+        assert msg[k] == want and type(msg[k]) is type(want), k
+    if kind == "cell":  # an int where a float goes reads as that float, in lists too
+        assert [type(x) for x in msg["obstacle_xy"]] == [float, float]
+    if kind == "move":
+        assert math.copysign(1.0, msg["pos"][1]) == -1.0  # -0.0 stays -0.0
