@@ -243,3 +243,14 @@ def test_bytes_of_the_previous_encoder(kind):
         assert [type(x) for x in msg["obstacle_xy"]] == [float, float]
     if kind == "move":
         assert math.copysign(1.0, msg["pos"][1]) == -1.0  # -0.0 stays -0.0
+
+
+def test_protocol_md_states_the_version_and_size_limits_of_the_code():
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    assert f"| `v` | int | schema version, `{wire.VERSION}`" in doc and f"`v` is {wire.VERSION} " in doc
+    units = {"": 1, " KiB": 1 << 10, " MiB": 1 << 20}
+    limits = {k: int(n) * units[u] for k, n, u in re.findall(r"^\| `(\w+)` \((\d+)( KiB| MiB|)\) \|", doc, re.M)}
+    assert limits == {kind: limit for kind, (limit, _) in wire.SCHEMAS.items()}
