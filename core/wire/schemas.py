@@ -14,7 +14,6 @@ Conventions, the same in every schema:
   tick (`cells`, `respawns`) decode as tuples and `POST` turns them back into lists.
 """
 
-import itertools
 import operator
 import sys
 from collections.abc import Callable
@@ -175,27 +174,28 @@ KINDS = tuple(SCHEMAS)
 
 
 # ------------------------------------------------------------ checks across fields
-_lt, _islice = operator.lt, itertools.islice
+# (run once per message on every node: C-level passes, and none for lists of 0 or 1 ids)
+_lt = operator.lt
 
 
 def _ascending(ids: list[int]) -> bool:
-    return all(map(_lt, ids, _islice(ids, 1, None)))
+    return len(ids) < 2 or all(map(_lt, ids, ids[1:]))
 
 
 def _cell_post(msg: dict[str, Any]) -> dict[str, Any]:
     robots, obstacles = msg["robots"], msg["obstacles"]
     if len(msg["robot_xy"]) != 2 * len(robots) or len(msg["obstacle_xy"]) != 2 * len(obstacles):
         raise WireError("cell: need one x, y pair per robot and per obstacle (flat lists of x, y pairs)")
-    if not _ascending(robots) or not _ascending(obstacles):
-        raise WireError(f"cell: expected ids in strictly ascending order, got {robots!r:.80} {obstacles!r:.80}")
     if "robot_time" in msg and len(msg["robot_time"]) != len(robots):
         raise WireError("cell: need one robot_time per robot")
+    if not (_ascending(robots) and _ascending(obstacles)):
+        raise WireError(f"cell: expected ids in strictly ascending order, got {robots!r:.80} {obstacles!r:.80}")
     return msg
 
 
 def _tick_post(msg: dict[str, Any]) -> dict[str, Any]:
     respawns = msg["respawns"]
-    if respawns and not _ascending([r[0] for r in respawns]):
+    if len(respawns) > 1 and not _ascending([r[0] for r in respawns]):
         raise WireError(f"tick.respawns: expected ids in strictly ascending order, got {respawns!r:.80}")
     msg["cells"] = list(map(list, msg["cells"]))
     msg["respawns"] = list(map(list, respawns))
