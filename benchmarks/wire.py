@@ -8,7 +8,10 @@ The messages are the sizes a fleet of 80 robots and 3 obstacles sends (seeded, s
 run times the same bytes): a `cell` state of 4 robots and 1 obstacle (lockstep) and the
 same with the relayed `robot_time`, a `tick` listing 80 robots in 28 occupied cells with
 one respawn, and one of every other kind. Each figure is the best of `--repeat` timings
-of `--number` calls (the minimum is the least disturbed by other load on the machine).
+of `--number` calls: many short timings (about 1 ms each), because on a shared machine
+under load the minimum of short windows still finds some that nobody preempted, where
+the minimum of a few long ones does not (at load 30, best of 15 x 2000 calls gave
+figures 5-10x off for some kinds; best of 50 x 200 matched a quiet run).
 With `--baseline` both modules are timed alternately, kind by kind, so their ratio comes
 from one run under the same load.
 """
@@ -111,8 +114,9 @@ def versions() -> str:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--number", type=int, default=2000, help="calls per timing (default 2000)")
-    ap.add_argument("--repeat", type=int, default=7, help="timings per figure, best kept (default 7)")
+    ap.add_argument("--number", type=int, default=200, help="calls per timing (default 200; tick and "
+                    "join_reply: a 20th)")
+    ap.add_argument("--repeat", type=int, default=50, help="timings per figure, best kept (default 50)")
     ap.add_argument("--baseline", metavar="WIRE_PY", help="another wire module (a file) to time alongside")
     ap.add_argument("--only", nargs="*", help="sample names to time (default: all)")
     args = ap.parse_args(argv)
@@ -129,7 +133,7 @@ def main(argv: list[str] | None = None) -> None:
     for name, (kind, fields) in samples().items():
         if args.only and name not in args.only:
             continue
-        number = max(1, args.number // 20) if kind in ("tick", "join_reply") else args.number
+        number = max(1, args.number // 20) if kind in ("tick", "join_reply") else args.number  # ~1 ms each
         if base is None:
             enc, dec, size = time_one(wire, kind, fields, number, args.repeat)
             print(f"| {name} | {size} | {enc:.2f} | {dec:.2f} |")
