@@ -74,34 +74,45 @@ def _raw(kind, **over):
     ("move", b"", "msgpack"),
     ("move", b"\xc1\x00\xff", "msgpack"),
     ("move", msgpack.packb([1, 2, 3]), "map"),
-    ("move", msgpack.packb({1: 2}), "msgpack"),
+    ("move", msgpack.packb({1: 2}), r"Expected `str`, got `int` - at `key`"),
     ("move", _raw("move", v=1), "version"),
     ("move", _raw("move", v=True), "version"),
-    ("move", _raw("move", pos=[float("nan"), 0.0]), "finite"),
-    ("move", _raw("move", pos=[math.inf, 0.0]), "finite"),
-    ("move", _raw("move", pos=[1.0]), "2 items"),
-    ("move", _raw("move", pos="here"), "2 items"),
-    ("move", _raw("move", id=-1), "integer"),
-    ("move", _raw("move", id=True), "integer"),
-    ("move", _raw("move", t=1.5), "integer"),
-    ("move", _raw("move", seq="1"), "integer"),
-    ("move", _raw("move", time=float("nan")), "finite"),
-    ("move", msgpack.packb({"v": wire.VERSION, "seq": 1, "time": 0.0, "t": 0, "id": 0}), "missing field 'pos'"),
+    ("move", _raw("move", pos=[float("nan"), 0.0]), r"finite .* at `\$\.pos\[0\]`"),
+    ("move", _raw("move", pos=[math.inf, 0.0]), r"finite .* at `\$\.pos\[0\]`"),
+    ("move", _raw("move", pos=[0.0, -math.inf]), r"finite .* at `\$\.pos\[1\]`"),
+    ("move", _raw("move", pos=[1.0]), r"length >= 2 - at `\$\.pos`"),
+    ("move", _raw("move", pos=[1.0, 2.0, 3.0]), r"length <= 2 - at `\$\.pos`"),
+    ("move", _raw("move", pos="here"), r"Expected `array`, got `str` - at `\$\.pos`"),
+    ("move", _raw("move", id=-1), r"`int` >= 0 - at `\$\.id`"),
+    ("move", _raw("move", id=2**31), r"`int` <= 2147483647 - at `\$\.id`"),
+    ("move", _raw("move", id=True), r"Expected `int`, got `bool` - at `\$\.id`"),
+    ("move", _raw("move", t=1.5), r"Expected `int`, got `float` - at `\$\.t`"),
+    ("move", _raw("move", seq="1"), r"Expected `int`, got `str` - at `\$\.seq`"),
+    ("move", _raw("move", time=float("nan")), r"finite .* at `\$\.time`"),
+    ("move", msgpack.packb({"v": wire.VERSION, "seq": 1, "time": 0.0, "t": 0, "id": 0}), "missing required field `pos`"),
     ("move", _raw("move") + b"\x00" * 300, "exceeds"),
-    ("tick", _raw("tick", end=1), "boolean"),
-    ("tick", _raw("tick", cells=[[0, 0, [1], "x"]]), "list"),
-    ("tick", _raw("tick", cells=[[0, 0, [1, True], []]]), "integers"),
+    ("move", _raw("move") + b"\x00", "trailing"),
+    ("tick", _raw("tick", end=1), r"Expected `bool`, got `int` - at `\$\.end`"),
+    ("tick", _raw("tick", cells=[[0, 0, [1], "x"]]), r"Expected `array`, got `str` - at `\$\.cells\[0\]\[3\]`"),
+    ("tick", _raw("tick", cells=[[0, 0, [1, True], []]]), r"got `bool` - at `\$\.cells\[0\]\[2\]\[1\]`"),
+    ("tick", _raw("tick", cells=[[0, 10**6 + 1, [], []]]), r"<= 1000000 - at `\$\.cells\[0\]\[1\]`"),
     ("tick", _raw("tick", respawns=[[4, 1.0, 2.0], [3, 1.0, 2.0]]), "ascending"),
+    ("tick", _raw("tick", respawns=[[4, 1.0, float("nan")]]), r"finite .* at `\$\.respawns\[0\]\[2\]`"),
     ("cell", _raw("cell", robots=[7, 2]), "ascending"),
     ("cell", _raw("cell", robots=[2, 2]), "ascending"),
-    ("cell", _raw("cell", robots=[2, -7]), "integers"),
+    ("cell", _raw("cell", obstacles=[0, 0], obstacle_xy=[0.0] * 4), "ascending"),
+    ("cell", _raw("cell", robots=[2, -7]), r">= 0 - at `\$\.robots\[1\]`"),
     ("cell", _raw("cell", robot_xy=[0.0, 1.0, 2.0]), "pairs"),
     ("cell", _raw("cell", robot_xy=[0.0, 1.0]), "one x, y pair per robot"),
-    ("cell", _raw("cell", robot_xy=[0.0, 1.0, float("inf"), 2.0]), "finite"),
-    ("cell", _raw("cell", robot_xy=[0.0, 1.0, "2", 2.0]), "finite"),
-    ("cell", _raw("cell", obstacle_xy=[True, 1.0]), "finite"),
-    ("join_reply", _raw("join_reply", config={"robot": {"step": [1, 2]}}), "finite"),
-    ("join_reply", _raw("join_reply", config=[1]), "map"),
+    ("cell", _raw("cell", robot_xy=[0.0, 1.0, float("inf"), 2.0]), r"finite .* at `\$\.robot_xy\[2\]`"),
+    ("cell", _raw("cell", robot_xy=[0.0, 1.0, "2", 2.0]), r"got `str` - at `\$\.robot_xy\[2\]`"),
+    ("cell", _raw("cell", obstacle_xy=[True, 1.0]), r"got `bool` - at `\$\.obstacle_xy\[0\]`"),
+    ("join_reply", _raw("join_reply", config={"robot": {"step": [1, 2]}}), r"got `array` - at `\$\.config"),
+    ("join_reply", _raw("join_reply", config={"robot": {"step": float("nan")}}), r"finite .* at `\$\.config"),
+    ("join_reply", _raw("join_reply", config=[1]), r"Expected `object`, got `array` - at `\$\.config`"),
+    ("join_request", _raw("join_request", host="h" * 129), r"length <= 128 - at `\$\.host`"),
+    ("lost", _raw("lost", reason="r" * 65), r"length <= 64 - at `\$\.reason`"),
+    ("pose", _raw("pose", life=0), r">= 1 - at `\$\.life`"),
 ])
 def test_rejects_malformed(kind, data, match):
     with pytest.raises(wire.WireError, match=match):
@@ -114,7 +125,7 @@ def test_optional_fields_are_checked_when_present():
     rt = wire.decode("join_reply", wire.encode("join_reply", seq=1, time=0.0, clock="realtime", rate=10.0,
                                                expire=0.5, **GOOD["join_reply"]))
     assert (rt["clock"], rt["rate"], rt["expire"]) == ("realtime", 10.0, 0.5)
-    with pytest.raises(wire.WireError, match=r"join_reply\.clock"):
+    with pytest.raises(wire.WireError, match=r"join_reply: .* at `\$\.clock`"):
         wire.decode("join_reply", _raw("join_reply", clock="sundial"))
     assert wire.parse_key(RUN, wire.pose_key(RUN, (-2, 3), 9)) == ("pose", (-2, 3, 9))
     assert wire.pose_sub(RUN, (-2, 3)) == f"swarm/{RUN}/pose/-2/3/*"
@@ -138,6 +149,7 @@ def test_keys_build_and_parse():
     assert wire.parse_key(RUN, wire.event_key(RUN, "collision")) == ("event", ("collision",))
     for bad in ("swarm/other/tick", f"swarm/{RUN}/cell/1", f"swarm/{RUN}/cell/01/2", f"swarm/{RUN}/cell/1/2/3",
                 f"swarm/{RUN}/cell/1/--2", f"swarm/{RUN}/move/x", f"swarm/{RUN}/what", "x",
+                f"swarm/{RUN}/cell/-0/0", f"swarm/{RUN}/move/-0", f"swarm/{RUN}/pose/0/-0/1",  # 0 is "0"
                 f"swarm/{RUN}/alive/king/1", f"swarm/{RUN}/event/boom"):
         with pytest.raises(wire.WireError):
             wire.parse_key(RUN, bad)
@@ -188,6 +200,57 @@ def test_relayed_cell_states_carry_one_sample_time_per_robot():
     assert msg["robot_time"] == [4.25, 4.5]
     assert "robot_time" not in wire.decode("cell", wire.encode("cell", **base))  # optional
     for bad, match in [([4.25], "one robot_time per robot"), ([4.25, float("nan")], "finite"),
-                       ("now", "list of times")]:
+                       ("now", r"got `str` - at `\$\.robot_time`")]:
         with pytest.raises(wire.WireError, match=match):
             wire.decode("cell", msgpack.packb({"v": wire.VERSION, **base, "robot_time": bad}))
+
+
+# Written by the encoder before msgspec (core/wire.py at 11aeb79: msgpack-python), seq 41,
+# time 1.7e9 + 0.125; the fields are below. The new encoder must write the same bytes and
+# the new decoder read them.
+OLD_BYTES = {
+    "move": "86a17602a373657129a474696d65cb41d954fc40080000a17403a2696407a3706f7392cb01a56e1fc2f8f359cb8000000000000000",
+    "pose": "87a17602a373657129a474696d65cb41d954fc40080000a1740ca2696407a3706f7392cbc00c000000000000cb3fd0000000000000"
+            "a46c69666502",
+    "cell": "8ba17602a373657129a474696d65cb41d954fc40080000a17403a26378ffa2637900a6726f626f7473920207a8726f626f745f78"
+            "7994cbbfe0000000000000cb3fb999999999999acbc01f99999999999acb4004000000000000a96f62737461636c65739100ab6f"
+            "62737461636c655f787992cbc00000000000000001aa726f626f745f74696d6592cb3ff8000000000000cb4004000000000000",
+    "tick": "87a17602a373657129a474696d65cb41d954fc40080000a17409a3656e64c2a563656c6c739294fd029201049100940000909101"
+            "a87265737061776e73919304cb3ff8000000000000cbc002000000000000",
+    "lost": "86a17602a373657129a474696d65cb41d954fc40080000a47469636b05a5726f626f7401a6726561736f6eaf6e65766572206a6f"
+            "696e656420c3a9",
+}
+OLD_FIELDS = {
+    "move": dict(t=3, id=7, pos=np.array([1e-300, -0.0])),
+    "pose": dict(t=12, id=7, pos=[-3.5, 0.25], life=2),
+    "cell": dict(t=3, cx=-1, cy=0, robots=[2, 7], robot_xy=np.array([-0.5, 0.1, -7.9, 2.5]), obstacles=[0],
+                 obstacle_xy=[-2.0, 1], robot_time=[1.5, 2.5]),
+    "tick": dict(t=9, end=False, cells=[[-3, 2, [1, 4], [0]], [0, 0, [], [1]]], respawns=[[4, 1.5, -2.25]]),
+    "lost": dict(tick=5, robot=1, reason="never joined é"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(OLD_BYTES))
+def test_bytes_of_the_previous_encoder(kind):
+    old = bytes.fromhex(OLD_BYTES[kind])
+    assert wire.encode(kind, seq=np.int64(41), time=1.7e9 + 0.125, **OLD_FIELDS[kind]) == old
+    msg = wire.decode(kind, old)
+    assert list(msg) == ["v", "seq", "time", *OLD_FIELDS[kind]]  # the wire's order, as before
+    for k, v in OLD_FIELDS[kind].items():
+        want = v.tolist() if isinstance(v, np.ndarray) else v
+        assert msg[k] == want and type(msg[k]) is type(want), k
+    if kind == "cell":  # an int where a float goes reads as that float, in lists too
+        assert [type(x) for x in msg["obstacle_xy"]] == [float, float]
+    if kind == "move":
+        assert math.copysign(1.0, msg["pos"][1]) == -1.0  # -0.0 stays -0.0
+
+
+def test_protocol_md_states_the_version_and_size_limits_of_the_code():
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    assert f"| `v` | int | schema version, `{wire.VERSION}`" in doc and f"`v` is {wire.VERSION} " in doc
+    units = {"": 1, " KiB": 1 << 10, " MiB": 1 << 20}
+    limits = {k: int(n) * units[u] for k, n, u in re.findall(r"^\| `(\w+)` \((\d+)( KiB| MiB|)\) \|", doc, re.M)}
+    assert limits == {kind: limit for kind, (limit, _) in wire.SCHEMAS.items()}
