@@ -32,6 +32,7 @@ import numpy as np
 from core import wire
 from core.bus import Inbox, Sample
 from core.bus.clock import Clock, LoopClock
+from core.errors import ForesightError
 from core.inbound import receive
 from core.nodeopts import AgentOptions
 from core.params import ConfigError, config_from_mapping
@@ -43,11 +44,11 @@ __all__ = ["AgentSession", "AgentStats", "CellSink", "JoinError", "WorldGone"]
 log = logging.getLogger("agent")
 
 
-class JoinError(RuntimeError):
+class JoinError(ForesightError, RuntimeError):
     pass
 
 
-class WorldGone(RuntimeError):
+class WorldGone(ForesightError, RuntimeError):
     pass
 
 

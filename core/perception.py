@@ -12,10 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from core.errors import ForesightError
+
 __all__ = ["Perception", "PerceptionError"]
 
 
-class PerceptionError(ValueError):
+class PerceptionError(ForesightError, ValueError):
     pass
 
 

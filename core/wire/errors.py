@@ -1,5 +1,7 @@
 """The one error of the wire: anything malformed, a key or a payload, raises it."""
 
+from core.errors import ForesightError
 
-class WireError(ValueError):
+
+class WireError(ForesightError, ValueError):
     """A key or payload that does not follow the protocol."""
