@@ -1,18 +1,29 @@
-"""A bare lockstep tick barrier: the floor a lockstep fleet is measured against.
+"""A lockstep tick barrier: the floor a lockstep fleet is measured against, in two kinds.
 
-`python -m core.bus.barrier echo --run R --connect EP --id K`: holds a liveliness token,
-answers every tick with a pose-sized msgpack message, nothing else (no neighbour traffic,
-no numpy, no controller).
+**Bare** (no `--layout`): `python -m core.bus.barrier echo --run R --connect EP --id K` holds a
+liveliness token and answers every tick with a pose-sized msgpack message, nothing else (no
+neighbour traffic, no numpy, no controller).
 
-`python -m core.bus.barrier coordinator --run R --connect EP -n N --ticks T`: waits for N
-echo tokens, then publishes tick t and waits for all N echoes before tick t + 1. Prints one
-JSON line {"running": N} once every echo is there, then one with the result: startup
-seconds (start -> every token seen and the first tick fully answered), ticks per second,
-tick latency p50 / p99 (put of the tick -> last echo), deliveries.
+**Same traffic** (`--layout FILE`, written by the `layout` role from the fleet's seed): the
+coordinator also puts, before every tick, one cell-state-sized message per occupied cell of
+the fleet's tick-0 scene under `swarm/<run>/barrier/cell/<cx>/<cy>`, and each echo sits at its
+robot's position, reads the 3x3 block of cells around it and answers once it holds this
+tick's state of every occupied cell there (core/bus/traffic.py): the fleet's messages and
+wake-ups per tick, without its controller or its protocol checks.
 
-Both use core.bus exactly as the world and the agents do (same session settings, same
-callback -> loop hand-off), so the ratio fleet / barrier measures our protocol and our
-per-tick work, not the transport.
+`python -m core.bus.barrier coordinator --run R --connect EP -n N --ticks T [--layout FILE]`:
+waits for N echo tokens, then publishes tick t and waits for all N echoes before tick t + 1.
+Prints one JSON line {"running": N} once every echo is there, then one with the result:
+startup seconds (start -> every token seen and the first tick fully answered), ticks per
+second, tick latency p50 / p99 (first put of the tick -> last echo), deliveries per echo per
+tick (as the echoes count them), and the ticks at which some echo had to wait for a cell
+state after the tick (`late_ticks`, 0 when the ordering of docs/protocol.md section 8 holds).
+
+`python -m core.bus.barrier layout -n N -m M --seed S [--cell-size C] --out FILE`: the layout.
+
+Both kinds use core.bus exactly as the world and the agents do (same session settings, same
+callback -> loop hand-off, cell states in ring channels as the agent keeps them), so the
+ratio fleet / barrier measures our protocol and our per-tick work, not the transport.
 """
 
 from __future__ import annotations
@@ -29,6 +40,7 @@ import msgpack
 from .bus import Bus, Inbox
 from .config import add_bus_args, bus_config_from_args
 from .proc import die_with_parent, exit_now, install_stop_signals
+from .traffic import HANDOFFS, CellTicks, traffic_echo
 
 __all__ = ["main"]
 
@@ -56,10 +68,44 @@ async def echo(args: argparse.Namespace) -> int:
                     return 0
                 seq += 1
                 bus.put(key, msgpack.packb({"v": 1, "seq": seq, "time": time.time(), "t": t,
-                                            "id": args.id, "pos": pos}))
+                                            "id": args.id, "pos": pos, "d": 1}))
 
 
-async def coordinator(args: argparse.Namespace) -> int:
+class _BareTicks:
+    def __init__(self, bus: Bus, tick_key: str) -> None:
+        self.bus, self.tick_key = bus, tick_key
+
+    def put(self, t: int, end: bool = False) -> None:
+        self.bus.put(self.tick_key, msgpack.packb([t, end]))
+
+
+def _load_layout(path: str | None, need: int) -> dict | None:
+    """The layout file (core.bus.layout), with at least `need` robots; None without a path."""
+    if path is None:
+        return None
+    with open(path) as f:
+        layout = json.load(f)
+    if len(layout["robots"]) < need:
+        raise ValueError(f"the layout {path} places {len(layout['robots'])} robots, {need} needed")
+    return layout
+
+
+def _write_layout(args: argparse.Namespace) -> int:
+    from core.params import Config
+
+    from .layout import fleet_layout
+
+    cfg = Config().replace(run__robots=args.n, obstacles__count=args.m, run__seed=args.seed)
+    text = json.dumps(fleet_layout(cfg, args.cell_size))
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+    else:
+        print(text)
+    return 0
+
+
+async def coordinator(args: argparse.Namespace, layout: dict | None) -> int:
     k = _keys(args.run)
     loop = asyncio.get_running_loop()
     t_start = time.monotonic()
@@ -81,16 +127,17 @@ async def coordinator(args: argparse.Namespace) -> int:
                 else:
                     alive.add(s.key)
         print(json.dumps({"running": n, "startup_seconds": round(time.monotonic() - t_start, 3)}), flush=True)
+        ticks = _BareTicks(bus, k["tick"]) if layout is None else CellTicks(bus, args.run, k["tick"], layout)
         lat: list[float] = []
-        deliveries = 0
+        deliveries = late_ticks = missing = 0
         t_first = None
         t_run = time.monotonic()
         for t in range(args.warmup + args.ticks):
             if t == args.warmup:
                 t_run = time.monotonic()
-            got = 0
+            got = took = late = 0
             t0 = time.perf_counter()
-            bus.put(k["tick"], msgpack.packb([t, False]))
+            ticks.put(t)
             deadline = loop.time() + args.tick_timeout
             while got < n:
                 batch = await inbox.next_batch(deadline, want=n - got)
@@ -98,43 +145,70 @@ async def coordinator(args: argparse.Namespace) -> int:
                     print(json.dumps({"error": f"tick {t}: {got} of {n} echoes within {args.tick_timeout} s"}))
                     return 1
                 for s in batch:
-                    if "/echo/" in s.key and msgpack.unpackb(s.payload)["t"] == t:
+                    if "/echo/" in s.key and (m := msgpack.unpackb(s.payload))["t"] == t:
                         got += 1
+                        took += m.get("d", 1)
+                        late += m.get("late", 0)
+                        missing += m.get("missing", 0)
             if t_first is None:
                 t_first = time.monotonic()
             if t >= args.warmup:
                 lat.append(time.perf_counter() - t0)
-                deliveries += n
+                deliveries += took
+            late_ticks += late > 0
         run_seconds = time.monotonic() - t_run
-        bus.put(k["tick"], msgpack.packb([args.warmup + args.ticks, True]))
+        ticks.put(args.warmup + args.ticks, end=True)
     lat.sort()
     print(json.dumps({
         "robots": n, "ticks": args.ticks, "startup_seconds": round(t_first - t_start, 3),
         "ticks_per_second": round(args.ticks / run_seconds, 2),
         "tick_p50_ms": round(1e3 * lat[len(lat) // 2], 3),
         "tick_p99_ms": round(1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))], 3),
-        "deliveries_per_agent_per_tick": 1.0, "pid": os.getpid(),
+        "deliveries_per_agent_per_tick": round(deliveries / (n * args.ticks), 2),
+        "traffic": "bare" if layout is None else "cells",
+        "cells": 0 if layout is None else len(ticks.cells),
+        "late_ticks": late_ticks, "missing_cell_states": missing, "pid": os.getpid(),
     }), flush=True)
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m core.bus.barrier", description=__doc__.split("\n")[0])
-    ap.add_argument("role", choices=["echo", "coordinator"])
-    ap.add_argument("--run", required=True)
+    ap.add_argument("role", choices=["echo", "coordinator", "layout"])
+    ap.add_argument("--run", default="barrier")
     ap.add_argument("--id", type=int, default=0)
     ap.add_argument("-n", type=int, default=1)
     ap.add_argument("--ticks", type=int, default=200)
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--startup-timeout", type=float, default=120.0)
     ap.add_argument("--tick-timeout", type=float, default=30.0)
+    ap.add_argument("--layout", metavar="FILE.json",
+                    help="same traffic: the fleet's tick-0 scene (the layout role writes it)")
+    ap.add_argument("--handoff", choices=HANDOFFS, default="ring",
+                    help="same traffic: cell states wait in ring channels (the agent's way) or go to the inbox")
+    ap.add_argument("-m", type=int, default=3, help="layout: obstacles")
+    ap.add_argument("--seed", type=int, default=0, help="layout: the fleet's seed")
+    ap.add_argument("--cell-size", type=float, help="layout: default the world's (sensing range)")
+    ap.add_argument("--out", help="layout: write it here (default: stdout)")
     add_bus_args(ap)
     args = ap.parse_args(argv)
+    if args.role == "layout":
+        return _write_layout(args)
     die_with_parent()
+    try:
+        layout = _load_layout(args.layout, args.n if args.role == "coordinator" else args.id + 1)
+    except (OSError, ValueError, KeyError) as e:
+        print(json.dumps({"error": f"bad layout: {e}"}), flush=True)
+        return 2
 
     async def run() -> int:
         install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
-        return await (echo(args) if args.role == "echo" else coordinator(args))
+        if args.role == "coordinator":
+            return await coordinator(args, layout)
+        if layout is None:
+            return await echo(args)
+        return await traffic_echo(bus_config_from_args(args), _keys(args.run), args.run, args.id, layout,
+                                  args.handoff, args.tick_timeout)
 
     try:
         return asyncio.run(run())
