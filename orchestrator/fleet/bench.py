@@ -1,18 +1,24 @@
-"""`foresight bench fleet`: the lockstep fleet's speed against a bare tick barrier, same N.
+"""`foresight bench fleet`: the lockstep fleet's speed against two tick barriers, same N.
 
 For each N (default 10, 40, 80; `--robots 10 40 80 160`):
 
-1. the **barrier**: a router, a coordinator (core/bus/barrier.py) and N echo processes
+1. the **bare barrier**: a router, a coordinator (core/bus/barrier.py) and N echo processes
    that answer each tick with one pose-sized message, no neighbour traffic, no controller:
    the floor for a lockstep tick of N processes on this machine, measured now;
-2. the **fleet**: `orchestrator.fleet.launch.launch` with the predictive controller, m = 3 (or
+2. the **same-traffic barrier**: the same, plus the fleet's neighbour traffic
+   (core/bus/traffic.py): the coordinator puts one cell-state-sized message per occupied cell
+   of the fleet's own tick-0 scene (same seed, arena, cell size) before each tick, and each
+   echo, placed at its robot's starting position, answers once it holds the states of the
+   occupied cells of the 3x3 block around it: the cost of the fleet's messages and wake-ups
+   without its controller or its protocol work;
+3. the **fleet**: `orchestrator.fleet.launch.launch` with the predictive controller, m = 3 (or
    `--method`), the same N: ticks per second, tick latency p50 / p99 (the world's tick
    durations), cell-state deliveries per agent per tick, memory per agent (PSS from
    psutil's memory_full_info, and RSS), time until the fleet is up (launch -> first tick).
 
-Both run in the same invocation, one after the other per N (`--repeat K` alternates them
-K times and reports the median of each), and the report gives the fleet's rate as a
-percentage of the barrier's. The machine is shared: the load average is recorded with
+All three run in the same invocation, one after the other per N (`--repeat K` alternates
+them K times and reports the median of each), and the report gives the fleet's rate as a
+percentage of each barrier's. The machine is shared: the load average is recorded with
 every row. Every phase has a timeout; every process is ended by PID.
 """
 
@@ -30,6 +36,7 @@ from typing import Any
 
 import psutil
 
+from core.bus.layout import fleet_layout
 from core.nodeopts import WorldOptions
 from core.params import Config
 from core.provenance import provenance
@@ -37,7 +44,10 @@ from core.provenance import provenance
 from .launch import LaunchOptions, launch
 from .supervise import Fleet, LaunchError, read_line
 
-__all__ = ["bench_fleet", "footer", "memory_kib", "run_barrier", "run_fleet", "table"]
+__all__ = ["KINDS", "bench_fleet", "fleet_config", "footer", "memory_kib", "run_barrier", "run_fleet", "table"]
+
+# the three runs per N, in the order they run and are reported
+KINDS = {"barrier": "bare barrier", "traffic": "same-traffic barrier", "fleet": "fleet"}
 
 
 def memory_kib(pid: int) -> dict[str, int] | None:
@@ -56,17 +66,31 @@ def _mean_mem(pids: list[int]) -> dict[str, float] | None:
     return {k: round(statistics.mean(m[k] for m in mems) / 1024, 1) for k in ("pss", "rss")}
 
 
-def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0) -> dict[str, Any]:
-    """Router + coordinator + n echo processes; the coordinator's result line."""
-    run = f"barrier{n}"
+def fleet_config(n: int, steps: int, method: str = "pred", obstacles: int = 3, seed: int = 0) -> Config:
+    """The configuration the bench's fleet runs (and the same-traffic barrier's scene is taken from)."""
+    return Config().replace(run__runs=1, run__robots=n, obstacles__count=obstacles, run__steps=steps,
+                            run__method=method, run__seed=seed)
+
+
+def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0, layout: dict[str, Any] | None = None,
+                handoff: str = "ring") -> dict[str, Any]:
+    """Router + coordinator + n echo processes; the coordinator's result. With a `layout`
+    (core.bus.layout.fleet_layout), the same-traffic barrier; without, the bare one."""
+    run = f"barrier{n}" if layout is None else f"traffic{n}"
     t0 = time.monotonic()
     with Fleet(work / run) as fleet:
+        extra = []
+        if layout is not None:
+            path = fleet.run_dir / "layout.json"
+            path.write_text(json.dumps(layout))
+            extra = ["--layout", str(path), "--handoff", handoff]
         endpoint = fleet.start_router()
         coord = fleet.start("coordinator", "core.bus.barrier",
                             ["coordinator", "--run", run, "--connect", endpoint, "-n", str(n), "--ticks", str(ticks),
-                             "--startup-timeout", str(timeout)], capture_stdout=True)
+                             "--startup-timeout", str(timeout), *extra], capture_stdout=True)
         echoes = [fleet.start(f"echo-{i}", "core.bus.barrier",
-                              ["echo", "--run", run, "--connect", endpoint, "--id", str(i)]) for i in range(n)]
+                              ["echo", "--run", run, "--connect", endpoint, "--id", str(i), *extra])
+                  for i in range(n)]
         first = read_line(coord.popen, timeout)
         if '"running"' not in first:
             raise LaunchError(f"barrier N={n}: the coordinator did not start ticking: {first!r}")
@@ -81,13 +105,13 @@ def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0) -> dict[
         raise LaunchError(f"barrier N={n}: {res['error']}")
     return {"ticks_per_second": res["ticks_per_second"], "tick_p50_ms": res["tick_p50_ms"],
             "tick_p99_ms": res["tick_p99_ms"], "up_seconds": round(up, 2), "memory_mib": mem,
-            "deliveries_per_agent_tick": 1.0}
+            "deliveries_per_agent_tick": res["deliveries_per_agent_per_tick"], "cells": res["cells"],
+            "late_ticks": res["late_ticks"], "missing_cell_states": res["missing_cell_states"]}
 
 
 def run_fleet(n: int, steps: int, method: str, obstacles: int, work: Path, spawn: str = "fork",
               cell_size: float | None = None, timeout: float = 600.0, seed: int = 0) -> dict[str, Any]:
-    cfg = Config().replace(run__runs=1, run__robots=n, obstacles__count=obstacles, run__steps=steps,
-                           run__method=method, run__seed=seed)
+    cfg = fleet_config(n, steps, method, obstacles, seed)
     state: dict[str, Any] = {"pids": [], "mem": None, "spawner": None}
 
     def progress(info: dict[str, Any]) -> None:
@@ -125,21 +149,30 @@ def _fmt(v: Any, spec: str = "") -> str:
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    head = ("| N | barrier ticks/s | fleet ticks/s | fleet / barrier | fleet tick p50 / p99 ms | "
-            "barrier tick p50 / p99 ms | deliveries / agent / tick | PSS / RSS per agent MiB | "
-            "PSS / RSS per echo MiB | fleet up s | barrier up s | load avg (1 min) |")
+    """One line per N and run (bare barrier, same-traffic barrier, fleet); the fleet's rate
+    as a share of each barrier's on that barrier's line."""
+    head = ("| N | run | ticks/s | fleet / this | tick p50 / p99 ms | deliveries / agent / tick | "
+            "PSS / RSS per process MiB | up s | load avg (1 min) |")
     lines = [head, "|" + "|".join("---" for _ in range(head.count("|") - 1)) + "|"]
     for r in rows:
-        b, f = r["barrier"], r["fleet"]
-        fm, bm = f["memory_mib"] or {}, b["memory_mib"] or {}
-        lines.append(
-            f"| {r['robots']} | {_fmt(b['ticks_per_second'], '.1f')} | {_fmt(f['ticks_per_second'], '.1f')} | "
-            f"{_fmt(r['percent_of_barrier'], '.0f')} % | {_fmt(f['tick_p50_ms'], '.1f')} / {_fmt(f['tick_p99_ms'], '.1f')} | "
-            f"{_fmt(b['tick_p50_ms'], '.1f')} / {_fmt(b['tick_p99_ms'], '.1f')} | "
-            f"{_fmt(f['deliveries_per_agent_tick'], '.1f')} | {_fmt(fm.get('pss'))} / {_fmt(fm.get('rss'))} | "
-            f"{_fmt(bm.get('pss'))} / {_fmt(bm.get('rss'))} | {_fmt(f['up_seconds'], '.1f')} | "
-            f"{_fmt(b['up_seconds'], '.1f')} | {r['load_average'][0]:.1f} |")
+        for kind, label in KINDS.items():
+            x = r.get(kind)
+            if x is None:
+                continue
+            mem = x["memory_mib"] or {}
+            pct = r.get(f"percent_of_{kind}")
+            lines.append(
+                f"| {r['robots']} | {label} | {_fmt(x['ticks_per_second'], '.1f')} | "
+                f"{'–' if pct is None else format(pct, '.0f') + ' %'} | "
+                f"{_fmt(x['tick_p50_ms'], '.1f')} / {_fmt(x['tick_p99_ms'], '.1f')} | "
+                f"{_fmt(x['deliveries_per_agent_tick'], '.1f')} | {_fmt(mem.get('pss'))} / {_fmt(mem.get('rss'))} | "
+                f"{_fmt(x['up_seconds'], '.1f')} | {r['load_average'][0]:.1f} |")
     return "\n".join(lines)
+
+
+def _percent(fleet: dict[str, Any], ref: dict[str, Any]) -> float | None:
+    f, b = fleet["ticks_per_second"], ref["ticks_per_second"]
+    return round(100.0 * f / b, 1) if f is not None and b else None
 
 
 def bench_fleet(*, sizes: list[int] | None = None, method: str = "pred", obstacles: int = 3,
@@ -147,8 +180,8 @@ def bench_fleet(*, sizes: list[int] | None = None, method: str = "pred", obstacl
                 spawn: str = "fork", cell_size: float | None = None, timeout: float = 600.0,
                 keep: Path | None = None, out: Path | None = None,
                 say: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
-    """Alternate the barrier and the fleet `repeat` times per N; say(line) reports each N as it
-    is done. Returns the results (also written as JSON to `out`); `table(result["rows"])`
+    """Alternate the bare barrier, the same-traffic barrier and the fleet `repeat` times per N;
+    say(line) reports each N as it is done. Returns the results (also written as JSON to `out`); `table(result["rows"])`
     formats them."""
     prov = provenance()  # taken before the work: the code that ran
     sizes = sizes or [10, 40, 80]
@@ -160,19 +193,22 @@ def bench_fleet(*, sizes: list[int] | None = None, method: str = "pred", obstacl
             n_steps = steps or (300 if n <= 40 else 200 if n <= 80 else 100)
             ticks = barrier_ticks or (600 if n <= 40 else 400 if n <= 80 else 200)
             load0 = os.getloadavg()
-            bars, fleets = [], []
+            layout = fleet_layout(fleet_config(n, n_steps, method, obstacles), cell_size)
+            runs: dict[str, list[dict[str, Any]]] = {kind: [] for kind in KINDS}
             for _ in range(repeat):
-                bars.append(run_barrier(n, ticks, work, timeout))
-                fleets.append(run_fleet(n, n_steps, method, obstacles, work, spawn,
-                                        cell_size, timeout))
-            b, f = _median_row(bars), _median_row(fleets)
-            pct = 100.0 * f["ticks_per_second"] / b["ticks_per_second"] if b["ticks_per_second"] else None
-            rows.append({"robots": n, "steps": n_steps, "barrier_ticks": ticks, "barrier": b, "fleet": f,
-                         "percent_of_barrier": round(pct, 1) if pct is not None else None,
+                runs["barrier"].append(run_barrier(n, ticks, work, timeout))
+                runs["traffic"].append(run_barrier(n, ticks, work, timeout, layout=layout))
+                runs["fleet"].append(run_fleet(n, n_steps, method, obstacles, work, spawn, cell_size, timeout))
+            med = {kind: _median_row(rs) for kind, rs in runs.items()}
+            b, tr, f = med["barrier"], med["traffic"], med["fleet"]
+            rows.append({"robots": n, "steps": n_steps, "barrier_ticks": ticks, **med,
+                         "percent_of_barrier": _percent(f, b), "percent_of_traffic": _percent(f, tr),
                          "load_average": [round(x, 2) for x in os.getloadavg()], "load_average_before": load0,
-                         "repeats": {"barrier": bars, "fleet": fleets}})
-            say(f"N={n}: barrier {b['ticks_per_second']} ticks/s, fleet {f['ticks_per_second']} ticks/s "
-                  f"({_fmt(pct, '.0f')} %), fleet up {f['up_seconds']} s, load {os.getloadavg()[0]:.1f}")
+                         "repeats": runs})
+            say(f"N={n}: bare barrier {b['ticks_per_second']} ticks/s, same-traffic barrier {tr['ticks_per_second']} "
+                f"ticks/s ({tr['deliveries_per_agent_tick']} deliveries/echo/tick), fleet {f['ticks_per_second']} "
+                f"ticks/s ({_fmt(rows[-1]['percent_of_barrier'], '.0f')} % of bare, "
+                f"{_fmt(rows[-1]['percent_of_traffic'], '.0f')} % of same-traffic), load {os.getloadavg()[0]:.1f}")
     result = {"method": method, "obstacles": obstacles, "spawn": spawn, "cell_size": cell_size,
               "rows": rows, "seconds": round(time.monotonic() - t_start, 1),
               "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
@@ -182,8 +218,6 @@ def bench_fleet(*, sizes: list[int] | None = None, method: str = "pred", obstacl
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps({**result, **prov}, indent=2, default=str))
     return result
-
-
 
 
 def footer(result: dict[str, Any]) -> str:

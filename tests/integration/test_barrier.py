@@ -9,6 +9,7 @@ import pytest
 from core.bus.layout import fleet_layout
 from core.bus.traffic import cells_of
 from core.params import Config
+from orchestrator.fleet.bench import run_barrier
 from orchestrator.fleet.supervise import Fleet, read_line
 from tests.procs import wait_gone
 
@@ -75,3 +76,9 @@ def test_same_traffic_barrier_delivers_the_cells_around_each_echo(tmp_path, layo
     assert res["late_ticks"] == 0 and res["missing_cell_states"] == 0
     assert codes == [0] * (N + 1)
 
+
+def test_the_bench_runs_the_same_traffic_barrier(tmp_path):
+    cfg = Config().replace(run__robots=N, obstacles__count=3, run__seed=0)
+    row = run_barrier(N, TICKS, tmp_path, timeout=90, layout=fleet_layout(cfg))
+    assert row["deliveries_per_agent_tick"] > 1 and row["late_ticks"] == 0
+    assert row["ticks_per_second"] > 0 and row["memory_mib"] is not None
