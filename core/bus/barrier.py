@@ -16,8 +16,10 @@ waits for N echo tokens, then publishes tick t and waits for all N echoes before
 Prints one JSON line {"running": N} once every echo is there, then one with the result:
 startup seconds (start -> every token seen and the first tick fully answered), ticks per
 second, tick latency p50 / p99 (first put of the tick -> last echo), deliveries per echo per
-tick (as the echoes count them), and the ticks at which some echo had to wait for a cell
-state after the tick (`late_ticks`, 0 when the ordering of docs/protocol.md section 8 holds).
+tick (as the echoes count them), CPU per echo per tick (process time, Zenoh's threads
+included, between the first and the last measured tick), and the ticks at which some echo
+had to wait for a cell state after the tick (`late_ticks`, 0 when the ordering of
+docs/protocol.md section 8 holds).
 
 `python -m core.bus.barrier layout -n N -m M --seed S [--cell-size C] --out FILE`: the layout.
 
@@ -68,7 +70,7 @@ async def echo(args: argparse.Namespace) -> int:
                     return 0
                 seq += 1
                 bus.put(key, msgpack.packb({"v": 1, "seq": seq, "time": time.time(), "t": t,
-                                            "id": args.id, "pos": pos, "d": 1}))
+                                            "id": args.id, "pos": pos, "d": 1, "cpu": time.process_time()}))
 
 
 class _BareTicks:
@@ -130,6 +132,7 @@ async def coordinator(args: argparse.Namespace, layout: dict | None) -> int:
         ticks = _BareTicks(bus, k["tick"]) if layout is None else CellTicks(bus, args.run, k["tick"], layout)
         lat: list[float] = []
         deliveries = late_ticks = missing = 0
+        cpu: dict[int, list[float]] = {}  # echo id -> its CPU time at the first and the last measured tick
         t_first = None
         t_run = time.monotonic()
         for t in range(args.warmup + args.ticks):
@@ -150,6 +153,8 @@ async def coordinator(args: argparse.Namespace, layout: dict | None) -> int:
                         took += m.get("d", 1)
                         late += m.get("late", 0)
                         missing += m.get("missing", 0)
+                        if t >= args.warmup and "cpu" in m:
+                            cpu.setdefault(m["id"], [m["cpu"], m["cpu"]])[1] = m["cpu"]
             if t_first is None:
                 t_first = time.monotonic()
             if t >= args.warmup:
@@ -167,7 +172,10 @@ async def coordinator(args: argparse.Namespace, layout: dict | None) -> int:
         "deliveries_per_agent_per_tick": round(deliveries / (n * args.ticks), 2),
         "traffic": "bare" if layout is None else "cells",
         "cells": 0 if layout is None else len(ticks.cells),
-        "late_ticks": late_ticks, "missing_cell_states": missing, "pid": os.getpid(),
+        "late_ticks": late_ticks, "missing_cell_states": missing,
+        "cpu_ms_per_echo_tick": (round(1e3 * sum(b - a for a, b in cpu.values()) / (len(cpu) * (args.ticks - 1)), 3)
+                                 if cpu and args.ticks > 1 else None),
+        "pid": os.getpid(),
     }), flush=True)
     return 0
 

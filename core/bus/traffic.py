@@ -14,8 +14,9 @@ expect without any timing: the tick names the occupied cells, and the cell state
 were put before tick t by the same session through the same router, so they are there when
 the tick is. It answers once it holds this tick's state of every occupied cell of its
 block, with a pose-sized message that also says how many messages it took in for that tick
-(`d`) and whether it had to wait for a cell after the tick (`late`: never, if the ordering
-holds; it then re-checks with a short backoff, as the agent does).
+(`d`), whether it had to wait for a cell after the tick (`late`: never, if the ordering
+holds; it then re-checks with a short backoff, as the agent does) and its process CPU time
+so far (`cpu`, Zenoh's threads included).
 
 Cell states reach an echo as they reach an agent: `handoff="ring"` (the default, the agent's
 way) keeps them in one Zenoh ring channel per cell, drained when the tick wakes the loop;
@@ -155,5 +156,6 @@ async def traffic_echo(config: BusConfig, keys: dict[str, str], run: str, rid: i
                 del got[old]
             seq += 1
             bus.put(key, msgpack.packb({"v": 1, "seq": seq, "time": time.time(), "t": t, "id": rid, "pos": pos,
-                                        "d": deliveries, "late": late, "missing": missing}))
+                                        "d": deliveries, "late": late, "missing": missing,
+                                        "cpu": time.process_time()}))
             deliveries = 0

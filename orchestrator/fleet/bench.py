@@ -16,6 +16,9 @@ For each N (default 10, 40, 80; `--robots 10 40 80 160`):
    durations), cell-state deliveries per agent per tick, memory per agent (PSS from
    psutil's memory_full_info, and RSS), time until the fleet is up (launch -> first tick).
 
+For all three, CPU per agent (or echo) per tick: the process's CPU time (Zenoh's threads
+included) over the measured ticks, from the echoes' reports and the agents' own counters.
+
 All three run in the same invocation, one after the other per N (`--repeat K` alternates
 them K times and reports the median of each), and the report gives the fleet's rate as a
 percentage of each barrier's. The machine is shared: the load average is recorded with
@@ -106,7 +109,21 @@ def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0, layout: 
     return {"ticks_per_second": res["ticks_per_second"], "tick_p50_ms": res["tick_p50_ms"],
             "tick_p99_ms": res["tick_p99_ms"], "up_seconds": round(up, 2), "memory_mib": mem,
             "deliveries_per_agent_tick": res["deliveries_per_agent_per_tick"], "cells": res["cells"],
-            "late_ticks": res["late_ticks"], "missing_cell_states": res["missing_cell_states"]}
+            "late_ticks": res["late_ticks"], "missing_cell_states": res["missing_cell_states"],
+            "cpu_ms_per_agent_tick": res["cpu_ms_per_echo_tick"]}
+
+
+def _agent_cpu(run_dir: Path) -> dict[str, float | None]:
+    """Mean CPU ms per agent per tick, from the agents' own counters (agents/agent-<id>.json):
+    the whole process (Zenoh's threads included) and, of the loop thread's, the controller call
+    (`step`) and the rest of the tick before it (reading the tick and the cell states)."""
+    agents = [json.loads(p.read_text()) for p in sorted((run_dir / "agents").glob("agent-*.json"))]
+    ticks = sum(a["ticks"] for a in agents)
+
+    def per_tick(key: str) -> float | None:
+        return round(1e3 * sum(a["cpu"].get(key, 0.0) for a in agents) / ticks, 3) if ticks else None
+    return {"cpu_ms_per_agent_tick": per_tick("process"), "controller_ms_per_agent_tick": per_tick("step"),
+            "before_controller_ms_per_agent_tick": per_tick("tick_before_step")}
 
 
 def run_fleet(n: int, steps: int, method: str, obstacles: int, work: Path, spawn: str = "fork",
@@ -133,7 +150,7 @@ def run_fleet(n: int, steps: int, method: str, obstacles: int, work: Path, spawn
             "up_seconds": s["fleet_up_seconds"], "memory_mib": state["mem"],
             "spawner_pss_mib": round(sp["pss"] / 1024, 1) if sp else None,
             "deliveries_per_agent_tick": s["deliveries_per_agent_tick"], "move_misses": s["move_misses"],
-            "pose_timeouts": s["pose_timeouts"]}
+            "pose_timeouts": s["pose_timeouts"], **_agent_cpu(Path(s["run_dir"]))}
 
 
 def _median_row(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -152,7 +169,7 @@ def table(rows: list[dict[str, Any]]) -> str:
     """One line per N and run (bare barrier, same-traffic barrier, fleet); the fleet's rate
     as a share of each barrier's on that barrier's line."""
     head = ("| N | run | ticks/s | fleet / this | tick p50 / p99 ms | deliveries / agent / tick | "
-            "PSS / RSS per process MiB | up s | load avg (1 min) |")
+            "CPU ms / agent / tick | PSS / RSS per process MiB | up s | load avg (1 min) |")
     lines = [head, "|" + "|".join("---" for _ in range(head.count("|") - 1)) + "|"]
     for r in rows:
         for kind, label in KINDS.items():
@@ -165,7 +182,8 @@ def table(rows: list[dict[str, Any]]) -> str:
                 f"| {r['robots']} | {label} | {_fmt(x['ticks_per_second'], '.1f')} | "
                 f"{'–' if pct is None else format(pct, '.0f') + ' %'} | "
                 f"{_fmt(x['tick_p50_ms'], '.1f')} / {_fmt(x['tick_p99_ms'], '.1f')} | "
-                f"{_fmt(x['deliveries_per_agent_tick'], '.1f')} | {_fmt(mem.get('pss'))} / {_fmt(mem.get('rss'))} | "
+                f"{_fmt(x['deliveries_per_agent_tick'], '.1f')} | {_fmt(x.get('cpu_ms_per_agent_tick'), '.2f')} | "
+                f"{_fmt(mem.get('pss'))} / {_fmt(mem.get('rss'))} | "
                 f"{_fmt(x['up_seconds'], '.1f')} | {r['load_average'][0]:.1f} |")
     return "\n".join(lines)
 

@@ -74,6 +74,7 @@ def test_same_traffic_barrier_delivers_the_cells_around_each_echo(tmp_path, layo
     assert res["deliveries_per_agent_per_tick"] > 1
     # the tick names the cells, and their states were sent before it: nobody waits or misses one
     assert res["late_ticks"] == 0 and res["missing_cell_states"] == 0
+    assert res["cpu_ms_per_echo_tick"] > 0
     assert codes == [0] * (N + 1)
 
 
@@ -81,4 +82,4 @@ def test_the_bench_runs_the_same_traffic_barrier(tmp_path):
     cfg = Config().replace(run__robots=N, obstacles__count=3, run__seed=0)
     row = run_barrier(N, TICKS, tmp_path, timeout=90, layout=fleet_layout(cfg))
     assert row["deliveries_per_agent_tick"] > 1 and row["late_ticks"] == 0
-    assert row["ticks_per_second"] > 0 and row["memory_mib"] is not None
+    assert row["ticks_per_second"] > 0 and row["memory_mib"] is not None and row["cpu_ms_per_agent_tick"] > 0
