@@ -229,7 +229,7 @@ def bench_fleet(*, sizes: list[int] | None = None, method: str = "pred", obstacl
                 f"{_fmt(rows[-1]['percent_of_traffic'], '.0f')} % of same-traffic), load {os.getloadavg()[0]:.1f}")
     result = {"method": method, "obstacles": obstacles, "spawn": spawn, "cell_size": cell_size,
               "rows": rows, "seconds": round(time.monotonic() - t_start, 1),
-              "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+              "machine": {"cpus": os.cpu_count(), "cpu_model": _cpu_model(), "platform": platform.platform(),
                           "load_average_1_5_15": os.getloadavg()},
               "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
     if out:
@@ -238,8 +238,21 @@ def bench_fleet(*, sizes: list[int] | None = None, method: str = "pred", obstacl
     return result
 
 
+def _cpu_model() -> str | None:
+    """The CPU's model name (Linux: /proc/cpuinfo), or None."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
 def footer(result: dict[str, Any]) -> str:
     """The line under the table: setting, machine, load, date, duration."""
-    return (f"{result['method']}, m = {result['obstacles']}; machine: {result['machine']['cpus']} cpus, load average "
-            f"(1, 5, 15 min) {tuple(round(x, 2) for x in result['machine']['load_average_1_5_15'])}; "
+    m = result["machine"]
+    return (f"{result['method']}, m = {result['obstacles']}; machine: {m['cpus']} cpus ({m.get('cpu_model')}), load average "
+            f"(1, 5, 15 min) {tuple(round(x, 2) for x in m['load_average_1_5_15'])}; "
             f"{result['date']}; {result['seconds']} s")

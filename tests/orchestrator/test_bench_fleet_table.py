@@ -1,7 +1,7 @@
 """`foresight bench fleet`'s table: one line per N and run, the fleet's share of each barrier on
 that barrier's line (no processes: a made-up result)."""
 
-from orchestrator.fleet.bench import _percent, table
+from orchestrator.fleet.bench import _percent, footer, table
 
 
 def _run(rate, p50, deliveries, mem=None, cpu=None):
@@ -24,3 +24,10 @@ def test_table_gives_the_fleet_as_a_share_of_each_barrier():
 def test_a_missing_rate_gives_no_share():
     assert _percent(_run(None, 1.0, 1.0), _run(10.0, 1.0, 1.0)) is None
     assert _percent(_run(5.0, 1.0, 1.0), _run(0.0, 1.0, 1.0)) is None
+
+
+def test_footer_names_the_machine_and_its_load():
+    res = {"method": "pred", "obstacles": 3, "date": "2026-12-16 18:55:25 UTC", "seconds": 428.2,
+           "machine": {"cpus": 2, "cpu_model": "AMD EPYC", "load_average_1_5_15": (39.031, 32.26, 21.69)}}
+    assert footer(res) == ("pred, m = 3; machine: 2 cpus (AMD EPYC), load average (1, 5, 15 min) "
+                           "(39.03, 32.26, 21.69); 2026-12-16 18:55:25 UTC; 428.2 s")
