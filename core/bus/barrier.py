@@ -32,10 +32,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import io
 import json
 import os
 import sys
 import time
+from typing import Any
 
 import msgpack
 
@@ -81,7 +83,7 @@ class _BareTicks:
         self.bus.put(self.tick_key, msgpack.packb([t, end]))
 
 
-def _load_layout(path: str | None, need: int) -> dict | None:
+def _load_layout(path: str | None, need: int) -> dict[str, Any] | None:
     """The layout file (core.bus.layout), with at least `need` robots; None without a path."""
     if path is None:
         return None
@@ -107,7 +109,7 @@ def _write_layout(args: argparse.Namespace) -> int:
     return 0
 
 
-async def coordinator(args: argparse.Namespace, layout: dict | None) -> int:
+async def coordinator(args: argparse.Namespace, layout: dict[str, Any] | None) -> int:
     k = _keys(args.run)
     loop = asyncio.get_running_loop()
     t_start = time.monotonic()
@@ -129,11 +131,13 @@ async def coordinator(args: argparse.Namespace, layout: dict | None) -> int:
                 else:
                     alive.add(s.key)
         print(json.dumps({"running": n, "startup_seconds": round(time.monotonic() - t_start, 3)}), flush=True)
-        ticks = _BareTicks(bus, k["tick"]) if layout is None else CellTicks(bus, args.run, k["tick"], layout)
+        ticks: _BareTicks | CellTicks = _BareTicks(bus, k["tick"])
+        if layout is not None:
+            ticks = CellTicks(bus, args.run, k["tick"], layout)
         lat: list[float] = []
         deliveries = late_ticks = missing = 0
         cpu: dict[int, list[float]] = {}  # echo id -> its CPU time at the first and the last measured tick
-        t_first = None
+        t_first = t_start  # set when tick 0 is fully answered
         t_run = time.monotonic()
         for t in range(args.warmup + args.ticks):
             if t == args.warmup:
@@ -155,7 +159,7 @@ async def coordinator(args: argparse.Namespace, layout: dict | None) -> int:
                         missing += m.get("missing", 0)
                         if t >= args.warmup and "cpu" in m:
                             cpu.setdefault(m["id"], [m["cpu"], m["cpu"]])[1] = m["cpu"]
-            if t_first is None:
+            if t == 0:
                 t_first = time.monotonic()
             if t >= args.warmup:
                 lat.append(time.perf_counter() - t0)
@@ -171,7 +175,7 @@ async def coordinator(args: argparse.Namespace, layout: dict | None) -> int:
         "tick_p99_ms": round(1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))], 3),
         "deliveries_per_agent_per_tick": round(deliveries / (n * args.ticks), 2),
         "traffic": "bare" if layout is None else "cells",
-        "cells": 0 if layout is None else len(ticks.cells),
+        "cells": len(ticks.cells) if isinstance(ticks, CellTicks) else 0,
         "late_ticks": late_ticks, "missing_cell_states": missing,
         "cpu_ms_per_echo_tick": (round(1e3 * sum(b - a for a, b in cpu.values()) / (len(cpu) * (args.ticks - 1)), 3)
                                  if cpu and args.ticks > 1 else None),
@@ -210,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     async def run() -> int:
-        install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
+        task = asyncio.current_task()
+        assert task is not None  # asyncio.run runs us as a task
+        install_stop_signals(asyncio.get_running_loop(), task)
         if args.role == "coordinator":
             return await coordinator(args, layout)
         if layout is None:
@@ -225,5 +231,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.stdout.reconfigure(line_buffering=True)
+    if isinstance(sys.stdout, io.TextIOWrapper):
+        sys.stdout.reconfigure(line_buffering=True)
     exit_now(main())

@@ -52,7 +52,7 @@ def cells_of(layout: dict[str, Any]) -> list[tuple[int, int, list[int], list[flo
     """The occupied cells of a layout, ascending (cx, cy): (cx, cy, robot ids, robot_xy,
     obstacle ids, obstacle_xy), grouped as the world's `_publish_cells` groups them."""
     size = layout["cell_size"]
-    by_cell: dict[tuple[int, int], tuple[list, list, list, list]] = {}
+    by_cell: dict[tuple[int, int], tuple[list[Any], list[Any], list[Any], list[Any]]] = {}
     for part, ids, xys in (("robots", 0, 1), ("obstacles", 2, 3)):
         for i, (x, y) in enumerate(layout[part]):
             c = by_cell.setdefault((math.floor(x / size), math.floor(y / size)), ([], [], [], []))

@@ -43,6 +43,7 @@ from core.bus.layout import fleet_layout
 from core.nodeopts import WorldOptions
 from core.params import Config
 from core.provenance import provenance
+from core.rundir import RunDir
 
 from .launch import LaunchOptions, launch
 from .supervise import Fleet, LaunchError, read_line
@@ -117,7 +118,7 @@ def _agent_cpu(run_dir: Path) -> dict[str, float | None]:
     """Mean CPU ms per agent per tick, from the agents' own counters (agents/agent-<id>.json):
     the whole process (Zenoh's threads included) and, of the loop thread's, the controller call
     (`step`) and the rest of the tick before it (reading the tick and the cell states)."""
-    agents = [json.loads(p.read_text()) for p in sorted((run_dir / "agents").glob("agent-*.json"))]
+    agents = RunDir(run_dir).read_agents()
     ticks = sum(a["ticks"] for a in agents)
 
     def per_tick(key: str) -> float | None:
