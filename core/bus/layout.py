@@ -22,7 +22,7 @@ __all__ = ["default_cell_size", "fleet_layout"]
 
 
 def default_cell_size(cfg: Config) -> float:
-    """The world's default (world/node.py, docs/protocol.md section 3)."""
+    """The world's default (world/session.py, docs/protocol.md section 3)."""
     return cfg.robot.sensing_range * (1.0 + 1e-6)
 
 

@@ -50,7 +50,7 @@ def cell_key(run: str, cell: tuple[int, int]) -> str:
 
 def cells_of(layout: dict[str, Any]) -> list[tuple[int, int, list[int], list[float], list[int], list[float]]]:
     """The occupied cells of a layout, ascending (cx, cy): (cx, cy, robot ids, robot_xy,
-    obstacle ids, obstacle_xy), grouped as the world's `_publish_cells` groups them."""
+    obstacle ids, obstacle_xy), grouped as the world's `publish_cells` (world/session.py) groups them."""
     size = layout["cell_size"]
     by_cell: dict[tuple[int, int], tuple[list[Any], list[Any], list[Any], list[Any]]] = {}
     for part, ids, xys in (("robots", 0, 1), ("obstacles", 2, 3)):
