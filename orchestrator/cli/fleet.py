@@ -162,6 +162,8 @@ def add_bench_fleet_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--barrier-ticks", type=int, help="ticks of each barrier per size (default: 600 / 400 / 200)")
     p.add_argument("--repeat", type=int, default=1, help="alternate the two barriers and the fleet this many times (median)")
     p.add_argument("--spawn", choices=["fork", "exec"], default="fork")
+    p.add_argument("--cell-size", type=float,
+                   help="the world's cell size, also the same-traffic barrier's (default: the sensing range)")
     p.add_argument("--timeout", type=float, default=600.0, help="per phase, seconds")
     p.add_argument("--keep", type=Path, help="keep the run directories here (default: a temporary directory)")
     p.add_argument("--out", type=Path, help="write the results as JSON here")

@@ -3,6 +3,8 @@ and N echoes (core/bus/barrier.py, core/bus/traffic.py). No timing is asserted, 
 they complete, count what they were sent, and end every process they start."""
 
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -83,3 +85,19 @@ def test_the_bench_runs_the_same_traffic_barrier(tmp_path):
     row = run_barrier(N, TICKS, tmp_path, timeout=90, layout=fleet_layout(cfg))
     assert row["deliveries_per_agent_tick"] > 1 and row["late_ticks"] == 0
     assert row["ticks_per_second"] > 0 and row["memory_mib"] is not None and row["cpu_ms_per_agent_tick"] > 0
+
+
+def test_bench_fleet_command_runs_the_three_of_them(tmp_path):
+    """`foresight bench fleet` end to end, small: bare barrier, same-traffic barrier, fleet."""
+    out = tmp_path / "bench.json"
+    p = subprocess.run([sys.executable, "-m", "orchestrator", "bench", "fleet", "--robots", "4", "--steps", "15",
+                        "--barrier-ticks", "20", "--cell-size", "16.000016", "--timeout", "120", "--out", str(out)],
+                       capture_output=True, text=True, timeout=170, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["barrier"]["deliveries_per_agent_tick"] == 1.0
+    assert row["traffic"]["deliveries_per_agent_tick"] > 1 and row["traffic"]["late_ticks"] == 0
+    assert row["fleet"]["move_misses"] == 0
+    assert row["percent_of_barrier"] > 0 and row["percent_of_traffic"] > 0
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("| 4 |")]
+    assert [ln.split(" | ")[1] for ln in lines] == ["bare barrier", "same-traffic barrier", "fleet"]
