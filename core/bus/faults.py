@@ -25,7 +25,7 @@ from typing import Any
 
 import zenoh
 
-from .bus import BusError
+from .bus import Bus, BusError, Inbox
 
 __all__ = ["FaultWindow", "FaultyBus", "windows_from_json"]
 
@@ -80,7 +80,7 @@ class _Counters:
 class FaultyBus:
     """The `Bus` interface, with faults. Everything not overridden goes to the inner bus."""
 
-    def __init__(self, bus, windows: Iterable[FaultWindow], seed: int, now: Callable[[], int]) -> None:
+    def __init__(self, bus: Bus, windows: Iterable[FaultWindow], seed: int, now: Callable[[], int]) -> None:
         self._bus = bus
         self._windows = list(windows)
         self._rng = random.Random(seed)
@@ -120,21 +120,21 @@ class FaultyBus:
             self.counters.dropped_out += 1
 
     # -- incoming --------------------------------------------------------------------
-    def subscribe(self, keyexpr: str, inbox, urgent: bool = True):
-        return self._bus.subscribe(keyexpr, _FaultyInbox(self, inbox), urgent)
+    def subscribe(self, keyexpr: str, inbox: Inbox, urgent: bool = True) -> Any:
+        return self._bus.subscribe(keyexpr, _FaultyInbox(self, inbox), urgent)  # type: ignore[arg-type]  # an Inbox by duck typing: bind + push
 
-    def ring(self, keyexpr: str, capacity: int = 64):
+    def ring(self, keyexpr: str, capacity: int = 64) -> _FaultyRing:
         return _FaultyRing(self, self._bus.ring(keyexpr, capacity))
 
 
 class _FaultyInbox:
     """Stands between a subscription's hand-off (on a Zenoh thread) and the real inbox."""
 
-    def __init__(self, fb: FaultyBus, inbox) -> None:
+    def __init__(self, fb: FaultyBus, inbox: Inbox) -> None:
         self._fb, self._inbox = fb, inbox
         self._loop: asyncio.AbstractEventLoop | None = None
 
-    def bind(self, loop) -> None:
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
         self._inbox.bind(loop)
 
@@ -156,7 +156,7 @@ class _FaultyInbox:
 
 
 class _FaultyRing:
-    def __init__(self, fb: FaultyBus, ring) -> None:
+    def __init__(self, fb: FaultyBus, ring: Any) -> None:
         self._fb, self._ring = fb, ring
         self._held: list[tuple[float, Any]] = []  # (due, sample), delayed deliveries
         self.key = ring.key

@@ -12,8 +12,11 @@ import logging
 import os
 import signal
 import sys
-from collections.abc import Awaitable, Callable
-from typing import NoReturn
+from collections.abc import Callable, Coroutine
+from types import FrameType
+from typing import Any, NoReturn, TypeVar
+
+T = TypeVar("T")
 
 __all__ = ["PARENT_ENV", "PROFILE_ENV", "STOP_GRACE", "die_with_parent", "exit_now", "install_stop_signals", "profiled", "run_node"]
 
@@ -44,7 +47,7 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
 STOP_GRACE = 10  # s: a node asked to stop that has not exited by then is ended by SIGALRM
 
 
-def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task, grace: int = STOP_GRACE) -> None:
+def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task[Any], grace: int = STOP_GRACE) -> None:
     """SIGTERM / SIGINT cancel `task` (the node's main task), so `finally` blocks and the
     bus's `__aexit__` run and the session closes cleanly.
 
@@ -54,7 +57,7 @@ def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task, gr
     clean-up hangs, still ends (a world left with no robots once ticked through the rest of
     its run without awaiting anything, deaf to SIGTERM).
     """
-    def on_signal(signum, frame) -> None:
+    def on_signal(signum: int, frame: FrameType | None) -> None:
         if grace > 0:
             left = signal.alarm(0)  # reads (and cancels) a pending alarm
             signal.alarm(left or grace)  # the first signal arms it; later ones keep its deadline
@@ -83,7 +86,7 @@ def exit_now(code: int) -> NoReturn:
     os._exit(code)
 
 
-def profiled(fn, name: str):
+def profiled(fn: Callable[[], T], name: str) -> T:
     """Run fn() under cProfile with a CPU-time clock when FORESIGHT_PROFILE_DIR is set,
     writing <dir>/<name>-<pid>.pstats (a developer's tool: on a loaded machine wall-clock
     samplers mostly see processes waiting for a core). Otherwise just fn()."""
@@ -101,7 +104,7 @@ def profiled(fn, name: str):
         prof.dump_stats(os.path.join(out, f"{name}-{os.getpid()}.pstats"))
 
 
-def run_node(name: str, main: Callable[[], Awaitable[int]],
+def run_node(name: str, main: Callable[[], Coroutine[Any, Any, int]],
              errors: tuple[type[BaseException], ...] = ()) -> int:
     """A node process's main: die with the parent, log to stderr, run `main()` on a new event
     loop (profiled when FORESIGHT_PROFILE_DIR is set). An exception of `errors` is a

@@ -59,7 +59,7 @@ class ForkedProcess:
     def wait(self, timeout: float | None = None) -> int | None:
         if self._done.wait(timeout):
             return self.returncode
-        raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
+        raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
 
     def send_signal(self, sig: int) -> None:
         if self._done.is_set():
@@ -82,8 +82,11 @@ class ForkedProcess:
 class SpawnerClient:
     """Drives one spawner process (a Popen with stdin and stdout pipes)."""
 
-    def __init__(self, popen: subprocess.Popen, ready_timeout: float = 120.0) -> None:
+    def __init__(self, popen: subprocess.Popen[bytes], ready_timeout: float = 120.0) -> None:
+        if popen.stdin is None or popen.stdout is None:
+            raise SpawnerError("the spawner needs its stdin and stdout as pipes")
         self.popen = popen
+        self._stdin, self._stdout = popen.stdin, popen.stdout
         self._procs: dict[str, ForkedProcess] = {}
         self._cond = threading.Condition()
         self._errors: list[str] = []
@@ -99,8 +102,8 @@ class SpawnerClient:
         jobs = list(jobs)
         lines = "".join(json.dumps({"spawn": n, "argv": a, "log": str(lg)}) + "\n" for n, a, lg in jobs)
         try:
-            self.popen.stdin.write(lines.encode())
-            self.popen.stdin.flush()
+            self._stdin.write(lines.encode())
+            self._stdin.flush()
         except (BrokenPipeError, ValueError, OSError) as e:
             raise SpawnerError(f"the spawner is gone: {e}") from None
         names = [n for n, _, _ in jobs]
@@ -117,14 +120,14 @@ class SpawnerClient:
     def close(self) -> None:
         """Close our end of its stdin (it then ends its children and exits)."""
         with contextlib.suppress(OSError, ValueError):
-            self.popen.stdin.close()
+            self._stdin.close()
 
     def join(self, timeout: float | None = None) -> None:
         self._reader.join(timeout)
 
     def _read(self) -> None:
         try:
-            for line in self.popen.stdout:
+            for line in self._stdout:
                 try:
                     msg = json.loads(line)
                 except ValueError:
