@@ -144,6 +144,8 @@ class WorldOptions(NodeOptions):
     ready_deadline: float = opt(5.0, "a respawned robot must be ready within this long (s)")
     startup_timeout: float = opt(120.0, "start without the robots that have not joined after this long (s)")
     max_missed: int = opt(2, "drop a robot after this many missed moves in a row", _int)
+    max_invalid: int = opt(3, "drop a robot after this many invalid moves (too far, outside the arena, not "
+                           "finite; world/judge.py); each one is held at the robot's last pose", _int)
     cell_size: float | None = opt(None, "side of the spatial cells (default: the sensing range, plus a hair)",
                                   optional=True)
     refill_timeout: float = opt(0.0, "after a loss, wait up to this long (s) at the next tick for a "
@@ -164,6 +166,7 @@ class WorldOptions(NodeOptions):
                 ("ready_deadline", self.ready_deadline > 0, "must be > 0"),
                 ("startup_timeout", self.startup_timeout >= 0, "must be >= 0"),
                 ("max_missed", self.max_missed >= 1, "must be >= 1"),
+                ("max_invalid", self.max_invalid >= 1, "must be >= 1"),
                 ("cell_size", self.cell_size is None or self.cell_size > 0, "must be > 0"),
                 ("refill_timeout", self.refill_timeout >= 0, "must be >= 0"),
                 ("rate", 0.1 <= self.rate <= 1000, "must be in [0.1, 1000] Hz"),

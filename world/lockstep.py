@@ -32,15 +32,17 @@ class LockstepWorld:
 
     # -- what the session hands us ---------------------------------------------------
     def move(self, rid: int, msg: dict[str, Any]) -> None:
+        # Keyed by tick, not by seq: the first move of robot rid for tick t counts, any
+        # other is a duplicate; a seq (anyone can forge a huge one) locks nobody out.
         s = self.s
-        if not s.seqs.accept(("robot", rid), msg["seq"]):
-            s.c.duplicate += 1
-        elif msg["t"] != s.sim.t or rid not in s.sim.pos:
+        if msg["t"] != s.sim.t or rid not in s.sim.pos:
             s.c.stale += 1
         elif rid in self.moves:
             s.c.duplicate += 1
-        else:
+        elif s.judge(rid, s.sim.pos[rid], msg["pos"]):
             self.moves[rid] = np.array(msg["pos"], dtype=float)
+        elif rid in s.sim.pos:  # held at its last pose for this tick (not a missed move)
+            self.moves[rid] = s.sim.pos[rid].copy()
 
     def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None:
         self.s.c.unexpected += 1  # the realtime clock's message

@@ -36,6 +36,8 @@ __all__ = ["RealtimeWorld"]
 
 log = logging.getLogger("world")
 
+MAX_SEQ_JUMP = 1000  # how far ahead of a robot's last pose seq its next one may be
+
 
 class RealtimeWorld:
     def __init__(self, session: WorldSession) -> None:
@@ -57,12 +59,26 @@ class RealtimeWorld:
         if rid not in s.sim.pos:
             s.c.unexpected += 1  # not (or no longer) part of the run
             return
-        if not s.seqs.accept(("robot", rid), msg["seq"]):
+        # seq orders a robot's poses, but may jump at most MAX_SEQ_JUMP ahead: a forged huge
+        # seq is an invalid move, not a new high-water mark that makes the real poses replays
+        last_seq = s.seqs.last.get(("robot", rid))
+        gap = msg["seq"] - (last_seq or 0)  # the first: seq counts what the robot sent, a bound on its steps
+        if gap <= 0:
             s.c.duplicate += 1
+            s.seqs.dropped += 1
             return
         if msg["life"] < self.life.get(rid, 1):
             s.c.stale += 1  # the old life, before our respawn order arrived
             return
+        # realtime poses may be dropped on the way: a pose may be up to `gap` steps (its
+        # seq's distance from the last one we took) from the last pose we hold
+        last = self.moves.get(rid, s.sim.pos[rid]) if msg["life"] == self.life.get(rid, 1) else s.sim.pos[rid]
+        if gap > MAX_SEQ_JUMP:
+            s.invalid(rid, f"seq jumped by {gap}")
+            return
+        if not s.judge(rid, last, msg["pos"], steps=gap):
+            return  # held at the last pose we took
+        s.seqs.last[("robot", rid)] = msg["seq"]
         self.life[rid] = msg["life"]
         self.heard[rid] = (s.clock.now(), msg["life"])
         self.moves[rid] = np.array(msg["pos"], dtype=float)

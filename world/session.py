@@ -28,6 +28,7 @@ from core.inbound import receive
 from core.nodeopts import WorldOptions
 from core.params import Config
 
+from .judge import judge_move
 from .record import WorldRecord
 from .sim import WorldSim
 
@@ -43,7 +44,8 @@ class Counters:
     duplicate: int = 0
     unexpected: int = 0
     move_misses: int = 0
-    logged: set[str] = field(default_factory=set)
+    invalid: dict[int, int] = field(default_factory=dict)  # robot -> invalid moves (robots of the run only)
+    logged: set[str] = field(default_factory=set)  # kinds of garbage logged once (bounded: key kinds)
 
 
 class MoveSink(Protocol):
@@ -185,7 +187,9 @@ class WorldSession:
                 "startup_seconds": round(startup, 3), "run_seconds": round(run_seconds, 3)}
         tail = {"cell_size": self.cell_size, "move_deadline": o.move_deadline, "pose_deadline": o.pose_deadline,
                 "malformed": c.malformed, "stale": c.stale, "duplicate": c.duplicate, "unexpected": c.unexpected,
-                "move_misses": c.move_misses, "inbox_overflow": self.inbox.overflow, "pid": os.getpid(), **extra}
+                "move_misses": c.move_misses, "invalid_moves": sum(c.invalid.values()),
+                "invalid_moves_by_robot": {str(r): k for r, k in sorted(c.invalid.items())},
+                "inbox_overflow": self.inbox.overflow, "pid": os.getpid(), **extra}
         return self.record.summary(sim, head, tail)
 
     # -- inbound ---------------------------------------------------------------------
@@ -245,6 +249,22 @@ class WorldSession:
                 self.event("joined", tick=sim.t, robot=rid, pos=[float(v) for v in sim.pos[rid]])
         self.pending_activation.clear()
         return out
+
+    def judge(self, rid: int, last: np.ndarray, new, steps: int = 1) -> bool:
+        """Is robot rid's move last -> new one an honest robot can make (world/judge.py)?
+        An invalid one is counted (the caller holds the robot at `last`); the
+        `max_invalid`-th drops the robot, "invalid moves". Nothing a robot sends ends the world."""
+        why = judge_move(last, new, self.cfg.robot.step, self.sim.arena, steps)
+        if why is None:
+            return True
+        self.invalid(rid, why)
+        return False
+
+    def invalid(self, rid: int, why: str) -> None:
+        k = self.c.invalid[rid] = self.c.invalid.get(rid, 0) + 1
+        log.warning("robot %d: invalid move at tick %d (%s), %d of %d", rid, self.sim.t, why, k, self.o.max_invalid)
+        if k >= self.o.max_invalid:
+            self.lose(rid, "invalid moves")
 
     def lose(self, rid: int, reason: str) -> None:
         self.sim.remove(rid)
