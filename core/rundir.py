@@ -12,7 +12,7 @@
 | world.json | the world | the world's own summary |
 | agents/agent-<id>.json | each agent, on exit | its counters |
 | logs/<name>.log | the launcher | every child's stdout and stderr |
-| summary.json | the launcher (or attach), last | the run's summary |
+| summary.json | the launcher (or attach), last | the run's summary, `status` "complete" or "failed" (with `reason`, `last_tick`); the launcher writes it first with status "running", so a launcher killed outright (SIGKILL) leaves "running": the run did not finish |
 
 JSON files are written atomically (a temporary file, then a rename): a reader never sees
 half a file, even when the writer is killed.

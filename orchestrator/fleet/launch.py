@@ -5,8 +5,10 @@ The children are started and ended by `orchestrator.fleet.Fleet`: every exit pat
 SIGKILL after a grace period), and each child dies with its parent (PR_SET_PDEATHSIG).
 
 The run directory runs/<run-id>/ (its files: core/rundir.py) gets config.json and
-provenance.json first, then options/<node>.json (what each node is started with), the
-world's and the agents' files, and summary.json last.
+provenance.json first, then summary.json with status "running", options/<node>.json (what
+each node is started with), the world's and the agents' files, and summary.json again last:
+"complete", or "failed" with the reason (the world failed, the timeout, an interrupt, every
+robot lost) and the last tick seen. "running" left behind means the launcher was killed.
 """
 
 from __future__ import annotations
@@ -159,13 +161,18 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     run_dir = rd.path
     rd.write_json(rd.CONFIG, cfg.to_dict())
     rd.write_json(rd.PROVENANCE, provenance(run=run, mode=o.mode))
+    # replaced at the end (complete or failed); left "running" only by a launcher that was
+    # killed outright (SIGKILL): the run did not finish
+    rd.write_json(rd.SUMMARY, _head(run, run_dir, cfg, o, "running"))
+    monitor: _Supervisor | None = None
     view = None
     if o.live is not None:  # before the fleet: it has its start-up costs
         from orchestrator.view.fleet_view import FleetView
 
         view = FleetView(cfg, o.live, run)
     t0 = time.monotonic()
-    with INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
+    failed = _FailedSummary(rd, _head(run, run_dir, cfg, o, "failed"), lambda: monitor)
+    with failed, INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
         endpoint = o.router or fleet.start_router()
         world = fleet.start("world", "world", node_args(o, endpoint, run_dir, "world", o.world_options(run, run_dir)))
         # agent-i asks for robot id i: the fault plan's robot ids name these processes
@@ -189,8 +196,34 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
             spawner.join(10.0)
         codes = {c.name: c.popen.returncode for c in fleet.children if c.name != "spawner"}
     if codes["world"] != 0:
-        raise LaunchError(f"the world exited with {codes['world']}; see {world.log}")
+        with failed:
+            raise LaunchError(f"the world exited with {codes['world']}; see {world.log}")
     return _aggregate(run, run_dir, cfg, o, endpoint, codes, monitor, time.monotonic() - t0)
+
+
+def _head(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, status: str) -> dict[str, Any]:
+    return {"run": run, "status": status, "method": cfg.run.method, "robots": cfg.run.robots,
+            "obstacles": cfg.obstacles.count, "steps": cfg.run.steps, "seed": cfg.run.seed, "mode": o.mode,
+            "run_dir": str(run_dir)}
+
+
+@dataclass
+class _FailedSummary:
+    """`with` it: whatever escapes (a failed world, the timeout, an interrupt) first replaces
+    summary.json with status "failed", the reason and the last tick the launcher saw."""
+
+    rd: RunDir
+    head: dict[str, Any]
+    monitor: Callable[[], Any]
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, typ, e, tb) -> None:
+        if e is not None:
+            mon = self.monitor()
+            self.rd.write_json(self.rd.SUMMARY, {**self.head, "reason": str(e) or typ.__name__,
+                                                 "last_tick": mon.mon.tick if mon is not None else None})
 
 
 class _Supervisor:
@@ -290,9 +323,11 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
     rd = RunDir(run_dir)
     world = rd.read_json(rd.WORLD)
     agents = rd.read_agents()
+    # robots still in the run at the end: the n started and those that joined, less the lost
+    alive = cfg.run.robots + len(world["joined"]) - len(world["lost"])
     summary = {
-        "run": run, "method": cfg.run.method, "robots": cfg.run.robots, "obstacles": cfg.obstacles.count,
-        "steps": cfg.run.steps, "seed": cfg.run.seed, "mode": o.mode,
+        **_head(run, run_dir, cfg, o, "complete" if alive > 0 else "failed"),
+        **({} if alive > 0 else {"reason": "every robot was lost", "last_tick": world["ticks"]}),
         "collisions": world["collisions"], "mean_potential": world["mean_potential"],
         # what the orchestrator heard on the bus: messages, and distinct (tick, robot)
         "collisions_heard": monitor.mon.collision_messages, "collisions_heard_distinct": len(monitor.mon.collisions),
@@ -302,7 +337,8 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
         "router": endpoint, "exit_codes": codes,
         "malformed": {"world": world["malformed"], "agents": sum(a["malformed"] for a in agents),
                       "orchestrator": monitor.mon.malformed},
-        "move_misses": world["move_misses"], "pose_timeouts": sum(a["pose_timeouts"] for a in agents),
+        "move_misses": world["move_misses"], "invalid_moves": world.get("invalid_moves", 0),
+        "invalid_moves_by_robot": world.get("invalid_moves_by_robot", {}), "pose_timeouts": sum(a["pose_timeouts"] for a in agents),
         "fleet_up_seconds": round(monitor.fleet_up, 3) if monitor.fleet_up is not None else None,
         "tick_p50_ms": world.get("tick_p50_ms"), "tick_p99_ms": world.get("tick_p99_ms"),
         "max_tick_gap_seconds": world.get("max_tick_gap_seconds"),
@@ -313,7 +349,7 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
         "faults": monitor.faults.record if monitor.faults is not None else [],
         **({"live": {"url": getattr(o.live, "url", None), **monitor.view.report()}}
            if monitor.view is not None else {}),
-        "events": "events.jsonl", "provenance": "provenance.json", "run_dir": str(run_dir),
+        "events": "events.jsonl", "provenance": "provenance.json",
     }
     rd.write_json(rd.SUMMARY, summary)
     return summary
