@@ -143,9 +143,11 @@ class WorldSession:
         """Subscriptions (moves or, realtime, poses; readies; the robots' liveliness), the
         join queryable, then the world's token."""
         bus, run = self.bus, self.run_id
-        bus.subscribe(wire.pose_all(run) if self.o.clock == "realtime" else wire.move_sub(run), self.inbox,
-                      urgent=False)
-        bus.subscribe(wire.ready_sub(run), self.inbox, urgent=False)
+        # payloads over the kind's wire limit are dropped in the receive thread, uncopied
+        realtime = self.o.clock == "realtime"
+        bus.subscribe(wire.pose_all(run) if realtime else wire.move_sub(run), self.inbox, urgent=False,
+                      max_payload=wire.SCHEMAS["pose" if realtime else "move"][0])
+        bus.subscribe(wire.ready_sub(run), self.inbox, urgent=False, max_payload=wire.SCHEMAS["ready"][0])
         bus.watch_liveliness(wire.alive_sub(run, "robot"), self.inbox)
         bus.queryable(wire.join_key(run), self.inbox)
         bus.declare_token(wire.alive_key(run, "world", 0))
@@ -189,7 +191,7 @@ class WorldSession:
                 "malformed": c.malformed, "stale": c.stale, "duplicate": c.duplicate, "unexpected": c.unexpected,
                 "move_misses": c.move_misses, "invalid_moves": sum(c.invalid.values()),
                 "invalid_moves_by_robot": {str(r): k for r, k in sorted(c.invalid.items())},
-                "inbox_overflow": self.inbox.overflow, "pid": os.getpid(), **extra}
+                "inbox_overflow": self.inbox.overflow, "oversize": self.inbox.oversize, "pid": os.getpid(), **extra}
         return self.record.summary(sim, head, tail)
 
     # -- inbound ---------------------------------------------------------------------

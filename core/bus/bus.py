@@ -83,6 +83,7 @@ class Inbox:
     def __init__(self, maxsize: int = 100_000) -> None:
         self.maxsize = maxsize
         self.overflow = 0
+        self.oversize = 0  # payloads over the subscription's max_payload, dropped unqueued
         self._items: collections.deque[Any] = collections.deque()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._waiter: asyncio.Future | None = None
@@ -185,10 +186,13 @@ class Inbox:
         return await self.get()
 
 
-def _sample_handoff(inbox: Inbox, urgent: bool) -> Callable[[zenoh.Sample], None]:
+def _sample_handoff(inbox: Inbox, urgent: bool, max_payload: int | None = None) -> Callable[[zenoh.Sample], None]:
     push, put, delete = inbox.push, zenoh.SampleKind.PUT, "delete"
 
     def on_sample(s: zenoh.Sample) -> None:
+        if max_payload is not None and len(s.payload) > max_payload:
+            inbox.oversize += 1  # never copied nor queued: junk cannot fill memory with big payloads
+            return
         push(Sample(str(s.key_expr), s.payload.to_bytes(), "put" if s.kind == put else delete), urgent)
     return on_sample
 
@@ -285,11 +289,12 @@ class Bus:
         return str(self.session.zid())
 
     # -- pub/sub ----------------------------------------------------------------------
-    def subscribe(self, keyexpr: str, inbox: Inbox, urgent: bool = True) -> _Handle:
+    def subscribe(self, keyexpr: str, inbox: Inbox, urgent: bool = True, max_payload: int | None = None) -> _Handle:
         """Samples go to `inbox`; urgent ones wake a waiting consumer at once, the others
-        only count towards the batch it waits for (`Inbox.wait(want=...)`)."""
+        only count towards the batch it waits for (`Inbox.wait(want=...)`). A payload over
+        max_payload bytes (the kind's wire limit) is counted (`Inbox.oversize`) and dropped."""
         inbox.bind(self._loop)
-        sub = self.session.declare_subscriber(keyexpr, _direct(_sample_handoff(inbox, urgent)))
+        sub = self.session.declare_subscriber(keyexpr, _direct(_sample_handoff(inbox, urgent, max_payload)))
         return self._own(sub)
 
     def ring(self, keyexpr: str, capacity: int = 64) -> Ring:

@@ -91,6 +91,26 @@ def test_pubsub_hands_off_to_the_loop_thread_and_declarations_precede_tokens(rou
     asyncio.run(go())
 
 
+def test_a_payload_over_max_payload_is_counted_and_never_queued(router):
+    """10,000 oversize junk payloads on distinct keys: none is queued (memory stays bounded),
+    each is counted; a payload within the limit behind them still comes through, in order."""
+    async def go():
+        async with client(router) as a, client(router) as b:
+            inbox, alive_inbox = Inbox(), Inbox()
+            b.watch_liveliness(wire.alive_sub("big", "robot"), alive_inbox)
+            a.subscribe("swarm/big/move/*", inbox, max_payload=256)
+            a.declare_token(wire.alive_key("big", "robot", 0))  # after the subscription: it is in place once seen
+            assert (await _next(alive_inbox)).kind == "put"
+            for k in range(10_000):
+                b.put(f"swarm/big/move/{k}", b"x" * 257)
+            b.put("swarm/big/move/1", b"y" * 256)
+            got = await _next(inbox)
+            assert got.payload == b"y" * 256 and len(inbox) == 0
+            assert inbox.oversize == 10_000
+
+    asyncio.run(go())
+
+
 def test_query_is_answered_from_the_loop(router):
     async def go():
         async with client(router) as server, client(router) as asker:
