@@ -50,6 +50,7 @@ def test_distributed_lockstep_equals_batch(method, tmp_path):
     assert diff <= 1e-6
     assert events == expected_events
     assert summary["collisions"] == len(expected_events) and summary["agents_lost"] == 0
+    assert summary["invalid_moves"] == 0  # the move judge passes every honest move
     assert set(summary["exit_codes"].values()) == {0}
     assert summary["mean_potential"] == pytest.approx(float(res.potential["V"].mean()), rel=1e-9)
     for name in ("config.json", "provenance.json", "summary.json", "events.jsonl", "world.json"):

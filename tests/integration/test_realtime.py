@@ -45,7 +45,7 @@ def test_a_realtime_run_reports_its_control_rate_and_the_age_of_its_data(tmp_pat
     summary, events, agents, traj = _run(tmp_path, "rt", CFG, world=dict(poses=poses))
     assert summary["mode"] == "realtime" and summary["ticks"] == CFG.run.steps
     assert set(summary["exit_codes"].values()) == {0} and summary["agents_lost"] == 0
-    assert sum(summary["malformed"].values()) == 0
+    assert sum(summary["malformed"].values()) == 0 and summary["invalid_moves"] == 0  # the judge passes honest poses
     rate, age = summary["control_rate_hz"], summary["data_age_ms"]
     assert rate["mean"] > 0 and rate["min"] > 0  # (its value is a timing: see the bench, not here)
     assert 0 < age["p50"] <= age["p99"]
