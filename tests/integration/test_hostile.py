@@ -101,26 +101,21 @@ def test_a_lying_robot_is_judged_and_dropped_and_the_run_completes(tmp_path):
 
 
 @pytest.mark.timeout(180)
-def test_a_run_that_lost_every_robot_fails_and_says_why(tmp_path):
-    cfg = BASE.replace(run__robots=3, run__steps=30)
-    run = "all-lost"
-    killed = []
+def test_a_run_that_lost_every_robot_fails_says_why_and_the_command_exits_1(tmp_path, capsys):
+    from orchestrator.cli import main
 
-    def kill_agents(info, started):
-        for name, pid in started["pids"].items():
-            if name.startswith("agent-"):
-                os.kill(pid, signal.SIGKILL)
-                killed.append(pid)
-
-    at = AtTick(kill_agents)
-    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run), progress=at)
-    assert wait_gone(killed, 10.0) == []
-    assert len(killed) == cfg.run.robots
-    on_disk = json.loads((tmp_path / run / "summary.json").read_text())
+    plan = tmp_path / "kill-all.toml"
+    plan.write_text(f'[[action]]\nat = {AT}\ndo = "kill"\nrobots = [0, 1, 2]\n')
+    assert main(["launch", "--robots", "3", "--obstacles", "2", "--steps", "30", "--method", "naive", "--seed", "3",
+                 "--out", str(tmp_path), "--run-id", "all-lost", "--json", "--faults", str(plan)]) == 1
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    summary = lines[-1]
+    on_disk = json.loads((tmp_path / "all-lost" / "summary.json").read_text())
     for s in (summary, on_disk):
         assert s["status"] == "failed" and s["reason"] == "every robot was lost", s
-        assert s["agents_lost"] == cfg.run.robots
-    assert {e["reason"] for e in summary["lost"]} == {"liveliness"}
+        assert s["agents_lost"] == 3 and {e["reason"] for e in s["lost"]} == {"liveliness"}
+    assert sorted((f["robot"], f["tick"]) for f in on_disk["faults"]) == [(0, AT), (1, AT), (2, AT)]  # by the plan
+    assert wait_gone(lines[0]["pids"].values(), 10.0) == []
 
 
 @pytest.mark.timeout(180)
