@@ -161,6 +161,9 @@ class RunParams:
     runs: int = 20  # R
     seed: int = 0
     metric_every: int = 5  # potential V sampled every this many steps
+    # also sample the full-range V (every pair of robots: quadratic in n); V_sensed, over
+    # the sensed pairs only, is always sampled and costs time linear in n
+    full_potential: bool = True
 
     def __post_init__(self) -> None:
         _check(self.method in METHODS, "run.method", f"must be one of {METHODS}, got {self.method!r}")
