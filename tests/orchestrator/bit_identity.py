@@ -112,6 +112,31 @@ def world_digests(name: str) -> dict[str, str]:
             "potential": _digest(np.array(w.potential, dtype=float)), "collisions_total": len(hits)}
 
 
+def machine_fingerprint() -> str:
+    """Digest of the transcendental functions the simulator uses (numpy's, which may be
+    SIMD builds, and libm's through numba) on fixed inputs: where it differs from the
+    reference's, the stored digests cannot apply, whatever the simulator does."""
+    import numba
+
+    @numba.njit
+    def libm(x, y):
+        out = np.empty((6, x.size))
+        for i in range(x.size):
+            out[0, i] = math.asinh(x[i])
+            out[1, i] = math.atan2(x[i], y[i])
+            out[2, i] = math.cos(x[i])
+            out[3, i] = abs(x[i]) ** -1.5
+            out[4, i] = math.sqrt(abs(x[i]))
+            out[5, i] = math.sin(x[i])
+        return out
+
+    g = np.random.default_rng(12345)
+    x = g.standard_normal(4096) * 10.0 ** g.uniform(-3, 3, 4096)
+    y = g.standard_normal(4096)
+    return _digest(np.cos(x), np.sin(x), np.arctan2(x, y), np.arcsinh(x), np.abs(x) ** 1.5, np.mod(x, 2 * np.pi),
+                   libm(x, y))
+
+
 def compute_all() -> dict[str, dict]:
     out = {name: batch_digests(name) for name in CASES}
     out.update({name: world_digests(name) for name in WORLD_CASES})
@@ -121,6 +146,6 @@ def compute_all() -> dict[str, dict]:
 if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
         sys.exit("usage: python -m tests.orchestrator.bit_identity --write  (only from the code being guarded)")
-    data = {"revision": REVISION, "base": BASE, "cases": compute_all()}
+    data = {"revision": REVISION, "base": BASE, "machine": machine_fingerprint(), "cases": compute_all()}
     REFERENCE.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     print(f"wrote {REFERENCE}")
