@@ -115,18 +115,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ticks", type=int, default=200)
     ap.add_argument("--no-full-potential", action="store_true",
                     help="skip the full-range potential (run.full_potential = false)")
-    ap.add_argument("--json", action="store_true", help="print the rows as JSON lines instead of a table")
+    ap.add_argument("--out", help="also write the rows as JSON to this file")
     args = ap.parse_args(argv)
     bench_world(10, 3)  # load the compiled kernels first
     rows = []
     for n in args.robots:
         print(f"world N={n} ...", file=sys.stderr, flush=True)
         rows.append(bench_world(n, args.ticks, False if args.no_full_potential else None))
-    if args.json:
-        for r in rows:
-            print(json.dumps(r))
-    else:
-        print(markdown(rows), end="")
+    print(markdown(rows), end="")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(rows, f, indent=1)
     return 0
 
 
