@@ -22,8 +22,8 @@ from core.metrics import swept_min_distance
 from core.obstacles import batch_trajectories
 from core.params import Config, PotentialParams
 from core.perception import Perception
+from core.seeds import run_rngs
 from core.spawn import initial_robots, respawn_point
-from orchestrator.batch import run_rngs
 
 
 @numba.njit(cache=True)
@@ -105,7 +105,8 @@ def simulate_all_pairs(cfg: Config, trajectory_hook=None):
     run_ids = np.arange(rp.runs)
     R, n, m, T = len(run_ids), rp.robots, cfg.obstacles.count, rp.steps
     arena = make_arena(cfg.arena)
-    rng_obs, rng_rob, rng_resp = zip(*(run_rngs(rp.seed, int(r)) for r in run_ids), strict=True)
+    rngs = [run_rngs(rp.seed, int(r)) for r in run_ids]
+    rng_obs, rng_rob, rng_resp = ([g[k] for g in rngs] for k in ("obstacles", "robots", "respawn"))
     traj = batch_trajectories(list(rng_obs), m, T, cfg.obstacles, cfg.obstacle_speed, arena)
     pos = np.stack([initial_robots(g, n, arena, traj[i, 0], cfg.spawn) for i, g in enumerate(rng_rob)])
     memory = ObstacleMemory.empty((R, n), m, cfg.prediction) if method == "pred" else None

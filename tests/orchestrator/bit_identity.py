@@ -74,7 +74,7 @@ def _digest(*arrays) -> str:
 
 
 def batch_digests(name: str) -> dict[str, str]:
-    from orchestrator.batch import simulate
+    from orchestrator.sim.batch import simulate
 
     cfg = Config().replace(**BASE, **CASES[name])
     traj = Digest()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from core.params import Config
-from orchestrator.batch import simulate
+from orchestrator.sim.batch import simulate
 from tests.orchestrator.allpairs import simulate_all_pairs
 from tests.orchestrator.bit_identity import (
     BASE,
