@@ -267,16 +267,17 @@ def _runs(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
-def near(q: np.ndarray, p: np.ndarray, radius: float, exclude_self: bool = False):
+def near(q: np.ndarray, p: np.ndarray, radius: float, exclude_self: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per run and query, the points within `radius` (squared distance <= radius**2),
     ascending index: CSR (offsets (R Q + 1,), idx). q (R, Q, 2), p (R, P, 2)."""
-    return near_kernel(_runs(q), _runs(p), float(radius), float(radius) ** 2, bool(exclude_self))
+    offsets, idx = near_kernel(_runs(q), _runs(p), float(radius), float(radius) ** 2, bool(exclude_self))
+    return offsets, idx
 
 
 def pad(offsets: np.ndarray, idx: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
     """CSR rows -> (*lead, K) indices padded with -1."""
-    rows = math.prod(lead)
-    return pad_kernel(offsets, idx, rows).reshape(*lead, -1)
+    out: np.ndarray = pad_kernel(offsets, idx, math.prod(lead))
+    return out.reshape(*lead, -1)
 
 
 def gather(ids: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -290,4 +291,5 @@ def swept_hits(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, r
     """Robots a0 -> a1 (R, n, 2) that come closer than rc to an obstacle b0 -> b1 (R, m, 2)
     during the step: (H, 3) int (run, robot, nearest obstacle), in (run, robot) order.
     The same decision as `swept_min_distance(...) < rc` with argmin over all pairs."""
-    return swept_kernel(_runs(a0), _runs(a1), _runs(b0), _runs(b1), float(rc))
+    hits: np.ndarray = swept_kernel(_runs(a0), _runs(a1), _runs(b0), _runs(b1), float(rc))
+    return hits

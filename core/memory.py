@@ -197,7 +197,7 @@ class SparseMemory:
         """Forget every record of the robots in `where` (lead) bool: respawned robots."""
         self.ids[np.asarray(where).reshape(-1)] = -1
 
-    def records(self, now: float):
+    def records(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(pos (*lead, S, 3, 2), time (*lead, S, 3), count (*lead, S), ids (*lead, S)): the
         records of the obstacles sensed at `now`, ascending id, S the most of any robot
         (count 0 and id -1 in the slots left over)."""

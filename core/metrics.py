@@ -76,16 +76,18 @@ def potential_terms(robots: np.ndarray, obstacles: np.ndarray, arena: Arena,
     lead = robots.shape[:-2]
     rob = as_flat(robots, 2)
     obs = as_flat(obstacles, 2)
-    rr, ro, rr_s, ro_s = (np.full(len(rob), np.nan) for _ in range(4))
+    sums = np.full((4, len(rob)), np.nan)  # rr, ro (full range), rr_s, ro_s (sensed)
     w_r, w_o, h, rng = float(pot.w_robot), float(pot.w_obstacle), float(pot.h), float(sensing_range)
     if full:
-        pair_potential_kernel(rob, obs, w_r, w_o, h, rr, ro)
+        pair_potential_kernel(rob, obs, w_r, w_o, h, sums[0], sums[1])
     # pairs within the range padded a little (sqrt may round a squared distance just
     # above rng^2 down to rng); the exact test is the kernel's r <= rng
     pad = rng * (1 + 1e-9) + 1e-9
-    _near_sum(rob, rob, *near(rob, rob, pad, exclude_self=True), w_r, h, rng, True, rr_s)
-    _near_sum(rob, obs, *near(rob, obs, pad), w_o, h, rng, False, ro_s)
-    rr, ro, rr_s, ro_s = (a.reshape(lead) for a in (rr, ro, rr_s, ro_s))
+    offsets, idx = near(rob, rob, pad, exclude_self=True)
+    _near_sum(rob, rob, offsets, idx, w_r, h, rng, True, sums[2])
+    offsets, idx = near(rob, obs, pad)
+    _near_sum(rob, obs, offsets, idx, w_o, h, rng, False, sums[3])
+    rr, ro, rr_s, ro_s = (a.reshape(lead) for a in sums)
     rb = np.sum(boundary_potential(robots, arena, pot.w_boundary, pot.h), axis=-1)
     rb_s = np.sum(boundary_potential(robots, arena, pot.w_boundary, pot.h, sensing_range), axis=-1)
     return {"rr": rr, "ro": ro, "rb": rb, "V": rr + ro + rb, "V_eq5": rr + 0.5 * (ro + rb),

@@ -21,11 +21,12 @@ import math
 import os
 import sys
 import time
+from typing import Any, cast
 
 import numpy as np
 
 from core import wire
-from core.bus import BusConfig, Sample
+from core.bus import Bus, BusConfig, Sample
 from core.params import Config
 
 from .node import WorldNode, WorldOptions
@@ -53,10 +54,11 @@ def _config(n: int, full_potential: bool | None) -> Config:
     return Config().replace(**over)
 
 
-def bench_world(n: int, ticks: int, full_potential: bool | None = None) -> dict:
+def bench_world(n: int, ticks: int, full_potential: bool | None = None) -> dict[str, Any]:
     cfg = _config(n, full_potential)
     bus = _CountingBus()
-    node = WorldNode(WorldOptions(run="bench", bus=BusConfig(connect=("tcp/127.0.0.1:7447",)), cfg=cfg), bus)
+    node = WorldNode(WorldOptions(run="bench", bus=BusConfig(connect=("tcp/127.0.0.1:7447",)), cfg=cfg),
+                     cast(Bus, bus))  # only put() is called
     sim = node.sim
     for _ in range(n):
         sim.activate(sim.join()[0])
@@ -97,7 +99,7 @@ def bench_world(n: int, ticks: int, full_potential: bool | None = None) -> dict:
             "full_potential": getattr(cfg.run, "full_potential", True), "loadavg": os.getloadavg()}
 
 
-def markdown(rows: list[dict]) -> str:
+def markdown(rows: list[dict[str, Any]]) -> str:
     head = ("| N | m | full-range V | moves ms | advance ms | cells ms | tick ms CPU (wall) | world ticks/s CPU "
             "(wall) | cell messages / tick | KiB / tick | load (1 min) |")
     lines = [head, "|---" * 11 + "|"]

@@ -90,7 +90,8 @@ def run_one(method: str, n: int, steps: int, runs: int, seed: int, timeout: floa
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
     if out.returncode != 0:
         raise RuntimeError(f"{method} n={n}: child exited {out.returncode}: {out.stderr.strip()[-2000:]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    row: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
+    return row
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:

@@ -115,9 +115,9 @@ def write_scale_report(res: ExperimentResult, out: Path, provenance: dict[str, A
              "events": out / "events.csv", "provenance": out / "provenance.json", "figure": out / "scale.png"}
     files["table_md"].write_text(markdown_table(rows))
     with files["table_csv"].open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+        dw = csv.DictWriter(f, fieldnames=list(rows[0]))
+        dw.writeheader()
+        dw.writerows(rows)
     with files["runs_csv"].open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["label", "n", "run", "collisions"])
