@@ -2,11 +2,12 @@
 or `foresight bench scale --world`).
 
 For each N at the paper's density (arena radius 18 sqrt(N / 80), m = round(3 N / 80)
-obstacles) a WorldNode with a bus that only counts bytes runs `--ticks` ticks of what
-world/node.py does per tick besides waiting: decode and accept N move messages (encoded
-beforehand, as the agents send them), judge and respawn and step the obstacles
-(`WorldSim.advance`, the potential sampled every metric_every ticks) and build and encode
-the cell states (`WorldNode._publish_cells`). The moves are synthetic: a seeded random
+obstacles) a WorldSession with a bus that only counts bytes, and the lockstep loop beside
+it, run `--ticks` ticks of what the world does per tick besides waiting: decode and accept
+N move messages (encoded beforehand, as the agents send them; `WorldSession.dispatch` ->
+`LockstepWorld.move`), judge and respawn and step the obstacles (`WorldSim.advance`, the
+potential sampled every metric_every ticks) and build and encode the cell states
+(`WorldSession.publish_cells`). The moves are synthetic: a seeded random
 walk of at most one step per robot, projected into the arena. Reported: CPU ms per tick
 of each part (process time: steadier than wall time on a shared machine), and ticks/s of
 the world alone (1 / their sum, and from wall time): the ceiling the world puts on a
@@ -21,15 +22,17 @@ import math
 import os
 import sys
 import time
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
 from core import wire
-from core.bus import Bus, BusConfig, Sample
+from core.bus import Sample
+from core.nodeopts import WorldOptions
 from core.params import Config
 
-from .node import WorldNode, WorldOptions
+from .lockstep import LockstepWorld
+from .session import WorldSession
 
 __all__ = ["bench_world"]
 
@@ -57,9 +60,9 @@ def _config(n: int, full_potential: bool | None) -> Config:
 def bench_world(n: int, ticks: int, full_potential: bool | None = None) -> dict[str, Any]:
     cfg = _config(n, full_potential)
     bus = _CountingBus()
-    node = WorldNode(WorldOptions(run="bench", bus=BusConfig(connect=("tcp/127.0.0.1:7447",)), cfg=cfg),
-                     cast(Bus, bus))  # only put() is called
-    sim = node.sim
+    session = WorldSession(WorldOptions(run="bench"), bus, cfg)  # only bus.put is called
+    loop = LockstepWorld(session)  # the session hands it the moves
+    sim = session.sim
     for _ in range(n):
         sim.activate(sim.join()[0])
     sim.start()
@@ -78,13 +81,13 @@ def bench_world(n: int, ticks: int, full_potential: bool | None = None) -> dict[
                                                                     pos=[float(x), float(y)]))
                    for rid, (x, y) in zip(ids, new.tolist(), strict=True)]
         w0, c0 = time.perf_counter(), time.process_time()
-        node.moves = {}
+        loop.moves = {}
         for s in samples:
-            node._dispatch(s)
+            session.dispatch(s)
         c1 = time.process_time()
-        collisions += len(sim.advance(node.moves))
+        collisions += len(sim.advance(loop.moves))
         c2 = time.process_time()
-        node._publish_cells(sim.t)
+        session.publish_cells(sim.t)
         c3, w3 = time.process_time(), time.perf_counter()
         parts["moves"] += c1 - c0
         parts["advance"] += c2 - c1
