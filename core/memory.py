@@ -98,7 +98,7 @@ def select_records(pos: np.ndarray, time: np.ndarray, count: np.ndarray, spacing
 
 
 @numba.njit(cache=True)
-def _sparse_update(ids, pos, time, count, offsets, idx, obs, per_run, now, max_age, first):
+def _sparse_update(ids, pos, time, count, offsets, idx, obs, per_run, now, max_age, first):  # type: ignore[no-untyped-def]  # a numba kernel
     """`ObstacleMemory.update` on the slots of rows first.. (see SparseMemory). Returns the
     row whose slots would overflow (left untouched), or -1 when every row is done."""
     rows, cap, b = pos.shape[0], pos.shape[1], pos.shape[2]
@@ -209,7 +209,7 @@ class SparseMemory:
 
 
 @numba.njit(cache=True)
-def _sensed_now(ids, pos, time, count, now):
+def _sensed_now(ids, pos, time, count, now):  # type: ignore[no-untyped-def]  # a numba kernel
     """The slots sensed at `now` (newest record at now), packed to the front of each row."""
     rows, cap = ids.shape
     width = 1

@@ -42,7 +42,7 @@ def swept_min_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.nd
 
 
 @numba.njit(cache=True)
-def _near_sum(p, q, offsets, idx, w, h, rng, upper, out):
+def _near_sum(p, q, offsets, idx, w, h, rng, upper, out):  # type: ignore[no-untyped-def]  # a numba kernel
     """out[b] = w sum 1/r^h over the pairs (i, j) of the CSR lists with r <= rng (and j > i
     if `upper`), r = max(|p_i - q_j|, 1e-9): in (i, j) order, as the all-pairs loop of
     kernels.pair_potential_kernel summed them."""

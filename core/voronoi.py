@@ -211,7 +211,8 @@ def _voronoi_kernel(p, gens, gmask, arena, radius):
     return centroid, area_out
 
 
-def voronoi_cells(p, gens, gmask, arena_vertices, radius):
+def voronoi_cells(p: np.ndarray, gens: np.ndarray, gmask: np.ndarray, arena_vertices: np.ndarray,
+                  radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact area and centroid of each robot's r-limited Voronoi cell.
 
     p: (..., 2) robot positions. gens: (..., K, 2) generator positions (other

@@ -49,8 +49,11 @@ Scalar = bool | str | Annotated[int, Meta(ge=-(2**63) + 1, le=2**63 - 1)] | Floa
 Config = Annotated[dict[str, Annotated[dict[Str64, Scalar], Meta(max_length=64)]], Meta(max_length=32)]
 
 
+assert VERSION == 2, "Common.v below names the version as a literal: change both"
+
+
 class Common(TypedDict):
-    v: Literal[VERSION]  # any other value is refused
+    v: Literal[2]  # VERSION (a type takes the literal itself); any other value is refused
     seq: Annotated[int, Meta(ge=0, le=2**63 - 1)]
     time: Float
 
