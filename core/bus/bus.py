@@ -257,7 +257,8 @@ class Bus:
             # every Zenoh call on one thread.
             self._session = zenoh.open(self.config.zenoh_config())
         except zenoh.ZError as e:
-            raise BusError(f"cannot open a {self.config.mode} session ({self.config.connect or self.config.listen}): {e}") from e
+            hint = " (a router refuses wrong or missing credentials this way too)" if self.config.mode == "client" else ""
+            raise BusError(f"cannot open a {self.config.describe()} session: {e}{hint}") from e
         return self
 
     async def __aexit__(self, *exc: object) -> None:

@@ -18,7 +18,9 @@ import zenoh
 from core.errors import ForesightError
 from core.nodeopts import NodeOptions, node_parser, options_from_args
 
-__all__ = ["BusConfig", "BusConfigError", "add_bus_args", "bus_config_from_args", "parse_node_command"]
+from . import auth
+
+__all__ = ["BusConfig", "BusConfigError", "add_bus_args", "bus_config_from_args", "parse_node_command", "tls_items"]
 
 Mode = Literal["client", "peer", "router"]
 T = TypeVar("T", bound=NodeOptions)
@@ -44,6 +46,17 @@ class BusConfig:
     listen: tuple[str, ...] = ()
     lease_ms: int = 3000
     connect_timeout_ms: int = 10000
+    # who we are (core/bus/auth.py): a file of user:password lines and which user of it
+    # (None: its only one). The password is read from the file when the session opens.
+    auth_file: str | None = None
+    auth_user: str | None = None
+    # a router's user dictionary and the run its access control is for (both or neither)
+    users_file: str | None = None
+    acl_run: str | None = None
+    # TLS (core/bus/tls.py): the run's CA, and this node's certificate and private key
+    tls_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in ("client", "peer", "router"):
@@ -57,6 +70,15 @@ class BusConfig:
             raise BusConfigError("a router needs a listen endpoint")
         if self.lease_ms < 500:
             raise BusConfigError("lease_ms below 500 ms causes false disconnects")
+        if (self.users_file is None) != (self.acl_run is None):
+            raise BusConfigError("a router's --users needs --acl-run RUN (and the reverse): no auth without its ACL")
+        if self.users_file is not None and self.mode != "router":
+            raise BusConfigError("--users (a user dictionary) is a router's")
+        tls = (self.tls_ca, self.tls_cert, self.tls_key)
+        if any(tls) and not all(tls):
+            raise BusConfigError("TLS needs all three of --tls-ca, --tls-cert and --tls-key")
+        if any(ep.startswith("tls/") for ep in (*self.connect, *self.listen)) and not all(tls):
+            raise BusConfigError("a tls/ endpoint needs --tls-ca, --tls-cert and --tls-key")
 
     def items(self) -> dict[str, Any]:
         """Config path -> value, as inserted into the zenoh config (JSON5 values)."""
@@ -70,7 +92,21 @@ class BusConfig:
             out["connect/timeout_ms"] = self.connect_timeout_ms
         if self.listen:
             out["listen/endpoints"] = list(self.listen)
+        try:
+            if self.auth_file is not None:
+                out.update(auth.client_items(auth.pick(self.auth_file, self.auth_user)))
+            if self.users_file is not None and self.acl_run is not None:
+                out.update(auth.router_items(self.acl_run, self.users_file, tls=self.tls_ca is not None))
+        except auth.AuthError as e:
+            raise BusConfigError(str(e)) from None
+        if self.tls_ca is not None and self.tls_cert is not None and self.tls_key is not None:
+            out.update(tls_items(self.mode, self.tls_ca, self.tls_cert, self.tls_key))
         return out
+
+    def describe(self) -> str:
+        """For a log line or an error: mode, endpoints and user, never a password."""
+        who = f" as {self.auth_user or 'the user of ' + str(self.auth_file)}" if self.auth_file else ""
+        return f"{self.mode} {', '.join(self.connect or self.listen)}{who}"
 
     def zenoh_config(self) -> zenoh.Config:
         cfg = zenoh.Config()
@@ -85,7 +121,22 @@ class BusConfig:
             args += ["--connect", ep]
         for ep in self.listen:
             args += ["--listen", ep]
+        for flag, value in (("--auth-file", self.auth_file), ("--auth-user", self.auth_user),
+                            ("--users", self.users_file), ("--acl-run", self.acl_run), ("--tls-ca", self.tls_ca),
+                            ("--tls-cert", self.tls_cert), ("--tls-key", self.tls_key)):
+            if value is not None:
+                args += [flag, value]  # file paths and a user name: never a secret itself
         return args
+
+
+def tls_items(mode: str, ca: str, cert: str, key: str) -> dict[str, Any]:
+    """TLS on every tls/ link, mutual: the router proves itself to the nodes and each node to
+    the router with a certificate of the run's CA (core/bus/tls.py makes them)."""
+    side = "listen" if mode == "router" else "connect"
+    return {"transport/link/tls/root_ca_certificate": ca,
+            f"transport/link/tls/{side}_certificate": cert,
+            f"transport/link/tls/{side}_private_key": key,
+            "transport/link/tls/enable_mtls": True}
 
 
 def add_bus_args(parser: argparse.ArgumentParser) -> None:
@@ -95,6 +146,12 @@ def add_bus_args(parser: argparse.ArgumentParser) -> None:
                         help="e.g. tcp/127.0.0.1:7447 (repeatable)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
     parser.add_argument("--lease-ms", type=int, default=BusConfig.lease_ms)
+    parser.add_argument("--auth-file", metavar="FILE",
+                        help="log in with the user:password in FILE (mode 0600; never the password itself on a command line)")
+    parser.add_argument("--auth-user", metavar="USER", help="which user of --auth-file (default: its only one)")
+    parser.add_argument("--tls-ca", metavar="FILE", help="the run's CA certificate (tls/ endpoints)")
+    parser.add_argument("--tls-cert", metavar="FILE", help="this node's certificate, signed by --tls-ca")
+    parser.add_argument("--tls-key", metavar="FILE", help="this node's private key")
 
 
 def parse_node_command(options_cls: type[T], prog: str, description: str,
@@ -109,4 +166,5 @@ def parse_node_command(options_cls: type[T], prog: str, description: str,
 
 def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
     return BusConfig(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
-                     lease_ms=args.lease_ms)
+                     lease_ms=args.lease_ms, auth_file=args.auth_file, auth_user=args.auth_user,
+                     tls_ca=args.tls_ca, tls_cert=args.tls_cert, tls_key=args.tls_key)

@@ -2,6 +2,11 @@
 
 Prints one line "READY <endpoint> <zid>" on stdout once it listens, then serves until
 SIGTERM/SIGINT (or its parent dies). Multicast scouting is off; peers connect explicitly.
+
+`--users FILE --acl-run RUN`: only the users of FILE (user:password lines, core/bus/auth.py)
+may connect, and each may do only what its role may in run RUN (Zenoh's access control,
+default deny). `--tls-ca/--tls-cert/--tls-key`: its tls/ endpoints need a client
+certificate of the same CA (mutual TLS).
 """
 
 from __future__ import annotations
@@ -14,7 +19,8 @@ import threading
 
 import zenoh
 
-from .config import BusConfig
+from . import auth
+from .config import BusConfig, BusConfigError
 from .proc import die_with_parent, exit_now
 
 __all__ = ["main"]
@@ -24,20 +30,30 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m core.bus.router", description=__doc__.split("\n")[0])
     ap.add_argument("--listen", action="append", required=True, metavar="ENDPOINT")
     ap.add_argument("--lease-ms", type=int, default=3000)
+    ap.add_argument("--users", metavar="FILE", help="the user dictionary (user:password lines): auth on")
+    ap.add_argument("--acl-run", metavar="RUN", help="with --users: the run whose roles the access control enforces")
+    ap.add_argument("--tls-ca", metavar="FILE")
+    ap.add_argument("--tls-cert", metavar="FILE")
+    ap.add_argument("--tls-key", metavar="FILE")
     args = ap.parse_args(argv)
     die_with_parent()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    cfg = BusConfig(mode="router", listen=tuple(args.listen), lease_ms=args.lease_ms)
     try:
+        cfg = BusConfig(mode="router", listen=tuple(args.listen), lease_ms=args.lease_ms, users_file=args.users,
+                        acl_run=args.acl_run, tls_ca=args.tls_ca, tls_cert=args.tls_cert, tls_key=args.tls_key)
         session = zenoh.open(cfg.zenoh_config())
+    except BusConfigError as e:
+        print(f"router: {e}", file=sys.stderr)
+        return 2
     except zenoh.ZError as e:
         print(f"router: cannot listen on {args.listen}: {e}", file=sys.stderr)
         return 2
     try:
-        print(f"READY {args.listen[0]} {session.zid()}", flush=True)
+        acl = f" acl {args.acl_run} ({len(auth.read_credentials(args.users))} users)" if args.users else ""
+        print(f"READY {args.listen[0]} {session.zid()}{acl}", flush=True)
         while not stop.wait(0.5):  # the wait is interrupted by the signal handler's set()
             pass
     finally:

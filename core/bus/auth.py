@@ -1,0 +1,255 @@
+"""Who may do what on a run's bus: the roles, their credentials, and the router's access control.
+
+Zenoh enforces it, not us: every session authenticates to the router with a user name and
+a password (`transport/auth/usrpwd`), and the router holds the user dictionary and an
+`access_control` section with `default_permission: "deny"`: a message or declaration no
+rule allows is dropped at the router (silently: a denied put raises nothing at its sender).
+This module only *builds* that configuration, as plain data (no zenoh import); `BusConfig`
+(core/bus/config.py) inserts it into each session's config.
+
+Roles (user names; docs/protocol.md, "Roles"):
+
+- ``world``: the one world process. Publishes ticks, cell states, respawn orders and events,
+  answers joins, reads moves, readies and poses, watches the robots' liveliness.
+- ``robot-<id>``: robot `id`. Publishes only its own ``move/<id>``, ``ready/<id>``,
+  ``pose/<cx>/<cy>/<id>`` and its token ``alive/robot/<id>``; reads ticks, cell states, its
+  own respawn orders and (realtime, direct poses) the others' poses; asks to join.
+- ``orchestrator``: reads ticks, events, cell states (the live view) and liveliness; its only
+  declaration is its own presence token ``alive/orchestrator/0``. It publishes nothing.
+- ``joiner``: may only ask to join (and watch the world's token): an agent that does not
+  know its id yet (compose) asks with it, then logs in as ``robot-<id>`` for the id the
+  world gave it (agent/__main__.py).
+
+The rules are generated from core.wire's key builders, so every key is written once.
+Credentials are made per run (`secrets.token_urlsafe`) and live in files of mode 0600:
+`user:password` lines, the format of Zenoh's `dictionary_file`. A node is handed the path
+of its file, never the password itself (not on a command line, not in a log).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import secrets
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from core import wire
+from core.errors import ForesightError
+
+__all__ = ["JOINER", "ORCHESTRATOR", "WORLD", "AuthError", "Credential", "RunSecrets", "access_control",
+           "client_items", "grants", "issue", "pick", "read_credentials", "robot_id", "robot_user", "router_items", "rules_for",
+           "write_private"]
+
+WORLD, ORCHESTRATOR, JOINER = "world", "orchestrator", "joiner"
+_ROBOT = re.compile(r"robot-(0|[1-9][0-9]{0,9})")
+_USER = re.compile(r"[A-Za-z0-9_-]{1,64}")
+# a rule's messages, by what the role does with a key (both flows, seen from the router)
+_MESSAGES = {
+    # publish: its puts come in
+    "publish": (("ingress", ("put",)),),
+    # be told of the run's subscribers: a declared publisher sends nothing while it knows of
+    # no subscriber that matches (a subscriber on move/* matches move/3 without being inside it)
+    "matching": (("egress", ("declare_subscriber",)),),
+    # read: it declares a subscriber; the matching puts go out to it
+    "read": (("ingress", ("declare_subscriber",)), ("egress", ("put",))),
+    # hold a liveliness token on the key
+    "token": (("ingress", ("liveliness_token",)),),
+    # watch liveliness: declare the subscriber, query the history; tokens go out to it
+    "watch": (("ingress", ("declare_liveliness_subscriber", "liveliness_query")),
+              ("egress", ("liveliness_token", "reply"))),
+    # ask: send a query, get the replies
+    "ask": (("ingress", ("query",)), ("egress", ("reply", "declare_queryable"))),
+    # answer: declare the queryable, get the queries, send the replies
+    "answer": (("ingress", ("declare_queryable", "reply")), ("egress", ("query",))),
+}
+
+
+class AuthError(ForesightError, ValueError):
+    """A credential file or a user name that cannot work."""
+
+
+def robot_user(rid: int) -> str:
+    return f"robot-{int(rid)}"
+
+
+def robot_id(user: str) -> int | None:
+    """The robot id of a ``robot-<id>`` user name (None for the other roles)."""
+    m = _ROBOT.fullmatch(user)
+    return int(m.group(1)) if m else None
+
+
+def _check_user(user: str) -> str:
+    if user not in (WORLD, ORCHESTRATOR, JOINER) and robot_id(user) is None:
+        raise AuthError(f"unknown role {user!r}: world, orchestrator, joiner or robot-<id>")
+    return user
+
+
+@dataclass(frozen=True)
+class Credential:
+    """One session's user name and password (the password never shows in a repr)."""
+
+    user: str
+    password: str = field(repr=False)
+
+    def line(self) -> str:
+        return f"{self.user}:{self.password}"
+
+
+def issue(users: Iterable[str]) -> list[Credential]:
+    """A fresh random password for each user (a new set per run)."""
+    return [Credential(_check_user(u), secrets.token_urlsafe(24)) for u in users]
+
+
+def write_private(path: Path, text: str) -> Path:
+    """Write a secret file readable by its owner only (0600, made so before any byte is in it)."""
+    path = Path(path)
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.fchmod(fd, 0o600)
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+    return path
+
+
+def read_credentials(path: Path | str) -> dict[str, str]:
+    """user -> password of a `user:password` file (one per line; blank lines and # comments skipped)."""
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise AuthError(f"credentials file {path}: cannot read it: {e.strerror or e}") from None
+    out: dict[str, str] = {}
+    for n, raw in enumerate(text.splitlines(), 1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        user, sep, password = line.partition(":")
+        if not sep or not _USER.fullmatch(user) or not password:
+            raise AuthError(f"credentials file {path}, line {n}: expected user:password")  # no secret quoted
+        out[user] = password
+    if not out:
+        raise AuthError(f"credentials file {path}: no user:password line")
+    return out
+
+
+def pick(path: Path | str, user: str | None = None) -> Credential:
+    """The credential of `user` in the file (None: the file's only one)."""
+    creds = read_credentials(path)
+    if user is None:
+        if len(creds) != 1:
+            raise AuthError(f"credentials file {path} holds {len(creds)} users: say which (--auth-user)")
+        ((user, password),) = creds.items()
+        return Credential(user, password)
+    if user not in creds:
+        raise AuthError(f"credentials file {path} has no user {user!r}")
+    return Credential(user, creds[user])
+
+
+# -- the access control ------------------------------------------------------------------
+def _wild(key: str, *segments: int) -> str:
+    """A builder's concrete key with the given segments (negative: from the end) made `*`."""
+    parts = key.split("/")
+    for i in segments:
+        parts[i] = "*"
+    return "/".join(parts)
+
+
+def grants(run: str, user: str) -> dict[str, list[str]]:
+    """What `user` may do in run `run`: action (see _MESSAGES) -> key expressions."""
+    _check_user(user)
+    run = wire.check_run_id(run)
+    cells, poses = _wild(wire.cell_key(run, (0, 0)), -2, -1), wire.pose_all(run)
+    if user == WORLD:
+        return {"publish": [wire.tick_key(run), cells, _wild(wire.respawn_key(run, 0), -1), wire.event_sub(run)],
+                "read": [wire.move_sub(run), wire.ready_sub(run), poses],
+                "token": [wire.alive_key(run, "world", 0)],
+                "watch": [wire.alive_sub(run, "robot")],
+                "answer": [wire.join_key(run)]}
+    if user == ORCHESTRATOR:
+        return {"read": [wire.tick_key(run), wire.event_sub(run), wire.cell_all(run)],
+                "token": [wire.alive_key(run, "orchestrator", 0)],
+                "watch": [wire.alive_sub(run, "*")]}
+    if user == JOINER:
+        return {"ask": [wire.join_key(run)], "watch": [wire.alive_sub(run, "world")]}
+    rid = robot_id(user)
+    assert rid is not None
+    return {"publish": [wire.move_key(run, rid), wire.ready_key(run, rid), _wild(wire.pose_key(run, (0, 0), rid), -3, -2)],
+            "read": [wire.tick_key(run), cells, wire.respawn_key(run, rid), poses],
+            "token": [wire.alive_key(run, "robot", rid)],
+            "watch": [wire.alive_sub(run, "world")],
+            "ask": [wire.join_key(run)]}
+
+
+def rules_for(run: str, user: str) -> list[dict[str, Any]]:
+    """The access_control rules of one user: one per (action, flow)."""
+    out = []
+    given = grants(run, user)
+    if "publish" in given:
+        given["matching"] = [wire.tick_key(run).rsplit("/", 1)[0] + "/**"]  # swarm/<run>/**
+    for action, keys in given.items():
+        for flow, messages in _MESSAGES[action]:
+            out.append({"id": f"{user}.{action}.{flow}", "permission": "allow", "flows": [flow],
+                        "messages": list(messages), "key_exprs": list(keys)})
+    return out
+
+
+def access_control(run: str, users: Iterable[str], tls: bool = False) -> dict[str, Any]:
+    """The router's `access_control` section: default deny, each user its own rules. tls:
+    a subject must also present a certificate of its user's name (both, not either)."""
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for user in sorted(set(users)):
+        mine = rules_for(run, user)
+        rules += mine
+        subjects.append({"id": user, "usernames": [user], **({"cert_common_names": [user]} if tls else {})})
+        policies.append({"id": user, "rules": [r["id"] for r in mine], "subjects": [user]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def router_items(run: str, users_file: Path | str, tls: bool = False) -> dict[str, Any]:
+    """A router's auth: the user dictionary (a file path) and the ACL for every user in it."""
+    users = read_credentials(users_file)
+    try:
+        wire.check_run_id(run)
+    except wire.WireError as e:
+        raise AuthError(f"--acl-run: {e}") from None
+    return {"transport/auth/usrpwd/dictionary_file": str(Path(users_file).resolve()),
+            "access_control": access_control(run, map(_check_user, users), tls)}
+
+
+def client_items(cred: Credential) -> dict[str, Any]:
+    """A client's auth: its user name and password (inserted into its own zenoh config only)."""
+    return {"transport/auth/usrpwd/user": cred.user, "transport/auth/usrpwd/password": cred.password}
+
+
+# -- a run's secrets ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunSecrets:
+    """The credentials of one run under `directory` (runs/<run>/secrets/, mode 0700):
+    `users` (the router's dictionary, every user) and `<user>` (one node's file)."""
+
+    directory: Path
+
+    @property
+    def users_file(self) -> Path:
+        return self.directory / "users"
+
+    def file(self, user: str) -> Path:
+        return self.directory / _check_user(user)
+
+    def create(self, users: Iterable[str]) -> RunSecrets:
+        creds = issue(users)
+        self.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        os.chmod(self.directory, 0o700)
+        for c in creds:
+            write_private(self.file(c.user), c.line() + "\n")
+        write_private(self.users_file, "".join(c.line() + "\n" for c in creds))
+        return self
