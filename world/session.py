@@ -230,7 +230,7 @@ class WorldSession:
 
     def _liveliness(self, key: wire.Key, alive: bool) -> None:
         role, ident = key.args
-        if role != "robot" or not ident.isdigit():
+        if role != "robot" or not ident.isdigit() or ident != str(int(ident)):  # "003" is no robot 3
             return
         rid = int(ident)
         if alive:

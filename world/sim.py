@@ -65,9 +65,12 @@ class WorldSim:
                 raise ValueError(f"robot id {want} is already taken")
             if want < self.n and not self.started:
                 rid, p = want, self.initial[want]
+            elif want >= self.n and self.started:  # a replacement its launcher named: a fresh pose
+                rid, self.next_id = want, max(self.next_id, want + 1)
+                p = initial_robots(self.rng["join"], 1, self.arena, self.obstacles.pos, self.cfg.spawn)[0]
             else:
-                raise ValueError(f"robot id {want} is not available (initial ids are 0..{self.n - 1}, "
-                                 "before the start only)")
+                raise ValueError(f"robot id {want} is not available (initial ids 0..{self.n - 1} before the start, "
+                                 f"ids from {self.n} on after it)")
         elif not self.started and (free := [i for i in range(self.n) if i not in taken]):
             rid, p = free[0], self.initial[free[0]]
         else:
