@@ -43,6 +43,11 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
                    help="a fault plan: kill / stop / cont / drop / delay at chosen ticks (orchestrator/fleet/faults.py)")
     p.add_argument("--spawn", choices=["fork", "exec"], default="fork",
                    help="fork agents from one warm zygote (default) or exec one python per agent")
+    p.add_argument("--no-auth", dest="auth", action="store_false", default=None,
+                   help="no credentials, no access control at the router (default: on, one role per node; "
+                        "off with --router)")
+    p.add_argument("--tls", action="store_true",
+                   help="mutual TLS on every link, with a CA and certificates made for the run")
     p.add_argument("--json", action="store_true", help="progress and summary as JSON lines")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--record", type=Path, metavar="FILE.mcap",
@@ -105,7 +110,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     if args.record and not args.run_id:  # the recording is replayed from the run directory
         args.run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}-{secrets.token_hex(2)}"
     opts = LaunchOptions(world=world, router=args.router, out_root=args.out, run_id=args.run_id,
-                         replace_lost=args.replace_lost, spawn=args.spawn, faults=plan)
+                         replace_lost=args.replace_lost, spawn=args.spawn, faults=plan, auth=args.auth, tls=args.tls)
     opts.check()  # every option a person can get wrong, before anything starts
     show = None if args.no_progress and not args.json else _Progress(args.json)
     with ExitStack() as stack:

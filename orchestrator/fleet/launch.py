@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import logging
 import math
 import secrets
 import socket
@@ -27,13 +28,14 @@ from pathlib import Path
 from typing import Any
 
 from core import wire
-from core.bus import Bus, BusConfig, Inbox
+from core.bus import Bus, BusConfig, Inbox, auth
 from core.bus.spawn import SpawnerClient
 from core.nodeopts import AgentOptions, WorldOptions, options_to_data
 from core.params import Config
 from core.provenance import provenance
 from core.rundir import RunDir
 
+from .access import Access
 from .monitor import RunMonitor
 from .supervise import (
     INTERRUPTS,
@@ -50,6 +52,7 @@ __all__ = ["LIVE_NEEDS_LOCKSTEP", "LaunchError", "LaunchOptionError", "LaunchOpt
 LIVE_NEEDS_LOCKSTEP = ("the live view needs --mode lockstep: realtime robots time their obstacle records "
                        "by their own sample times, which the launcher cannot see")
 _WORLD_EXITED = object()
+log = logging.getLogger("launch")
 
 
 
@@ -83,6 +86,16 @@ class LaunchOptions:
     # orchestrator.live.LiveServer, fed with every tick the launcher can show
     # (orchestrator/view/fleet_view.py); summary.json then reports its frames under "live"
     live: Any = None
+    # Zenoh's user/password auth and access control at the router, per role (core/bus/auth.py).
+    # None: on, unless `router` is someone else's (it cannot hold this run's credentials).
+    auth: bool | None = None
+    # TLS (mutual) on every link, with a CA and certificates made for the run (core/bus/tls.py)
+    tls: bool = False
+
+    @property
+    def secured(self) -> bool:
+        """Auth and access control on?"""
+        return self.router is None if self.auth is None else self.auth
 
     @property
     def mode(self) -> str:
@@ -104,28 +117,29 @@ class LaunchOptions:
                 raise LaunchOptionError(f"{name} must be a positive number, got {v!r}")
         if self.live is not None and self.mode != "lockstep":
             raise LaunchOptionError(LIVE_NEEDS_LOCKSTEP)
+        if self.router is not None and (self.auth or self.tls):
+            raise LaunchOptionError("--router: a router the launcher does not start holds none of this run's "
+                                    "credentials or certificates; leave out --router, or --tls and --auth")
         if self.router is not None:
             check_router(self.router)
-
-    def bus_args(self, endpoint: str) -> list[str]:
-        """A node's bus flags: a client of the run's router."""
-        return BusConfig(mode="client", connect=(endpoint,), lease_ms=self.lease_ms).to_args()
 
     def world_options(self, run: str, run_dir: Path) -> WorldOptions:
         return dataclasses.replace(self.world, run=run, config_json=run_dir / "config.json", out=run_dir,
                                    refill_timeout=self.refill_timeout if self.replace_lost else 0.0)
 
     def agent_options(self, run: str, run_dir: Path, want_id: int | None = None) -> AgentOptions:
-        """Robot want_id's options (None: a replacement, any id), with its fault windows."""
+        """Robot want_id's options (None: any id), with its fault windows."""
         faults = self.faults.agent_json(want_id) if self.faults is not None and want_id is not None else None
         return dataclasses.replace(self.agent, run=run, want_id=want_id, stats_dir=run_dir / "agents",
                                    faults=faults)
 
 
-def node_args(o: LaunchOptions, endpoint: str, run_dir: Path, name: str, opts: Any) -> list[str]:
-    """The command line of node `name`: its bus flags and its options, as data in a file."""
+def node_args(access: Access, endpoint: str, run_dir: Path, name: str, user: str, opts: Any) -> list[str]:
+    """The command line of node `name` (logging in as `user`): its bus flags and its
+    options, as data in a file. Secrets travel as file paths only."""
     rd = RunDir(run_dir)
-    return [*o.bus_args(endpoint), "--options-json", str(rd.write_json(rd.options_file(name), options_to_data(opts)))]
+    return [*access.bus_config(endpoint, user).to_args(), "--options-json",
+            str(rd.write_json(rd.options_file(name), options_to_data(opts)))]
 
 
 def check_router(endpoint: str, timeout: float = 3.0) -> None:
@@ -172,12 +186,15 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
         view = FleetView(cfg, o.live, run)
     t0 = time.monotonic()
     failed = _FailedSummary(rd, _head(run, run_dir, cfg, o, "failed"), lambda: monitor)
+    access = Access.for_run(o, run, run_dir, cfg.run.robots)
     with failed, INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
-        endpoint = o.router or fleet.start_router()
-        world = fleet.start("world", "world", node_args(o, endpoint, run_dir, "world", o.world_options(run, run_dir)))
-        # agent-i asks for robot id i: the fault plan's robot ids name these processes
+        endpoint = o.router or fleet.start_router(scheme=access.scheme, extra=access.router_args())
+        world = fleet.start("world", "world", node_args(access, endpoint, run_dir, "world", auth.WORLD,
+                                                        o.world_options(run, run_dir)))
+        # agent-i asks for robot id i, and logs in as robot-i: the fault plan's robot ids
+        # name these processes, and the router lets each publish robot i's keys only
         names = [f"agent-{i}" for i in range(cfg.run.robots)]
-        jobs = [(name, node_args(o, endpoint, run_dir, name, o.agent_options(run, run_dir, i)))
+        jobs = [(name, node_args(access, endpoint, run_dir, name, auth.robot_user(i), o.agent_options(run, run_dir, i)))
                 for i, name in enumerate(names)]
         spawner = None
         if o.spawn == "fork":
@@ -189,7 +206,7 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
         if progress:
             progress({"event": "started", "run": run, "router": endpoint,
                       "pids": {c.name: c.pid for c in fleet.children}})
-        monitor = _Supervisor(fleet, world, run, run_dir, endpoint, cfg, o, progress, spawner, t0, view)
+        monitor = _Supervisor(fleet, world, run, run_dir, endpoint, cfg, o, progress, spawner, t0, view, access)
         asyncio.run(monitor.supervise())
         fleet.end_all()
         if spawner is not None:
@@ -233,7 +250,7 @@ class _Supervisor:
 
     def __init__(self, fleet: Fleet, world: Child, run: str, run_dir: Path, endpoint: str,
                  cfg: Config, o: LaunchOptions, progress, spawner: SpawnerClient | None = None,
-                 t0: float | None = None, view: Any = None) -> None:
+                 t0: float | None = None, view: Any = None, access: Access | None = None) -> None:
         self.fleet, self.world, self.run, self.run_dir = fleet, world, run, run_dir
         self.endpoint, self.cfg, self.o, self.progress = endpoint, cfg, o, progress
         self.spawner = spawner
@@ -242,6 +259,7 @@ class _Supervisor:
         self.mon = RunMonitor(run, on_tick=self._on_tick, on_event=self._on_event)
         self.replacements = 0
         self.view = view  # an orchestrator.view.fleet_view.FleetView, or None
+        self.access = access or Access(o)
 
     @property
     def fleet_up(self) -> float | None:
@@ -253,7 +271,7 @@ class _Supervisor:
         mon = self.mon
         stop = watch_exit(self.world.popen, lambda: inbox.offer(_WORLD_EXITED))
         try:
-            async with Bus(BusConfig(mode="client", connect=(self.endpoint,), lease_ms=self.o.lease_ms)) as bus:
+            async with Bus(self.access.bus_config(self.endpoint, auth.ORCHESTRATOR)) as bus:
                 bus.subscribe(wire.tick_key(self.run), inbox)
                 bus.subscribe(wire.event_sub(self.run), inbox)
                 bus.watch_liveliness(wire.alive_sub(self.run, "*"), inbox)
@@ -297,9 +315,16 @@ class _Supervisor:
         if kind == "collision" and self.view is not None:
             self.view.on_collision(rec)
         elif kind == "lost" and self.o.replace_lost and rec["reason"] != "never joined":
+            # a replacement gets the next spare id, named by the launcher (its credential is
+            # that robot's): robots n, n+1, ...
+            rid = self.cfg.run.robots + self.replacements
+            if not self.access.has_robot(rid):
+                log.warning("no spare robot credential left for a replacement (robot %d)", rid)
+                return
             self.replacements += 1
             name = f"agent-r{self.replacements}"
-            job = (name, node_args(self.o, self.endpoint, self.run_dir, name, self.o.agent_options(self.run, self.run_dir)))
+            opts = dataclasses.replace(self.o.agent_options(self.run, self.run_dir, rid), faults=None)
+            job = (name, node_args(self.access, self.endpoint, self.run_dir, name, auth.robot_user(rid), opts))
             if self.spawner is not None:
                 self.fleet.fork_agents(self.spawner, [job])
             else:
@@ -334,7 +359,7 @@ def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint:
         "agents_lost": len(world["lost"]), "agents_replaced": len(world["joined"]),
         "lost": world["lost"], "ticks_per_second": world["ticks_per_second"], "ticks": world["ticks"],
         "startup_seconds": world["startup_seconds"], "wall_seconds": round(wall, 2),
-        "router": endpoint, "exit_codes": codes,
+        "router": endpoint, "auth": o.secured, "tls": o.tls, "exit_codes": codes,
         "malformed": {"world": world["malformed"], "agents": sum(a["malformed"] for a in agents),
                       "orchestrator": monitor.mon.malformed},
         "move_misses": world["move_misses"], "invalid_moves": world.get("invalid_moves", 0),

@@ -120,12 +120,15 @@ class Fleet:
             self.children.extend(out)
         return out
 
-    def start_router(self, host: str = "127.0.0.1", timeout: float = 30.0, attempts: int = 3) -> str:
-        """A Python router on a free port; returns its endpoint once it prints READY."""
+    def start_router(self, host: str = "127.0.0.1", timeout: float = 30.0, attempts: int = 3,
+                     scheme: str = "tcp", extra: list[str] | None = None) -> str:
+        """A Python router on a free port; returns its endpoint once it prints READY.
+        scheme: tcp or tls; extra: more router flags (its users and ACL, its certificate)."""
         for _ in range(attempts):
-            endpoint = f"tcp/{host}:{free_port(host)}"
+            endpoint = f"{scheme}/{host}:{free_port(host)}"
             child = self.start("router", "core.bus.router",
-                               ["--listen", endpoint, "--lease-ms", str(self.lease_ms)], capture_stdout=True)
+                               ["--listen", endpoint, "--lease-ms", str(self.lease_ms), *(extra or [])],
+                               capture_stdout=True)
             line = read_line(child.popen, timeout)
             if line.startswith("READY"):
                 return endpoint
