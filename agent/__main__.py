@@ -8,15 +8,16 @@ away, 4 the world dropped this robot, 5 idle timeout, 130 stopped by a signal.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 
-from core.bus import Bus, exit_now, install_stop_signals
+from core.bus import Bus, auth, exit_now, install_stop_signals
 from core.bus.config import parse_node_command
 from core.bus.proc import run_node
 from core.errors import ForesightError
 from core.nodeopts import AgentOptions
 
-from .node import JoinError, WorldGone, fault_windows, run_agent
+from .node import JoinError, WorldGone, ask_to_join, fault_windows, run_agent
 
 _CODES = {"end": 0, "removed": 4, "idle timeout": 5}
 
@@ -32,15 +33,23 @@ async def amain(argv: list[str] | None) -> int:
     opts, bus_config = parse(argv)
     install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
     log = logging.getLogger("agent")
-    async with Bus(bus_config) as bus:
-        try:
-            return _CODES.get(await run_agent(opts, bus), 1)
-        except JoinError as e:
-            log.error("%s", e)
-            return 2
-        except WorldGone as e:
-            log.error("%s", e)
-            return 3
+    try:
+        answer = None
+        if bus_config.auth_file is not None and bus_config.auth_user is None:
+            user = auth.login_user(bus_config.auth_file, opts.want_id)
+            if user is None:  # a pool of robot credentials: the world names our id first
+                async with Bus(dataclasses.replace(bus_config, auth_user=auth.JOINER)) as joiner:
+                    answer = await ask_to_join(opts, joiner)
+                user = auth.robot_user(answer[0]["id"])
+            bus_config = dataclasses.replace(bus_config, auth_user=user)
+        async with Bus(bus_config) as bus:
+            return _CODES.get(await run_agent(opts, bus, answer=answer), 1)
+    except JoinError as e:
+        log.error("%s", e)
+        return 2
+    except WorldGone as e:
+        log.error("%s", e)
+        return 3
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,6 +9,7 @@ JoinError and WorldGone are raised. Counters are written on every way out.
 from __future__ import annotations
 
 import json
+from typing import Any
 
 from core.bus.clock import Clock
 from core.bus.faults import FaultyBus, windows_from_json
@@ -18,7 +19,7 @@ from .lockstep import LockstepLoop
 from .realtime import RealtimeLoop
 from .session import AgentSession, JoinError, WorldGone
 
-__all__ = ["JoinError", "WorldGone", "fault_windows", "run_agent"]
+__all__ = ["JoinError", "WorldGone", "ask_to_join", "fault_windows", "run_agent"]
 
 
 def fault_windows(opts: AgentOptions):
@@ -31,8 +32,16 @@ def fault_windows(opts: AgentOptions):
         raise NodeOptionsError(f"faults (--faults-json): {e}") from None
 
 
-async def run_agent(opts: AgentOptions, bus, clock: Clock | None = None) -> str:
-    """Join the run on `bus` and follow it to the end; returns the exit reason (see above)."""
+async def ask_to_join(opts: AgentOptions, bus) -> tuple[dict[str, Any], Any]:
+    """Only the join query, on a session of its own (a joiner's): (reply, config), for
+    `run_agent(..., answer=...)` on the session of the robot the world named."""
+    return await AgentSession(opts, bus).ask()
+
+
+async def run_agent(opts: AgentOptions, bus, clock: Clock | None = None,
+                    answer: tuple[dict[str, Any], Any] | None = None) -> str:
+    """Join the run on `bus` (answer: the world's join reply, already got: `ask_to_join`) and
+    follow it to the end; returns the exit reason (see above)."""
     windows, seed = fault_windows(opts)
     session = AgentSession(opts, bus, clock)
     if windows:
@@ -40,7 +49,7 @@ async def run_agent(opts: AgentOptions, bus, clock: Clock | None = None) -> str:
         session.faults = session.bus.counters
     reason = "stopped"
     try:
-        await session.join()
+        await session.join(answer)
         loop = RealtimeLoop(session) if session.mode == "realtime" else LockstepLoop(session)
         reason = await loop.run()
         return reason

@@ -144,12 +144,13 @@ class AgentSession:
             log.warning("dropped a malformed %s message (counting further ones silently): %s", what, err)
 
     # -- joining ---------------------------------------------------------------------
-    async def join(self) -> None:
-        """Ask the world for an id until it answers, then declare our subscriptions (focus
-        around our spawn pose) and, last, our liveliness token."""
+    async def join(self, answer: tuple[dict[str, Any], Any] | None = None) -> None:
+        """Ask the world for an id until it answers (or take `answer`, the (reply, config) an
+        earlier session got: `ask`), then declare our subscriptions (focus around our spawn
+        pose) and, last, our liveliness token."""
         bus, run = self.bus, self.run_id
         bus.watch_liveliness(wire.alive_sub(run, "world"), self.inbox)
-        await self._ask()
+        self.joined(*(answer or await self.ask()))
         rid = self.robot.id
         # realtime: only the tick's `end` matters, read once per period (no wake-up per tick)
         bus.subscribe(wire.tick_key(run), self.inbox, urgent=self.mode == "lockstep")
@@ -158,7 +159,8 @@ class AgentSession:
         # Declared last: when the world sees it, our subscriptions are already in place.
         bus.declare_token(wire.alive_key(run, "robot", rid))
 
-    async def _ask(self) -> None:
+    async def ask(self) -> tuple[dict[str, Any], Any]:
+        """The join query, asked until the world answers: its accepted reply and the run's config."""
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.o.join_timeout
         req = dict(want=self.o.want_id, pid=os.getpid(), host=socket.gethostname()[:128])
@@ -179,8 +181,7 @@ class AgentSession:
                     continue
                 if not rep["ok"]:
                     raise JoinError(f"the world refused us: {rep['error']}")
-                self.joined(rep, cfg)
-                return
+                return rep, cfg
             if loop.time() + delay > deadline:
                 raise JoinError(f"no world answered on {wire.join_key(self.run_id)} within {self.o.join_timeout} s")
             await asyncio.sleep(delay)  # the world is not up yet: back off and ask again

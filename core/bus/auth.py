@@ -40,7 +40,7 @@ from core import wire
 from core.errors import ForesightError
 
 __all__ = ["JOINER", "ORCHESTRATOR", "WORLD", "AuthError", "Credential", "RunSecrets", "access_control",
-           "client_items", "grants", "issue", "pick", "read_credentials", "robot_id", "robot_user", "router_items", "rules_for",
+           "client_items", "compose_secrets", "grants", "issue", "login_user", "pick", "read_credentials", "robot_id", "robot_user", "router_items", "rules_for",
            "write_private"]
 
 WORLD, ORCHESTRATOR, JOINER = "world", "orchestrator", "joiner"
@@ -151,6 +151,22 @@ def pick(path: Path | str, user: str | None = None) -> Credential:
     return Credential(user, creds[user])
 
 
+def login_user(path: Path | str, want_id: int | None) -> str | None:
+    """Whom a robot logs in as with the credentials file `path`: its only user; robot-<want_id>;
+    or None: the file is a pool (compose) with a joiner, so the world must name the id first."""
+    creds = read_credentials(path)
+    if len(creds) == 1:
+        return next(iter(creds))
+    if want_id is not None:
+        user = robot_user(want_id)
+        if user not in creds:
+            raise AuthError(f"credentials file {path} has no user {user} (asked for id {want_id})")
+        return user
+    if JOINER not in creds:
+        raise AuthError(f"credentials file {path} holds several users but no {JOINER}: give --id or --auth-user")
+    return None
+
+
 # -- the access control ------------------------------------------------------------------
 def _wild(key: str, *segments: int) -> str:
     """A builder's concrete key with the given segments (negative: from the end) made `*`."""
@@ -253,3 +269,22 @@ class RunSecrets:
             write_private(self.file(c.user), c.line() + "\n")
         write_private(self.users_file, "".join(c.line() + "\n" for c in creds))
         return self
+
+
+def compose_secrets(directory: Path | str, robots: int, uid: int | None = None) -> dict[str, Path]:
+    """A compose fleet's secret files (compose.yaml's `secrets:`): `users` (the router's
+    dictionary), `world`, `orchestrator`, and `agents`: a pool of the joiner and robot-0 ..
+    robot-(robots-1), shared by every agent replica (compose gives every replica of a service
+    the same secrets). uid: make them that user's (the image's), for compose to mount."""
+    if robots < 1:
+        raise AuthError(f"--robots must be >= 1, got {robots}")
+    pool = [JOINER, *map(robot_user, range(robots))]
+    creds = {c.user: c for c in issue([WORLD, ORCHESTRATOR, *pool])}
+    files = {"users": list(creds), "world": [WORLD], "orchestrator": [ORCHESTRATOR], "agents": pool}
+    out = {}
+    for name, users in files.items():
+        path = write_private(Path(directory) / name, "".join(creds[u].line() + "\n" for u in users))
+        if uid is not None:
+            os.chown(path, uid, uid)
+        out[name] = path
+    return out
