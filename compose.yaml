@@ -34,6 +34,11 @@ services:
       - tcp/0.0.0.0:7447
       - --lease-ms
       - "${FORESIGHT_LEASE_MS:-3000}"
+      - --users                     # only these users connect; each may do what its role may
+      - /run/secrets/users
+      - --acl-run
+      - "${FORESIGHT_RUN:-fleet}"
+    secrets: [users]
     healthcheck:
       # the router accepts TCP on 7447 once it listens (it prints READY at the same time)
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2).close()"]
@@ -65,6 +70,9 @@ services:
       - /tmp/foresight-attach.ready
       - --timeout
       - "${FORESIGHT_ATTACH_TIMEOUT:-0}"
+      - --auth-file
+      - /run/secrets/orchestrator
+    secrets: [orchestrator]
     configs:
       - source: run_config
         target: /etc/foresight/run.json
@@ -101,6 +109,9 @@ services:
       - "${FORESIGHT_MOVE_DEADLINE:-}"    # unset: the world's default (core/nodeopts.py)
       - --pose-deadline
       - "${FORESIGHT_POSE_DEADLINE:-}"
+      - --auth-file
+      - /run/secrets/world
+    secrets: [world]
     configs:
       - source: run_config
         target: /etc/foresight/run.json
@@ -127,6 +138,11 @@ services:
       - "${FORESIGHT_JOIN_TIMEOUT:-300}"
       - --stats-dir
       - /runs/${FORESIGHT_RUN:-fleet}/agents
+      # a pool: the joiner, to ask for an id, and robot-0 .. robot-(P-1): it then logs in as
+      # the robot the world named (docs/compose.md, "Credentials")
+      - --auth-file
+      - /run/secrets/agents
+    secrets: [agents]
     deploy:
       replicas: ${FORESIGHT_ROBOTS:-40}   # `--scale agent=N` overrides
     depends_on:
@@ -143,6 +159,21 @@ configs:
       {"run": {"robots": ${FORESIGHT_ROBOTS:-40}, "method": "${FORESIGHT_METHOD:-pred}",
                "steps": ${FORESIGHT_STEPS:-500}, "seed": ${FORESIGHT_SEED:-0}, "runs": 1},
        "obstacles": {"count": ${FORESIGHT_OBSTACLES:-3}}}
+
+secrets:
+  # made before `up` by `foresight secrets --robots P --out secrets --uid 10001` (fresh
+  # passwords; P robot credentials, at least the fleet's size): the router's user dictionary
+  # and one file per service, mode 0600, owned by the image's user (outside Swarm, compose
+  # mounts a file secret with the host file's owner and mode). Never in the image, never on
+  # a command line.
+  users:
+    file: ${FORESIGHT_SECRETS:-./secrets}/users
+  world:
+    file: ${FORESIGHT_SECRETS:-./secrets}/world
+  orchestrator:
+    file: ${FORESIGHT_SECRETS:-./secrets}/orchestrator
+  agents:
+    file: ${FORESIGHT_SECRETS:-./secrets}/agents
 
 networks:
   swarm:

@@ -198,7 +198,7 @@ def attach_main(argv: list[str]) -> int:
     """`foresight attach ...` (also `python -m orchestrator attach ...`, compose's command).
     Exit codes: see orchestrator.fleet.attach.EXIT_CODES; 2 for bad arguments."""
     from core import wire
-    from core.bus import BusConfig, BusError, install_stop_signals, run_node
+    from core.bus import BusError, bus_config_from_args, install_stop_signals, run_node
     from orchestrator.fleet.attach import EXIT_CODES, attach_async
 
     args = attach_parser().parse_args(argv)
@@ -207,8 +207,7 @@ def attach_main(argv: list[str]) -> int:
             args.ready_file.unlink()  # a stale one from an earlier start would lie to the healthcheck
     try:
         wire.check_run_id(args.run)
-        bus_config = BusConfig(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
-                               lease_ms=args.lease_ms)
+        bus_config = bus_config_from_args(args)  # its credentials too (--auth-file: a path, never the password)
         cfg = (config_from_mapping(json.loads(args.config_json.read_text()), str(args.config_json))
                if args.config_json else None)
     except (OSError, ValueError) as e:  # WireError, BusConfigError and ConfigError are ValueErrors
@@ -233,11 +232,30 @@ def attach_main(argv: list[str]) -> int:
     return run_node("attach", amain, (BusError,))
 
 
+# -- secrets -----------------------------------------------------------------------------
+def cmd_secrets(args: argparse.Namespace) -> int:
+    from core.bus.auth import compose_secrets
+
+    try:
+        files = compose_secrets(args.out, args.robots, args.uid)
+    except PermissionError as e:  # chown to another uid needs root
+        raise _usage(f"--uid {args.uid}: cannot give the files to that user ({e.strerror})") from None
+    for name, path in files.items():
+        print(f"{name}: {path}")  # paths only: the passwords stay in the files
+    return 0
+
+
 def add_commands(sub: Any, bench: Any) -> None:
     """Register launch (on `sub`) and bench fleet (on `bench`); attach is dispatched by main."""
     p = sub.add_parser("launch", help="run a distributed fleet over Zenoh: router + world + N agent processes")
     add_launch_args(p)
     p.set_defaults(func=cmd_launch)
+    p = sub.add_parser("secrets", help="fresh credentials for a compose fleet (compose.yaml's secrets: files)")
+    p.add_argument("--robots", "-n", type=int, required=True,
+                   help="robot credentials in the agents' pool: at least the fleet's size (and its later joiners)")
+    p.add_argument("--out", type=Path, default=Path("secrets"), help="directory of the files (mode 0700; files 0600)")
+    p.add_argument("--uid", type=int, help="make the files this user's: the image's is 10001 (needs root)")
+    p.set_defaults(func=cmd_secrets)
     p = bench.add_parser("fleet", help="lockstep fleet ticks/s, latency, memory, start-up, against a bare and a same-traffic barrier")
     add_bench_fleet_args(p)
     p.set_defaults(func=cmd_bench_fleet)

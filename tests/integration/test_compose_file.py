@@ -192,3 +192,22 @@ def test_dockerfile():
         "the build fails if a node's modules are missing from the install"
     ignore = (REPO / ".dockerignore").read_text().split()
     assert "*" in ignore and "!core/" in ignore, ".dockerignore keeps runs/, .git and venvs out"
+
+
+def test_credentials_are_compose_secrets_and_never_arguments():
+    """Each service gets its own secret file (made by `foresight secrets`), by path; the router
+    enforces the run's roles; no password is in the file or the image."""
+    m = model(run="r7")
+    want = {"router": ("users", "--users"), "world": ("world", "--auth-file"),
+            "orchestrator": ("orchestrator", "--auth-file"), "agent": ("agents", "--auth-file")}
+    assert set(m["secrets"]) == {name for name, _ in want.values()}
+    for svc, (name, flag) in want.items():
+        s = m["services"][svc]
+        assert [x["source"] for x in s["secrets"]] == [name], f"{svc} sees its own secret only"
+        assert s["command"][s["command"].index(flag) + 1] == f"/run/secrets/{name}", svc
+        assert Path(m["secrets"][name]["file"]) == REPO / "secrets" / name  # FORESIGHT_SECRETS unset
+    router = m["services"]["router"]["command"]
+    assert router[router.index("--acl-run") + 1] == "r7"
+    ignore = [ln.strip() for ln in (REPO / ".dockerignore").read_text().splitlines()]
+    assert "*" in ignore and not any("secrets" in ln for ln in ignore if ln.startswith("!")), "not in the image"
+    assert "/secrets/" in (REPO / ".gitignore").read_text().splitlines(), "generated secrets are never committed"
