@@ -47,7 +47,8 @@ def test_distributed_lockstep_equals_batch(method, tmp_path):
     print(f"\n{method}: max |distributed - batch| = {diff:.3g} over all 301 ticks, "
           f"{len(events)} collisions (batch {len(expected_events)}), wall {wall:.1f} s, "
           f"{summary['ticks_per_second']} ticks/s, startup {summary['startup_seconds']} s")
-    assert diff <= 1e-6
+    assert summary["auth"] is True  # the default: every node logged in, the router's ACL enforced
+    assert diff == 0.0  # bit for bit, with the roles enforced
     assert events == expected_events
     assert summary["collisions"] == len(expected_events) and summary["agents_lost"] == 0
     assert summary["invalid_moves"] == 0  # the move judge passes every honest move
