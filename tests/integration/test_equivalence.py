@@ -1,6 +1,7 @@
 """THE acceptance test: a lockstep distributed run (router + world + 20 agent processes over
-real Zenoh) equals the batch simulator: n = 20, m = 2, 300 ticks, each method; every robot
-position at every tick within 1e-6 (in practice bit for bit) and the same collision events.
+real Zenoh, with the launch default: credentials per node and the router's access control)
+equals the batch simulator: n = 20, m = 2, 300 ticks, each method; every robot position at
+every tick bit for bit and the same collision events.
 """
 
 import json
