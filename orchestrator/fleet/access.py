@@ -56,22 +56,23 @@ class Access:
     def has_robot(self, rid: int) -> bool:
         return self.secrets is None or rid in self.robot_ids
 
-    def _tls(self, name: str) -> dict[str, str]:
-        if self.certs is None:
-            return {}
-        ca, cert, key = self.certs.files(name)
-        return {"tls_ca": ca, "tls_cert": cert, "tls_key": key}
+    def _tls(self, name: str) -> tuple[str, str, str] | tuple[None, None, None]:
+        """(CA, certificate, key) of node `name`, or Nones without TLS."""
+        return self.certs.files(name) if self.certs is not None else (None, None, None)
 
     def bus_config(self, endpoint: str, user: str) -> BusConfig:
         """A node's session: a client of the run's router, logged in as `user`."""
-        creds = {"auth_file": str(self.secrets.file(user))} if self.secrets is not None else {}
-        return BusConfig(mode="client", connect=(endpoint,), lease_ms=self.o.lease_ms, **creds, **self._tls(user))
+        ca, cert, key = self._tls(user)
+        return BusConfig(mode="client", connect=(endpoint,), lease_ms=self.o.lease_ms,
+                         auth_file=str(self.secrets.file(user)) if self.secrets is not None else None,
+                         tls_ca=ca, tls_cert=cert, tls_key=key)
 
     def router_args(self) -> list[str]:
         """The router's flags beyond --listen: its user dictionary and ACL run, its certificate."""
         args: list[str] = []
         if self.secrets is not None:
             args += ["--users", str(self.secrets.users_file), "--acl-run", self.run]
-        for flag, value in self._tls("router").items():
-            args += ["--" + flag.replace("_", "-"), value]
+        if self.certs is not None:
+            ca, cert, key = self.certs.files("router")
+            args += ["--tls-ca", ca, "--tls-cert", cert, "--tls-key", key]
         return args
