@@ -51,7 +51,10 @@ _MESSAGES = {
     # publish: its puts come in
     "publish": (("ingress", ("put",)),),
     # be told of the run's subscribers: a declared publisher sends nothing while it knows of
-    # no subscriber that matches (a subscriber on move/* matches move/3 without being inside it)
+    # no subscriber that matches (a subscriber on move/* matches move/3 without being inside
+    # it). Every role is told, even one that may publish nothing: then its puts do reach the
+    # router, which drops them, so the router's rules are what is enforced and tested, not
+    # a client's own filtering (a client of someone else's making need not filter).
     "matching": (("egress", ("declare_subscriber",)),),
     # read: it declares a subscriber; the matching puts go out to it
     "read": (("ingress", ("declare_subscriber",)), ("egress", ("put",))),
@@ -206,8 +209,7 @@ def rules_for(run: str, user: str) -> list[dict[str, Any]]:
     """The access_control rules of one user: one per (action, flow)."""
     out = []
     given = grants(run, user)
-    if "publish" in given:
-        given["matching"] = [wire.tick_key(run).rsplit("/", 1)[0] + "/**"]  # swarm/<run>/**
+    given["matching"] = [wire.tick_key(run).rsplit("/", 1)[0] + "/**"]  # swarm/<run>/**
     for action, keys in given.items():
         for flow, messages in _MESSAGES[action]:
             out.append({"id": f"{user}.{action}.{flow}", "permission": "allow", "flows": [flow],

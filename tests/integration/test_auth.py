@@ -1,10 +1,13 @@
 """Roles enforced by Zenoh itself (issue 9): a router with the run's user dictionary and access
 control (core/bus/auth.py), real client sessions on 127.0.0.1.
 
-Non-delivery is shown without sleeping: the forger sends its forged messages and then a
-marker the ACL allows, from the same session; Zenoh keeps one session's messages and
-declarations in order through one router, so once a legitimate subscriber has the marker,
-anything forged that had been let through would already be there too.
+Non-delivery is shown without sleeping. A session's puts reach the router in the order they
+were made, and so do its declarations (tokens), but the two go on different priority lanes,
+so a token may overtake a put. So the forger sends its forged puts and then a put the ACL
+allows, and its forged token changes and then a token it may hold; once a legitimate
+subscriber has both markers, anything forged that had been let through would be there too.
+A role that may put nothing has no put marker of its own: there the marker is its session's
+end (the router has then handled everything it sent) followed by a put of the world's.
 """
 
 from __future__ import annotations
@@ -41,15 +44,35 @@ def session(endpoint: str, secrets: auth.RunSecrets | None, user: str | None, **
     return Bus(BusConfig(mode="client", connect=(endpoint,), **creds, **kw))
 
 
-async def until(inbox: Inbox, key: str, kind: str = "put", timeout: float = 20.0) -> list:
-    """Everything `inbox` receives up to and including the sample (key, kind)."""
-    got = []
+async def until(inbox: Inbox, *keys: str, kind: str = "put", timeout: float = 20.0) -> list:
+    """Everything `inbox` receives until it has had a sample (key, kind) of each of `keys`."""
+    got, left = [], set(keys)
     async with asyncio.timeout(timeout):
-        while True:
+        while left:
             s = await inbox.get()
             got.append((s.key, s.payload, s.kind))
-            if (s.key, s.kind) == (key, kind):
-                return got
+            if s.kind == kind:
+                left.discard(s.key)
+    return got
+
+
+async def knows_subscribers(bus: Bus, keys: list[str], timeout: float = 20.0) -> None:
+    """Until `bus`'s session knows of a subscriber for every key. A declared publisher sends
+    nothing before that (Zenoh's own write-side filtering): a forged put must really leave
+    the forger's session, so that it is the router that drops it."""
+    loop = asyncio.get_running_loop()
+    for key in keys:
+        matched = asyncio.Event()
+        pub = bus.session.declare_publisher(key)
+        listener = pub.declare_matching_listener(
+            lambda status, ev=matched: status.matching and loop.call_soon_threadsafe(ev.set))
+        try:
+            if not pub.matching_status:  # checked after the listener exists: no change is missed
+                async with asyncio.timeout(timeout):
+                    await matched.wait()
+        finally:
+            listener.undeclare()
+            pub.undeclare()
 
 
 def msg(kind: str, **fields) -> bytes:
@@ -107,6 +130,12 @@ def test_a_robot_can_forge_nothing_of_the_world_nor_of_another_robot(fleet_route
             await until(at_victim, wire.alive_key(RUN, "world", 0))
             await until(at_orch, wire.alive_key(RUN, "world", 0))
 
+            await knows_subscribers(forger, [
+                wire.tick_key(RUN), wire.cell_key(RUN, (0, 0)), wire.respawn_key(RUN, 2),
+                wire.event_key(RUN, "collision"), wire.move_key(RUN, 2), wire.ready_key(RUN, 2),
+                wire.pose_key(RUN, (0, 0), 2), wire.move_key(RUN, 1), wire.ready_key(RUN, 1),
+                wire.pose_key(RUN, (0, 0), 1)])
+
             # -- the forgeries, then the markers, from one session -------------------------
             forger.put(wire.tick_key(RUN), msg("tick", t=5, end=True, cells=[], respawns=[]))
             forger.put(wire.cell_key(RUN, (0, 0)), msg("cell", t=5, cx=0, cy=0, robots=[2], robot_xy=[0.5, 0.5],
@@ -124,15 +153,19 @@ def test_a_robot_can_forge_nothing_of_the_world_nor_of_another_robot(fleet_route
             forger.put(wire.pose_key(RUN, (0, 0), 1), msg("pose", t=5, id=1, pos=[0.5, 0.5], life=1))
             forger.declare_token(wire.alive_key(RUN, "robot", 1))
 
-            got_world = await until(at_world, wire.alive_key(RUN, "robot", 1))
-            assert [(k, kind) for k, _, kind in got_world] == [
+            got_world = await until(at_world, wire.pose_key(RUN, (0, 0), 1), wire.alive_key(RUN, "robot", 1))
+            assert sorted((k, kind) for k, _, kind in got_world) == sorted([
                 (wire.move_key(RUN, 1), "put"), (wire.ready_key(RUN, 1), "put"),
-                (wire.pose_key(RUN, (0, 0), 1), "put"), (wire.alive_key(RUN, "robot", 1), "put")]
+                (wire.pose_key(RUN, (0, 0), 1), "put"), (wire.alive_key(RUN, "robot", 1), "put")]), got_world
             got_victim = await until(at_victim, wire.pose_key(RUN, (0, 0), 1))
             assert [k for k, _, _ in got_victim] == [wire.pose_key(RUN, (0, 0), 1)], got_victim
             got_orch = await until(at_orch, wire.alive_key(RUN, "robot", 1))
             assert [k for k, _, _ in got_orch] == [wire.alive_key(RUN, "robot", 1)], got_orch
-            assert len(orch_events) == 0  # no forged tick, no forged collision
+            # the router has handled the forger's collision (its pose came after it): a put of
+            # the world's now reaches the orchestrator behind whatever it forwarded then
+            world.put(wire.event_key(RUN, "joined"), msg("joined", tick=5, robot=1, pos=[1.5, 0.5]))
+            got = await until(orch_events, wire.event_key(RUN, "joined"))
+            assert [k for k, _, _ in got] == [wire.event_key(RUN, "joined")], got  # no forged tick or collision
 
             # -- the join: only the world answers, and the forger never sees the query -------
             async def answer():
@@ -147,18 +180,19 @@ def test_a_robot_can_forge_nothing_of_the_world_nor_of_another_robot(fleet_route
             assert len(forged_joins) == 0
 
             # -- robot 2's own messages are delivered ----------------------------------------
+            await knows_subscribers(victim, [wire.move_key(RUN, 2)])
             victim.put(wire.move_key(RUN, 2), msg("move", t=6, id=2, pos=[0.5, 0.5]))
             victim.declare_token(wire.alive_key(RUN, "robot", 2))
-            assert [k for k, _, _ in await until(at_world, wire.alive_key(RUN, "robot", 2))] == [
-                wire.move_key(RUN, 2), wire.alive_key(RUN, "robot", 2)]
+            got = await until(at_world, wire.move_key(RUN, 2), wire.alive_key(RUN, "robot", 2))
+            assert sorted(k for k, _, _ in got) == sorted([wire.move_key(RUN, 2), wire.alive_key(RUN, "robot", 2)]), got
 
     asyncio.run(go())
 
 
 def test_the_orchestrator_and_the_joiner_only_read(fleet_router):
-    """The orchestrator's puts on the world's and a robot's keys and its join queryable are
-    dropped; its only declaration, its presence token, gets through (the marker). The joiner
-    may ask to join and nothing else."""
+    """The orchestrator's and the joiner's puts on the world's and a robot's keys and their
+    tokens of a robot are dropped at the router; the orchestrator's own presence token and
+    the joiner's join query get through."""
     endpoint, secrets = fleet_router
 
     async def go():
@@ -166,29 +200,52 @@ def test_the_orchestrator_and_the_joiner_only_read(fleet_router):
                 session(endpoint, secrets, auth.WORLD) as world, \
                 session(endpoint, secrets, auth.ORCHESTRATOR) as orch, \
                 session(endpoint, secrets, auth.JOINER) as joiner:
-            seen, at_world = Inbox(), Inbox()
+            seen, at_world, joins = Inbox(), Inbox(), Inbox()
             for key in (wire.tick_key(RUN), wire.event_sub(RUN), wire.cell_all(RUN)):
                 watcher.subscribe(key, seen)
             watcher.watch_liveliness(wire.alive_sub(RUN, "*"), seen)
             world.subscribe(wire.move_sub(RUN), at_world)
             world.watch_liveliness(wire.alive_sub(RUN, "robot"), at_world)
+            world.queryable(wire.join_key(RUN), joins)
             world.declare_token(wire.alive_key(RUN, "world", 0))
-            await until(seen, wire.alive_key(RUN, "world", 0))
+            orch.declare_token(wire.alive_key(RUN, "orchestrator", 0))  # its own: allowed
+            await until(seen, wire.alive_key(RUN, "world", 0), wire.alive_key(RUN, "orchestrator", 0))
             for forger in (orch, joiner):
+                await knows_subscribers(forger, [wire.tick_key(RUN), wire.cell_key(RUN, (0, 0)),
+                                                 wire.event_key(RUN, "lost"), wire.move_key(RUN, 2)])
                 forger.put(wire.tick_key(RUN), msg("tick", t=1, end=True, cells=[], respawns=[]))
                 forger.put(wire.cell_key(RUN, (0, 0)), msg("cell", t=1, cx=0, cy=0, robots=[], robot_xy=[],
                                                            obstacles=[], obstacle_xy=[]))
-                forger.put(wire.event_key(RUN, "lost"), msg("lost", tick=1, robot=1, reason="liveliness"))
-                forger.put(wire.move_key(RUN, 1), msg("move", t=1, id=1, pos=[0.5, 0.5]))
-                forger.declare_token(wire.alive_key(RUN, "robot", 1)).undeclare()
-            orch.declare_token(wire.alive_key(RUN, "orchestrator", 0))
-            got = await until(seen, wire.alive_key(RUN, "orchestrator", 0))
-            assert [k for k, _, _ in got] == [wire.alive_key(RUN, "orchestrator", 0)], got
-            # the world heard nothing either: robot 1's move and token come only from robot 1
-            async with session(endpoint, secrets, "robot-1") as robot:
-                robot.declare_token(wire.alive_key(RUN, "robot", 1))
-                got = await until(at_world, wire.alive_key(RUN, "robot", 1))
-                assert [k for k, _, _ in got] == [wire.alive_key(RUN, "robot", 1)], got
+                forger.put(wire.event_key(RUN, "lost"), msg("lost", tick=1, robot=2, reason="liveliness"))
+                forger.put(wire.move_key(RUN, 2), msg("move", t=1, id=2, pos=[0.5, 0.5]))
+                forger.declare_token(wire.alive_key(RUN, "robot", 2)).undeclare()
+            # markers: the joiner's join query reaches the world behind its puts (one lane), and
+            # the orchestrator's session end is handled (its token goes) after all it sent
+
+            async def answer():
+                q = await joins.get()
+                try:
+                    q.reply(wire.join_key(RUN), b"welcome")
+                finally:
+                    q.close()
+
+            replies, _ = await asyncio.gather(joiner.get(wire.join_key(RUN), b"join", timeout=5.0), answer())
+            assert [r.payload for r in replies] == [b"welcome"]
+            orch.close()
+            got = await until(seen, wire.alive_key(RUN, "orchestrator", 0), kind="delete")
+            assert [(k, kind) for k, _, kind in got] == [(wire.alive_key(RUN, "orchestrator", 0), "delete")], got
+            # then puts and a token of their rightful owners come in behind anything forwarded before
+            world.put(wire.tick_key(RUN), msg("tick", t=2, end=False, cells=[], respawns=[]))
+            got = await until(seen, wire.tick_key(RUN))
+            assert [(k, kind) for k, _, kind in got] == [(wire.tick_key(RUN), "put")], got  # nothing forged
+            async with session(endpoint, secrets, "robot-2") as robot:
+                await knows_subscribers(robot, [wire.move_key(RUN, 2)])
+                robot.put(wire.move_key(RUN, 2), msg("move", t=2, id=2, pos=[0.5, 0.5]))
+                robot.declare_token(wire.alive_key(RUN, "robot", 2))
+                got = await until(at_world, wire.move_key(RUN, 2), wire.alive_key(RUN, "robot", 2))
+                assert sorted((k, p, kind) for k, p, kind in got) == sorted([
+                    (wire.move_key(RUN, 2), msg("move", t=2, id=2, pos=[0.5, 0.5]), "put"),
+                    (wire.alive_key(RUN, "robot", 2), b"", "put")]), got
 
     asyncio.run(go())
 
