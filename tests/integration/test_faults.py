@@ -69,7 +69,10 @@ def test_garbage_on_real_keys_is_counted_and_the_run_completes(tmp_path):
 
     inj = Injector(inject, prepare=connect)
     try:
-        summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run), progress=inj)
+        # auth off: the garbage comes from a session of its own on every key. With the roles
+        # on such a session cannot even connect (tests/integration/test_auth.py); this checks
+        # the nodes' own validation, which still stands against a buggy peer that may connect.
+        summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run, auth=False), progress=inj)
     finally:
         for s in sessions:
             s.close()
