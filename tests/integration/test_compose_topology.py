@@ -199,6 +199,7 @@ def test_compose_topology_on_loopback(tmp_path):
         procs.start("router", cmds["router"], stdout_pipe=True)
         line = procs.first_line("router", 60)
         assert line.startswith(f"READY tcp/127.0.0.1:{port}"), f"router: {line!r}\n{procs.tail('router')}"
+        assert f" acl {run} " in line, f"the router enforces the run's roles: {line!r}"
         procs.start("orchestrator", cmds["orchestrator"], stdout_pipe=True)
         line = procs.first_line("orchestrator", 90)
         assert line.startswith(f"ATTACHED {run}"), f"attach: {line!r}\n{procs.tail('orchestrator')}"

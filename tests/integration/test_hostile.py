@@ -79,7 +79,10 @@ def test_a_lying_robot_is_judged_and_dropped_and_the_run_completes(tmp_path):
     intruder = Intruder(run, cfg.robot.step)
     at = AtTick(intruder.join, prepare=intruder.connect)
     try:
-        summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run), progress=at)
+        # auth off: the intruder is a raw session of the test's own. With the roles on it could
+        # not connect, and a robot that may would have its forged move of robot 3 dropped at the
+        # router (tests/integration/test_auth.py); this checks what the world does with lies.
+        summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run, auth=False), progress=at)
     finally:
         if intruder.session is not None:
             intruder.session.close()
