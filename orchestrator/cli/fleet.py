@@ -43,6 +43,11 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
                    help="a fault plan: kill / stop / cont / drop / delay at chosen ticks (orchestrator/fleet/faults.py)")
     p.add_argument("--spawn", choices=["fork", "exec"], default="fork",
                    help="fork agents from one warm zygote (default) or exec one python per agent")
+    p.add_argument("--no-auth", dest="auth", action="store_false", default=None,
+                   help="no credentials, no access control at the router (default: on, one role per node; "
+                        "off with --router)")
+    p.add_argument("--tls", action="store_true",
+                   help="mutual TLS on every link, with a CA and certificates made for the run")
     p.add_argument("--json", action="store_true", help="progress and summary as JSON lines")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--record", type=Path, metavar="FILE.mcap",
@@ -105,7 +110,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     if args.record and not args.run_id:  # the recording is replayed from the run directory
         args.run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}-{secrets.token_hex(2)}"
     opts = LaunchOptions(world=world, router=args.router, out_root=args.out, run_id=args.run_id,
-                         replace_lost=args.replace_lost, spawn=args.spawn, faults=plan)
+                         replace_lost=args.replace_lost, spawn=args.spawn, faults=plan, auth=args.auth, tls=args.tls)
     opts.check()  # every option a person can get wrong, before anything starts
     show = None if args.no_progress and not args.json else _Progress(args.json)
     with ExitStack() as stack:
@@ -193,7 +198,7 @@ def attach_main(argv: list[str]) -> int:
     """`foresight attach ...` (also `python -m orchestrator attach ...`, compose's command).
     Exit codes: see orchestrator.fleet.attach.EXIT_CODES; 2 for bad arguments."""
     from core import wire
-    from core.bus import BusConfig, BusError, install_stop_signals, run_node
+    from core.bus import BusError, bus_config_from_args, install_stop_signals, run_node
     from orchestrator.fleet.attach import EXIT_CODES, attach_async
 
     args = attach_parser().parse_args(argv)
@@ -202,8 +207,7 @@ def attach_main(argv: list[str]) -> int:
             args.ready_file.unlink()  # a stale one from an earlier start would lie to the healthcheck
     try:
         wire.check_run_id(args.run)
-        bus_config = BusConfig(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
-                               lease_ms=args.lease_ms)
+        bus_config = bus_config_from_args(args)  # its credentials too (--auth-file: a path, never the password)
         cfg = (config_from_mapping(json.loads(args.config_json.read_text()), str(args.config_json))
                if args.config_json else None)
     except (OSError, ValueError) as e:  # WireError, BusConfigError and ConfigError are ValueErrors
@@ -228,11 +232,30 @@ def attach_main(argv: list[str]) -> int:
     return run_node("attach", amain, (BusError,))
 
 
+# -- secrets -----------------------------------------------------------------------------
+def cmd_secrets(args: argparse.Namespace) -> int:
+    from core.bus.auth import compose_secrets
+
+    try:
+        files = compose_secrets(args.out, args.robots, args.uid)
+    except PermissionError as e:  # chown to another uid needs root
+        raise _usage(f"--uid {args.uid}: cannot give the files to that user ({e.strerror})") from None
+    for name, path in files.items():
+        print(f"{name}: {path}")  # paths only: the passwords stay in the files
+    return 0
+
+
 def add_commands(sub: Any, bench: Any) -> None:
     """Register launch (on `sub`) and bench fleet (on `bench`); attach is dispatched by main."""
     p = sub.add_parser("launch", help="run a distributed fleet over Zenoh: router + world + N agent processes")
     add_launch_args(p)
     p.set_defaults(func=cmd_launch)
+    p = sub.add_parser("secrets", help="fresh credentials for a compose fleet (compose.yaml's secrets: files)")
+    p.add_argument("--robots", "-n", type=int, required=True,
+                   help="robot credentials in the agents' pool: at least the fleet's size (and its later joiners)")
+    p.add_argument("--out", type=Path, default=Path("secrets"), help="directory of the files (mode 0700; files 0600)")
+    p.add_argument("--uid", type=int, help="make the files this user's: the image's is 10001 (needs root)")
+    p.set_defaults(func=cmd_secrets)
     p = bench.add_parser("fleet", help="lockstep fleet ticks/s, latency, memory, start-up, against a bare and a same-traffic barrier")
     add_bench_fleet_args(p)
     p.set_defaults(func=cmd_bench_fleet)
