@@ -4,6 +4,7 @@ import asyncio
 import threading
 
 import pytest
+import zenoh
 
 from core import wire
 from core.bus import Bus, BusConfig, BusConfigError, BusError, Inbox
@@ -101,8 +102,10 @@ def test_a_payload_over_max_payload_is_counted_and_never_queued(router):
             a.subscribe("swarm/big/move/*", inbox, max_payload=256)
             a.declare_token(wire.alive_key("big", "robot", 0))  # after the subscription: it is in place once seen
             assert (await _next(alive_inbox)).kind == "put"
+            # Straight through the session: the Bus would declare (and later undeclare) a
+            # publisher for each of the first 4,096 keys, which is what costs here, not the junk.
             for k in range(10_000):
-                b.put(f"swarm/big/move/{k}", b"x" * 257)
+                b.session.put(f"swarm/big/move/{k}", b"x" * 257, congestion_control=zenoh.CongestionControl.BLOCK)
             b.put("swarm/big/move/1", b"y" * 256)
             got = await _next(inbox)
             assert got.payload == b"y" * 256 and len(inbox) == 0
