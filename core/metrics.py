@@ -48,10 +48,10 @@ def potential_terms(robots: np.ndarray, obstacles: np.ndarray, arena: Arena,
     lead = robots.shape[:-2]
     rob = as_flat(robots, 2)
     obs = as_flat(obstacles, 2)
-    rr, ro, rr_s, ro_s = (np.empty(len(rob)) for _ in range(4))
+    flat = [np.empty(len(rob)) for _ in range(4)]  # rr, ro, rr_s, ro_s per robot set
     pair_potential_kernel(rob, obs, float(pot.w_robot), float(pot.w_obstacle), float(pot.h),
-                          float(sensing_range), rr, ro, rr_s, ro_s)
-    rr, ro, rr_s, ro_s = (a.reshape(lead) for a in (rr, ro, rr_s, ro_s))
+                          float(sensing_range), *flat)
+    rr, ro, rr_s, ro_s = (a.reshape(lead) for a in flat)
     rb = np.sum(boundary_potential(robots, arena, pot.w_boundary, pot.h), axis=-1)
     rb_s = np.sum(boundary_potential(robots, arena, pot.w_boundary, pot.h, sensing_range), axis=-1)
     return {"rr": rr, "ro": ro, "rb": rb, "V": rr + ro + rb, "V_eq5": rr + 0.5 * (ro + rb),

@@ -58,7 +58,8 @@ class IncomingQuery:
     __slots__ = ("_query", "key", "payload")
 
     def __init__(self, query: zenoh.Query, key: str, payload: bytes) -> None:
-        self._query, self.key, self.payload = query, key, payload
+        self._query: zenoh.Query | None = query
+        self.key, self.payload = key, payload
 
     def reply(self, key: str, payload: bytes) -> None:
         if self._query is not None:
@@ -67,10 +68,10 @@ class IncomingQuery:
     def close(self) -> None:
         if self._query is not None:
             q, self._query = self._query, None
-            q.drop()
+            q.drop()  # type: ignore[no-untyped-call]  # zenoh's stub leaves drop() untyped
 
 
-def _release(fut: asyncio.Future) -> None:
+def _release(fut: asyncio.Future[None]) -> None:
     if not fut.done():
         fut.set_result(None)
 
@@ -86,7 +87,7 @@ class Inbox:
         self.oversize = 0  # payloads over the subscription's max_payload, dropped unqueued
         self._items: collections.deque[Any] = collections.deque()
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._waiter: asyncio.Future | None = None
+        self._waiter: asyncio.Future[None] | None = None
         self._want = 0  # > 0 while the consumer waits: wake at this many items (or an urgent one)
         self._urgent = False  # an urgent item arrived since the last drain
         self._scheduled = False  # a wake-up is on its way to the loop
@@ -114,9 +115,13 @@ class Inbox:
         self.push(item, True)
 
     def _call_soon(self, fn: Callable[[], None]) -> None:
+        loop = self._loop
+        if loop is None:  # unbound: nobody to wake
+            self._scheduled = False
+            return
         try:
-            self._loop.call_soon_threadsafe(fn)
-        except (RuntimeError, AttributeError):  # the loop is closed (shutting down) or unbound
+            loop.call_soon_threadsafe(fn)
+        except RuntimeError:  # the loop is closed (shutting down)
             self._scheduled = False
 
     def _wake(self) -> None:  # on the loop
@@ -179,7 +184,7 @@ class Inbox:
         except IndexError:
             raise asyncio.QueueEmpty from None
 
-    def __aiter__(self):
+    def __aiter__(self) -> Inbox:
         return self
 
     async def __anext__(self) -> Any:
@@ -203,7 +208,7 @@ def _query_handoff(inbox: Inbox) -> Callable[[zenoh.Query], None]:
     return on_query
 
 
-def _direct(fn: Callable[[Any], None]) -> zenoh.handlers.Callback:
+def _direct(fn: Callable[[Any], None]) -> zenoh.handlers.Callback[Any]:
     """Run the hand-off on Zenoh's own receive thread (indirect=False) instead of an extra
     Python thread per callback (the default): one hop less per sample. It holds the GIL
     only to copy the key and payload and append them; zenoh-python releases the GIL in its
@@ -221,7 +226,7 @@ class Ring:
         self._bus, self._sub, self.key = bus, sub, key
 
     def drain(self) -> list[Sample]:
-        out = []
+        out: list[Sample] = []
         sub = self._sub
         if sub is None:
             return out
@@ -275,7 +280,7 @@ class Bus:
         if self._session is not None:
             s, self._session = self._session, None
             try:
-                s.close()
+                s.close()  # type: ignore[no-untyped-call]  # untyped in zenoh's stub
             except zenoh.ZError as e:  # "close operation timed out" under churn
                 log.warning("zenoh session close: %s", e)
 
@@ -286,6 +291,13 @@ class Bus:
         return self._session
 
     @property
+    def loop(self) -> asyncio.AbstractEventLoop:
+        """The event loop the bus was opened on: every hand-off wakes it."""
+        if self._loop is None:
+            raise BusError("the bus is not open")
+        return self._loop
+
+    @property
     def zid(self) -> str:
         return str(self.session.zid())
 
@@ -294,7 +306,7 @@ class Bus:
         """Samples go to `inbox`; urgent ones wake a waiting consumer at once, the others
         only count towards the batch it waits for (`Inbox.wait(want=...)`). A payload over
         max_payload bytes (the kind's wire limit) is counted (`Inbox.oversize`) and dropped."""
-        inbox.bind(self._loop)
+        inbox.bind(self.loop)
         sub = self.session.declare_subscriber(keyexpr, _direct(_sample_handoff(inbox, urgent, max_payload)))
         return self._own(sub)
 
@@ -322,18 +334,21 @@ class Bus:
 
     # -- query/reply -----------------------------------------------------------------
     def queryable(self, keyexpr: str, inbox: Inbox) -> _Handle:
-        inbox.bind(self._loop)
+        inbox.bind(self.loop)
         return self._own(self.session.declare_queryable(keyexpr, _direct(_query_handoff(inbox))))
 
     async def get(self, selector: str, payload: bytes | None = None, timeout: float = 5.0) -> list[Sample]:
         """All replies to one query (errors come back with kind "error")."""
         inbox = Inbox()
-        inbox.bind(self._loop)
+        inbox.bind(self.loop)
         done = object()
 
         def on_reply(r: zenoh.Reply) -> None:
-            inbox.push(Sample(str(r.ok.key_expr), r.ok.payload.to_bytes()) if r.ok is not None
-                       else Sample(selector, r.err.payload.to_bytes(), "error"))
+            ok, err = r.ok, r.err
+            if ok is not None:
+                inbox.push(Sample(str(ok.key_expr), ok.payload.to_bytes()))
+            elif err is not None:
+                inbox.push(Sample(selector, err.payload.to_bytes(), "error"))
 
         def on_done() -> None:
             inbox.push(done)
@@ -354,7 +369,7 @@ class Bus:
 
     def watch_liveliness(self, keyexpr: str, inbox: Inbox, history: bool = True) -> _Handle:
         """Token appearances ("put") and disappearances ("delete") as Samples in `inbox`."""
-        inbox.bind(self._loop)
+        inbox.bind(self.loop)
         sub = self.session.liveliness().declare_subscriber(
             keyexpr, _direct(_sample_handoff(inbox, True)), history=history)
         return self._own(sub)

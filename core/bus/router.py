@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         while not stop.wait(0.5):  # the wait is interrupted by the signal handler's set()
             pass
     finally:
-        session.close()
+        session.close()  # type: ignore[no-untyped-call]  # untyped in zenoh's stub
     logging.info("router stopped")
     return 0
 

@@ -12,6 +12,12 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # types only: the key builders never need numpy at run time
+    import numpy as np
+    from numpy.typing import NDArray
 
 from .errors import WireError
 
@@ -107,12 +113,12 @@ def event_sub(run: str) -> str:
     return f"{ROOT}/{run}/event/*"
 
 
-class Key(tuple):
+class Key(tuple[str, tuple[Any, ...]]):
     """A parsed key: (kind, args), e.g. ("cell", (cx, cy)), ("alive", ("robot", "3"))."""
 
     __slots__ = ()
 
-    def __new__(cls, kind: str, args: tuple = ()):
+    def __new__(cls, kind: str, args: tuple[Any, ...] = ()) -> Key:
         return super().__new__(cls, (kind, args))
 
     @property
@@ -120,7 +126,7 @@ class Key(tuple):
         return self[0]
 
     @property
-    def args(self) -> tuple:
+    def args(self) -> tuple[Any, ...]:
         return self[1]
 
 
@@ -173,7 +179,7 @@ def parse_key(run: str, key: str) -> Key:
     raise WireError(f"unknown key layout {key!r}")
 
 
-def cell_of(pos, size: float) -> Cell:
+def cell_of(pos: Sequence[float] | NDArray[np.floating[Any]], size: float) -> Cell:
     """Integer cell (floor(x / size), floor(y / size)) of a position (2,)."""
     x, y = float(pos[0]), float(pos[1])
     return (math.floor(x / size), math.floor(y / size))
@@ -185,7 +191,7 @@ def cells_around(cell: Cell) -> list[Cell]:
     return [(cx + dx, cy + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
 
 
-def cells_covering(pos, radius: float, size: float) -> list[Cell]:
+def cells_covering(pos: Sequence[float] | NDArray[np.floating[Any]], radius: float, size: float) -> list[Cell]:
     """Every cell whose square [cx s, (cx+1) s) x [cy s, (cy+1) s) comes within `radius` of
     pos (2,): the cells a disk of that radius touches, in (cx, cy) order. Conservative by a
     hair (1e-9 relative) so float rounding in `cell_of` can never leave a point of the disk
