@@ -248,6 +248,13 @@ def warm_up() -> None:
                           8.0, gx, gw, np.zeros((1, 2)))
 
 
+@numba.njit(cache=True, inline="always")
+def _pair_term(dx, dy, h):
+    """(r, 1 / r^h) for one pair at offset (dx, dy); r floored at 1e-9 (coincident points)."""
+    r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+    return r, (1.0 / r if h == 1.0 else r ** (-h))
+
+
 @numba.njit(cache=True)
 def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rng, rr, ro, rr_s, ro_s):
     """Per run: rr = sum_{i<j} w_r / r_ij^h, ro = sum_{i,o} w_o / r_io^h over all pairs;
@@ -258,10 +265,7 @@ def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rng, rr, ro, rr_s, ro_
         n = robots.shape[1]
         for i in range(n):
             for j in range(i + 1, n):
-                dx = robots[b, i, 0] - robots[b, j, 0]
-                dy = robots[b, i, 1] - robots[b, j, 1]
-                r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
-                v = 1.0 / r if h == 1.0 else r ** (-h)
+                r, v = _pair_term(robots[b, i, 0] - robots[b, j, 0], robots[b, i, 1] - robots[b, j, 1], h)
                 s += v
                 if r <= rng:
                     s_near += v
@@ -271,10 +275,7 @@ def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rng, rr, ro, rr_s, ro_
         s_near = 0.0
         for i in range(n):
             for j in range(obstacles.shape[1]):
-                dx = robots[b, i, 0] - obstacles[b, j, 0]
-                dy = robots[b, i, 1] - obstacles[b, j, 1]
-                r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
-                v = 1.0 / r if h == 1.0 else r ** (-h)
+                r, v = _pair_term(robots[b, i, 0] - obstacles[b, j, 0], robots[b, i, 1] - obstacles[b, j, 1], h)
                 s += v
                 if r <= rng:
                     s_near += v

@@ -79,6 +79,15 @@ def msg(kind: str, **fields) -> bytes:
     return wire.encode(kind, seq=10**12, time=0.0, **fields)  # a huge seq: the probe's lock-out
 
 
+async def answer_one(queries, payload):
+    """The world's side of one join: answer the next query with `payload`."""
+    q = await queries.get()
+    try:
+        q.reply(wire.join_key(RUN), payload)
+    finally:
+        q.close()
+
+
 def test_no_credentials_wrong_password_or_unknown_user_cannot_connect(fleet_router, tmp_path):
     endpoint, secrets = fleet_router
     wrong = auth.write_private(tmp_path / "wrong", "robot-1:not-the-password\n")
@@ -168,14 +177,8 @@ def test_a_robot_can_forge_nothing_of_the_world_nor_of_another_robot(fleet_route
             assert [k for k, _, _ in got] == [wire.event_key(RUN, "joined")], got  # no forged tick or collision
 
             # -- the join: only the world answers, and the forger never sees the query -------
-            async def answer():
-                q = await joins.get()
-                try:
-                    q.reply(wire.join_key(RUN), b"the world's answer")
-                finally:
-                    q.close()
-
-            replies, _ = await asyncio.gather(victim.get(wire.join_key(RUN), b"join", timeout=5.0), answer())
+            replies, _ = await asyncio.gather(victim.get(wire.join_key(RUN), b"join", timeout=5.0),
+                                              answer_one(joins, b"the world's answer"))
             assert [r.payload for r in replies] == [b"the world's answer"]
             assert len(forged_joins) == 0
 
@@ -222,14 +225,8 @@ def test_the_orchestrator_and_the_joiner_only_read(fleet_router):
             # markers: the joiner's join query reaches the world behind its puts (one lane), and
             # the orchestrator's session end is handled (its token goes) after all it sent
 
-            async def answer():
-                q = await joins.get()
-                try:
-                    q.reply(wire.join_key(RUN), b"welcome")
-                finally:
-                    q.close()
-
-            replies, _ = await asyncio.gather(joiner.get(wire.join_key(RUN), b"join", timeout=5.0), answer())
+            replies, _ = await asyncio.gather(joiner.get(wire.join_key(RUN), b"join", timeout=5.0),
+                                              answer_one(joins, b"welcome"))
             assert [r.payload for r in replies] == [b"welcome"]
             orch.close()
             got = await until(seen, wire.alive_key(RUN, "orchestrator", 0), kind="delete")
