@@ -7,7 +7,8 @@ decode). Everything is used through this module: ``from core import wire``.
 
 Keys are scoped by a run id: ``swarm/<run>/...``; the world's state at tick t is
 published per spatial cell, ``swarm/<run>/cell/<cx>/<cy>``, and a robot senses by
-subscribing to the cells that cover its sensing disk (`cells_covering`).
+subscribing to the cells that cover its sensing disk (`cells_covering`), all of them at
+once through the view of its own cell (``swarm/<run>/view/<cx>/<cy>``, `view_block`).
 
 Payloads are msgpack maps with string keys. Every one carries ``v`` (schema version,
 `VERSION`), ``seq`` (the sender's message counter) and ``time`` (sender wall clock, s).
@@ -49,6 +50,9 @@ from .keys import (
     ready_sub,
     respawn_key,
     tick_key,
+    view_all,
+    view_block,
+    view_key,
 )
 from .schemas import KINDS, MAX_LIST, SCHEMAS, VERSION
 
@@ -90,4 +94,7 @@ __all__ = [
     "ready_sub",
     "respawn_key",
     "tick_key",
+    "view_all",
+    "view_block",
+    "view_key",
 ]

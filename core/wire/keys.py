@@ -6,6 +6,12 @@ with the poses of the robots and the states of the obstacles in it (integer cell
 coordinates, written as plain decimal integers, negative ones with a leading "-"). A robot
 senses by subscribing to the cells that cover its sensing disk (`cells_covering`) and
 applying the exact range itself. docs/protocol.md, sections 2 and 3.
+
+A robot's whole sensing neighbourhood also comes in one message: the *view* of a cell,
+``swarm/<run>/view/<cx>/<cy>``, published by the world for every cell that holds a robot,
+with the states of every occupied cell of that cell's `view_block` (the cells any point of
+the cell can sense). A robot subscribes to the view of its own cell only (protocol.md,
+section 3a): on this machine a message costs per arrival, not per byte.
 """
 
 from __future__ import annotations
@@ -44,6 +50,17 @@ def cell_key(run: str, cell: Cell) -> str:
 def cell_all(run: str) -> str:
     """Every cell's state (an observer of the whole run: the live view)."""
     return f"{ROOT}/{run}/cell/**"
+
+
+def view_key(run: str, cell: Cell) -> str:
+    """The view of one cell at a tick (world -> the robots in it): every occupied cell of
+    its `view_block`; also the subscription key."""
+    return f"{ROOT}/{run}/view/{_seg(cell[0])}/{_seg(cell[1])}"
+
+
+def view_all(run: str) -> str:
+    """Every cell's view (access rules, observers)."""
+    return f"{ROOT}/{run}/view/**"
 
 
 def pose_key(run: str, cell: Cell, rid: int) -> str:
@@ -159,7 +176,7 @@ def parse_key(run: str, key: str) -> Key:
     if kind == "pose" and len(rest) == 3:
         return Key(kind, (_int_seg(rest[0], -MAX_CELL, MAX_CELL, "cell x"),
                           _int_seg(rest[1], -MAX_CELL, MAX_CELL, "cell y"), _int_seg(rest[2], 0, MAX_ID, "id")))
-    if kind == "cell" and len(rest) == 2:
+    if kind in ("cell", "view") and len(rest) == 2:
         return Key(kind, (_int_seg(rest[0], -MAX_CELL, MAX_CELL, "cell x"),
                           _int_seg(rest[1], -MAX_CELL, MAX_CELL, "cell y")))
     if kind in ("move", "respawn", "ready") and len(rest) == 1:
@@ -202,4 +219,24 @@ def cells_covering(pos, radius: float, size: float) -> list[Cell]:
             dy = lo - y if y < lo else (y - hi if y > hi else 0.0)
             if dx * dx + dy * dy <= r2:
                 out.append((cx, cy))
+    return out
+
+
+def view_block(cell: Cell, radius: float, size: float) -> list[Cell]:
+    """Every cell whose square comes within `radius` of the square of `cell`, in (cx, cy)
+    order: the union of `cells_covering(p, radius, size)` over every p in `cell` (a robot
+    in the cell needs some of them, which depends on where in the cell it is). The 3x3
+    block around `cell` when size > radius. Conservative by more than `cells_covering`'s
+    hair (1e-8 relative), so rounding in `cell_of` near a cell's edge is covered too."""
+    cx, cy = cell
+    r = radius * (1.0 + 1e-8) + 1e-8 * size
+    r2 = r * r
+    k = math.floor(r / size) + 1  # cells beyond k squares away are farther than r
+    out = []
+    for dx in range(-k, k + 1):
+        gx = max(abs(dx) - 1, 0) * size  # the gap between the two squares, per axis
+        for dy in range(-k, k + 1):
+            gy = max(abs(dy) - 1, 0) * size
+            if gx * gx + gy * gy <= r2:
+                out.append((cx + dx, cy + dy))
     return out

@@ -74,6 +74,24 @@ class CellMsg(Common):
     robot_time: NotRequired[Times]
 
 
+# one cell's state inside a view: [cx, cy, robot ids, robot_xy, obstacle ids, obstacle_xy],
+# the fields of a `cell` message as an array (no map: nothing unknown can hide inside)
+CellState = tuple[CellC, CellC, Ids, Coords, Ids, Coords]
+
+
+class ViewMsg(Common):
+    """The view of cell (cx, cy) at tick t, on view_key: the state of every occupied cell of
+    its view_block (the cells a robot anywhere in it may sense), ascending (cx, cy); sent
+    for every cell holding a robot, before the tick. Realtime relay: robot_time, one list
+    per cell (in `cells` order) of one sample time per robot."""
+
+    t: Tick
+    cx: CellC
+    cy: CellC
+    cells: Annotated[list[CellState], Meta(max_length=MAX_LIST)]
+    robot_time: NotRequired[Annotated[list[Times], Meta(max_length=MAX_LIST)]]
+
+
 class TickMsg(Common):
     """The world's tick: who is in which cell, who starts a new life at t; end: run over."""
 
@@ -162,6 +180,7 @@ class JoinedMsg(Common):
 # kind -> (max payload bytes, schema)
 SCHEMAS: dict[str, tuple[int, type]] = {
     "cell": (1 << 20, CellMsg),
+    "view": (1 << 22, ViewMsg),
     "tick": (1 << 22, TickMsg),
     "move": (256, MoveMsg),
     "respawn": (256, RespawnMsg),
@@ -196,6 +215,26 @@ def _cell_post(msg: dict[str, Any]) -> dict[str, Any]:
     return msg
 
 
+def _view_post(msg: dict[str, Any]) -> dict[str, Any]:
+    cells = msg["cells"]
+    times = msg.get("robot_time")
+    if times is not None and len(times) != len(cells):
+        raise WireError("view: need one robot_time list per cell")
+    last = None
+    for i, (cx, cy, robots, rxy, obstacles, oxy) in enumerate(cells):
+        if len(rxy) != 2 * len(robots) or len(oxy) != 2 * len(obstacles):
+            raise WireError(f"view: cell {(cx, cy)}: need one x, y pair per robot and per obstacle")
+        if times is not None and len(times[i]) != len(robots):
+            raise WireError(f"view: cell {(cx, cy)}: need one robot_time per robot")
+        if not (_ascending(robots) and _ascending(obstacles)):
+            raise WireError(f"view: cell {(cx, cy)}: expected ids in strictly ascending order")
+        if last is not None and (cx, cy) <= last:
+            raise WireError(f"view: expected cells in strictly ascending (cx, cy) order, got {(cx, cy)} after {last}")
+        last = (cx, cy)
+    msg["cells"] = list(map(list, cells))
+    return msg
+
+
 def _tick_post(msg: dict[str, Any]) -> dict[str, Any]:
     respawns = msg["respawns"]
     if len(respawns) > 1 and not _ascending([r[0] for r in respawns]):
@@ -205,4 +244,5 @@ def _tick_post(msg: dict[str, Any]) -> dict[str, Any]:
     return msg
 
 
-POST: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {"cell": _cell_post, "tick": _tick_post}
+POST: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {"cell": _cell_post, "view": _view_post,
+                                                               "tick": _tick_post}

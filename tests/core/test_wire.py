@@ -15,6 +15,8 @@ RUN = "r-1_x"
 GOOD = {
     "cell": dict(t=3, cx=-1, cy=0, robots=[2, 7], robot_xy=[-0.5, 0.1, -7.9, 2.5], obstacles=[0],
                  obstacle_xy=[-2.0, -0.0]),
+    "view": dict(t=3, cx=0, cy=0, cells=[[-1, 0, [2, 7], [-0.5, 0.1, -7.9, 2.5], [0], [-2.0, -0.0]],
+                                         [0, 0, [9], [0.5, 0.5], [], []]]),
     "tick": dict(t=9, end=False, cells=[[-3, 2, [1, 4], [0]], [0, 0, [], [1]]],
                  respawns=[[4, 1.5, -2.25]]),
     "move": dict(t=3, id=7, pos=[1e-300, 5.0]),

@@ -186,11 +186,24 @@ def _anything(m: dict) -> bool:
     return True
 
 
+def _view_ok(m: dict) -> bool:
+    cells, times = m["cells"], m.get("robot_time")
+    return (all(len(c[3]) == 2 * len(c[2]) and len(c[5]) == 2 * len(c[4]) and _asc(c[2]) and _asc(c[4])
+                for c in cells)
+            and all(tuple(a[:2]) < tuple(b[:2]) for a, b in itertools.pairwise(cells))
+            and (times is None or (len(times) == len(cells) and all(len(ts) == len(c[2])
+                                                                   for ts, c in zip(times, cells)))))
+
+
 # kind -> (max bytes, required fields, optional fields, check across fields): docs/protocol.md section 5
 SPEC: dict[str, tuple[int, dict[str, Rule], dict[str, Rule], Callable[[dict], bool]]] = {
     "cell": (1 << 20, {"t": T, "cx": CELLC, "cy": CELLC, "robots": IDS, "robot_xy": List(NUM, 2 * MAX_LIST),
                        "obstacles": IDS, "obstacle_xy": List(NUM, 2 * MAX_LIST)},
              {"robot_time": List(NUM, MAX_LIST)}, _pairs),
+    "view": (1 << 22, {"t": T, "cx": CELLC, "cy": CELLC,
+                       "cells": List(Entry(CELLC, CELLC, IDS, List(NUM, 2 * MAX_LIST), IDS, List(NUM, 2 * MAX_LIST)),
+                                     MAX_LIST)},
+             {"robot_time": List(List(NUM, MAX_LIST), MAX_LIST)}, _view_ok),
     "tick": (1 << 22, {"t": T, "end": Bool(), "cells": List(Entry(CELLC, CELLC, IDS, IDS), MAX_LIST),
                        "respawns": List(Entry(ID, NUM, NUM), MAX_LIST)}, {},
              lambda m: _asc([r[0] for r in m["respawns"]])),
@@ -269,6 +282,8 @@ def test_the_spec_names_every_kind_and_its_size_limit():
 BASE: dict[str, dict] = {
     "cell": dict(t=3, cx=-1, cy=0, robots=[2, 7], robot_xy=[-0.5, 0.1, -7.9, 2.5], obstacles=[0, 2],
                  obstacle_xy=[-2.0, -0.0, -1.0, 0.5], robot_time=[1.5, 2.5]),
+    "view": dict(t=3, cx=0, cy=0, cells=[[-1, 0, [2, 7], [-0.5, 0.1, -7.9, 2.5], [0], [-2.0, -0.0]],
+                                         [0, 0, [9], [0.5, 0.5], [], []]], robot_time=[[1.5, 2.5], [3.5]]),
     "tick": dict(t=9, end=False, cells=[[-3, 2, [1, 4], [0]], [0, 0, [], [1]]], respawns=[[4, 1.5, -2.25]]),
     "move": dict(t=3, id=7, pos=[1e-300, 5.0]),
     "respawn": dict(t=4, id=7, pos=[12.0, 3.0]),
@@ -330,6 +345,21 @@ def _cell(draw) -> dict:
 
 
 @st.composite
+def _view(draw) -> dict:
+    where = sorted(draw(st.lists(st.tuples(st.integers(-MAX_CELL, MAX_CELL), st.integers(-MAX_CELL, MAX_CELL)),
+                                 unique=True, max_size=4)))
+    cells = []
+    for cx, cy in where:
+        rob, obs = draw(_ascending(4)), draw(_ascending(2))
+        cells.append([cx, cy, rob, draw(_xy(rob)), obs, draw(_xy(obs))])
+    msg = dict(t=draw(st.integers(0, 2**40)), cx=draw(st.integers(-MAX_CELL, MAX_CELL)),
+               cy=draw(st.integers(-MAX_CELL, MAX_CELL)), cells=cells)
+    if draw(st.booleans()):
+        msg["robot_time"] = [draw(st.lists(FLOAT, min_size=len(c[2]), max_size=len(c[2]))) for c in cells]
+    return msg
+
+
+@st.composite
 def _tick(draw) -> dict:
     cells = draw(st.lists(st.tuples(st.integers(-MAX_CELL, MAX_CELL), st.integers(-MAX_CELL, MAX_CELL),
                                     st.lists(IDS_ST, max_size=4), st.lists(IDS_ST, max_size=2)).map(list),
@@ -359,6 +389,7 @@ def _join_reply(draw) -> dict:
 
 VALID: dict[str, st.SearchStrategy[dict]] = {
     "cell": _cell(),
+    "view": _view(),
     "tick": _tick(),
     "move": st.fixed_dictionaries(dict(t=TICK, id=ID_ST, pos=VEC)),
     "respawn": st.fixed_dictionaries(dict(t=TICK, id=ID_ST, pos=VEC)),
@@ -557,7 +588,7 @@ RUN = "r-1_x"
 
 def _rebuild(key: wire.Key) -> str:
     kind, a = key
-    build = {"cell": lambda: wire.cell_key(RUN, a), "pose": lambda: wire.pose_key(RUN, a[:2], a[2]),
+    build = {"cell": lambda: wire.cell_key(RUN, a), "view": lambda: wire.view_key(RUN, a), "pose": lambda: wire.pose_key(RUN, a[:2], a[2]),
              "move": lambda: wire.move_key(RUN, *a), "respawn": lambda: wire.respawn_key(RUN, *a),
              "ready": lambda: wire.ready_key(RUN, *a), "tick": lambda: wire.tick_key(RUN),
              "join": lambda: wire.join_key(RUN), "alive": lambda: wire.alive_key(RUN, *a),
@@ -566,7 +597,7 @@ def _rebuild(key: wire.Key) -> str:
 
 
 SEGMENT = st.one_of(
-    st.sampled_from(["cell", "pose", "move", "respawn", "ready", "tick", "join", "alive", "event", "world",
+    st.sampled_from(["cell", "view", "pose", "move", "respawn", "ready", "tick", "join", "alive", "event", "world",
                      "robot", "orchestrator", "collision", "lost", "joined", "king", "", "*", "**", RUN]),
     st.integers(-(10**11), 10**11).map(str),
     st.sampled_from(["-0", "00", "01", "-01", "+1", " 1", "1 ", "1e3", "0x1", "٣", "2147483647", "2147483648",
@@ -579,6 +610,7 @@ KEYS = st.one_of(st.text(TEXT, max_size=40),
 @given(key=KEYS)
 @_examples(300)
 @example(key=f"swarm/{RUN}/cell/-0/0")
+@example(key=f"swarm/{RUN}/view/3/-1000000")
 @example(key=f"swarm/{RUN}/move/-0")
 @example(key=f"swarm/{RUN}/pose/0/-0/3")
 def test_any_key_parses_into_what_builds_it_back_or_raises_wire_error(key):
@@ -603,3 +635,27 @@ def test_any_run_id_is_checked_or_raises_wire_error(run):
         return
     assert 1 <= len(run) <= 64 and all(c.isascii() and (c.isalnum() or c in "_-") for c in run)
     assert wire.parse_key(run, wire.tick_key(run)) == ("tick", ())
+
+
+# ---------------------------------------------- (d) a view holds what its cell can sense
+POS = st.floats(-400.0, 400.0, allow_nan=False)
+SIZES = st.one_of(st.sampled_from([8.0 * (1 + 1e-6), 8.0, 16.000016, 4.0, 2.7, 8.0 * (1 - 1e-12)]),
+                  st.floats(0.5, 40.0))
+
+
+@given(x=POS, y=POS, radius=st.floats(0.1, 20.0), size=SIZES)
+@_examples(400)
+@example(x=8.000008, y=-8.000008, radius=8.0, size=8.000008)  # on a corner of four cells
+@example(x=-1e-300, y=7.999999999, radius=8.0, size=8.0)
+def test_the_view_block_of_a_cell_covers_every_disk_centred_in_it(x, y, radius, size):
+    """Wherever a robot is in its cell, every cell its sensing disk touches is in the view
+    block of that cell (the union over the cell); and the block is no bigger than the cells
+    within the radius of the square, plus the hair."""
+    cell = wire.cell_of((x, y), size)
+    block = wire.view_block(cell, radius, size)
+    assert set(wire.cells_covering((x, y), radius, size)) <= set(block)
+    assert block == sorted(set(block)) and cell in block
+    k = math.floor(radius * (1 + 1e-8) / size + 1e-8) + 1
+    assert all(max(abs(c[0] - cell[0]), abs(c[1] - cell[1])) <= k for c in block)
+    if size > radius * (1 + 1e-6):
+        assert len(block) == 9  # the 3x3 block
