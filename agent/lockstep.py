@@ -3,9 +3,11 @@
 Per tick t the robot finds its own cell in the tick's list, waits (up to the pose deadline)
 for that cell's state, which says where the world put it, then for the states of every
 occupied cell within its sensing range, decides, refocuses, and sends its move for t + 1.
-The cell states were sent before the tick on the same path, so they are normally already
-waiting in their rings (docs/protocol.md, section 8): the robot is woken once per tick, not
-once per message. A newer tick arriving meanwhile wins (the world moved on without us).
+All of them come in one message, the view of its cell (the states of every occupied cell a
+robot in that cell may sense). The views were sent before the tick on the same path, so
+they are normally already waiting in their rings (docs/protocol.md, section 8): the robot
+is woken once per tick and takes one view, not one message per cell. A newer tick arriving
+meanwhile wins (the world moved on without us).
 """
 
 from __future__ import annotations
@@ -30,21 +32,26 @@ _POLL = (0.0005, 0.008)  # first and longest re-check interval while a cell stat
 class LockstepLoop:
     def __init__(self, session: AgentSession) -> None:
         self.s = session
-        self.snaps: dict[int, dict[tuple[int, int], dict[str, Any]]] = {}  # t -> cell -> state
+        # t -> cell -> its state [cx, cy, robots, robot_xy, obstacles, obstacle_xy], from the views of t
+        self.snaps: dict[int, dict[tuple[int, int], list[Any]]] = {}
+        self.views: dict[int, set[tuple[int, int]]] = {}  # t -> the cells whose view of t came
         self.was_member = False
         session.sink = self
 
     # -- what the session hands us ---------------------------------------------------
-    def cell(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
+    def view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
         t, floor = msg["t"], self.s.t
         if not floor <= t <= floor + _WINDOW:
             self.s.stats.stale += 1
             return
-        frame = self.snaps.setdefault(t, {})
-        if cell in frame:
+        seen = self.views.setdefault(t, set())
+        if cell in seen:
             self.s.stats.duplicate += 1
             return
-        frame[cell] = msg
+        seen.add(cell)
+        frame = self.snaps.setdefault(t, {})
+        for state in msg["cells"]:  # two views of one tick agree on the cells they share
+            frame.setdefault((state[0], state[1]), state)
 
     def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None:
         raise wire.WireError("a pose on the lockstep clock")  # never subscribed: the session refuses it first
@@ -100,6 +107,8 @@ class LockstepLoop:
         s.t = t
         for k in [k for k in self.snaps if k < t]:
             del self.snaps[k]
+        for k in [k for k in self.views if k < t]:
+            del self.views[k]
         for rid, x, y in tick["respawns"]:
             if rid == r.id:  # normally done already, on the respawn order
                 s.apply_respawn(t, (x, y))
@@ -125,13 +134,13 @@ class LockstepLoop:
         if self._newer(t):
             s.stats.skipped += 1  # the world moved on without us; follow it
             return True
-        state = frame[mine]
-        k = state["robots"].index(r.id) if r.id in state["robots"] else None
+        _, _, robots, robot_xy, _, _ = frame[mine]
+        k = robots.index(r.id) if r.id in robots else None
         if k is None:  # the tick puts us in this cell, its state does not: garbage
             s.malformed("cell", wire.WireError(f"tick {t}: robot {r.id} missing from the state of cell {mine}"))
             s.stats.pose_timeouts += 1
             return True
-        r.place(state["robot_xy"][2 * k:2 * k + 2])
+        r.place(robot_xy[2 * k:2 * k + 2])
         need = [c for c in wire.cells_covering(r.pos, s.sensing_range, s.cell_size) if c in occupied]
         if not await self.until(lambda: all(c in frame for c in need) or self._newer(t), deadline, poll=True):
             s.stats.pose_timeouts += 1  # go on with what arrived
@@ -143,12 +152,12 @@ class LockstepLoop:
         oids: list[int] = []
         oxy: list[float] = []
         for c in need:
-            msg = frame.get(c)
-            if msg is not None:
-                ids += msg["robots"]
-                xy += msg["robot_xy"]
-                oids += msg["obstacles"]
-                oxy += msg["obstacle_xy"]
+            state = frame.get(c)
+            if state is not None:
+                ids += state[2]
+                xy += state[3]
+                oids += state[4]
+                oxy += state[5]
         c0 = time.thread_time()
         new = r.step_flat(t, ids, xy, oids, oxy)
         c1 = time.thread_time()
@@ -156,7 +165,7 @@ class LockstepLoop:
         if s.stats.first_tick < 0:
             s.stats.first_tick = t
         s.stats.last_tick = t
-        s.focus(r.last_pos)
+        s.focus(r.last_pos, new)  # the world puts us at one of the two
         c2 = time.thread_time()
         s.send_move(t, new)
         c3 = time.thread_time()

@@ -1,8 +1,8 @@
 """A robot on the realtime clock: its own period, samples with their sender time.
 
 Every period (1 / rate, default 10 Hz, on absolute deadlines so it does not drift) the
-robot drains what came in — the world's states per cell (obstacles, and with relay the
-other robots' newest poses) or, without relay, the other robots' own pose messages per
+robot drains what came in — the world's view of its cell (the states of the cells around it:
+obstacles, and with relay the other robots' newest poses) or, without relay, the other robots' own pose messages per
 cell, each pose stamped with its sender's clock — keeps the newest pose of every
 neighbour and forgets those not heard from for `expire` seconds (and ignores those the
 world no longer counts, per its latest tick), records a new obstacle
@@ -56,22 +56,21 @@ class RealtimeLoop:
         if old is None or msg["time"] > old[0]:
             self.nbrs[rid] = (msg["time"], msg["pos"])
 
-    def cell(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
-        if msg["robots"]:  # relayed by the world, with their sample times
-            times = msg.get("robot_time") or [msg["time"]] * len(msg["robots"])
-            xy = msg["robot_xy"]
-            too_old = self.s.clock.now() - self.s.expire  # a silent robot's pose, relayed again
-            for i, (rid, t) in enumerate(zip(msg["robots"], times, strict=True)):
-                old = self.nbrs.get(rid)
-                if t >= too_old and (old is None or t > old[0]):
-                    self.nbrs[rid] = (t, xy[2 * i:2 * i + 2])
-        if msg["obstacles"]:
-            k = msg["t"]  # the world period: its cells make one sample, timed by the first
-            if self.obs is None or k > self.obs[0]:
-                self.obs = (k, msg["time"], {})
-            if k == self.obs[0]:
-                ids, xy = msg["obstacles"], msg["obstacle_xy"]
-                self.obs[2].update({j: xy[2 * i:2 * i + 2] for i, j in enumerate(ids)})
+    def view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
+        cells, times = msg["cells"], msg.get("robot_time")
+        too_old = self.s.clock.now() - self.s.expire  # a silent robot's pose, relayed again
+        k = msg["t"]  # the world period: its views make one obstacle sample, timed by the first
+        if any(state[4] for state in cells) and (self.obs is None or k > self.obs[0]):
+            self.obs = (k, msg["time"], {})
+        for i, (_, _, robots, xy, obstacles, oxy) in enumerate(cells):
+            if robots:  # relayed by the world, with their sample times
+                for j, (rid, t) in enumerate(zip(robots, times[i] if times else [msg["time"]] * len(robots),
+                                                 strict=True)):
+                    old = self.nbrs.get(rid)
+                    if t >= too_old and (old is None or t > old[0]):
+                        self.nbrs[rid] = (t, xy[2 * j:2 * j + 2])
+            if obstacles and k == self.obs[0]:
+                self.obs[2].update({o: oxy[2 * j:2 * j + 2] for j, o in enumerate(obstacles)})
 
     # -- one period ------------------------------------------------------------------
     def control(self) -> None:
@@ -99,7 +98,7 @@ class RealtimeLoop:
             del self.ages[:-_AGES]
         for rid in used:  # when each robot's pose was last used
             s.stats.sensed_time[str(rid)] = round(now, 4)
-        s.focus(new)
+        s.focus(r.last_pos, new)  # where the world last heard of us, and where we go
         s.send_pose(new)
         s.stats.ticks += 1
 

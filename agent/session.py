@@ -1,33 +1,30 @@
 """A robot's session with the run: every message it sends or receives goes through here.
 
 `AgentSession` joins (the join query, then subscriptions, then the liveliness token), keeps
-its cell focus, decodes and validates every inbound sample (a malformed one is counted,
+its focus (the view of its own cell), decodes and validates every inbound sample (a malformed one is counted,
 logged once per kind and dropped), applies respawn orders, sends moves, readies and poses,
 and keeps the robot's counters (`AgentStats`). What a tick or a control period does with
 the cell states and poses is its clock's business: the loop beside it (agent/lockstep.py,
 agent/realtime.py) registers itself as the session's `sink` and is handed every valid one.
 
 Ticks, respawn orders and the world's liveliness land in one inbox, handled by one task (the
-loop's), so no state needs a lock. The world's cell states wait in one Zenoh ring channel per
-subscribed cell and are drained (`collect`) when the loop wants them. The protocol is in
+loop's), so no state needs a lock. The world's views (every cell state a robot in that cell
+may sense, in one message) wait in one Zenoh ring channel per subscribed view and are drained
+(`collect`) when the loop wants them. The protocol is in
 docs/protocol.md; the decision itself is agent/robot.py.
 """
 
 from __future__ import annotations
 
 import asyncio
-import itertools
 import json
 import logging
 import math
-import operator
 import os
 import socket
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
-
-import numpy as np
 
 from core import wire
 from core.bus import Inbox, Sample
@@ -84,9 +81,9 @@ class AgentStats:
 
 
 class CellSink(Protocol):
-    """What a loop takes from the session: every valid cell state and (realtime, direct) pose."""
+    """What a loop takes from the session: every valid view and (realtime, direct) pose."""
 
-    def cell(self, cell: tuple[int, int], msg: dict[str, Any]) -> None: ...
+    def view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None: ...
 
     def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None: ...
 
@@ -107,7 +104,7 @@ class AgentSession:
         # what the join reply tells us (`joined`): the run's geometry, deadline and clock
         self.cell_size = 0.0
         self.sensing_range = 0.0
-        self.focus_radius = 0.0  # sensing range + one step: the cells we subscribe to
+        self.focus_radius = 0.0  # realtime without relay: sensing range + one step, the pose cells we read
         self.pose_deadline = 0.0  # lockstep: how long a tick waits for its cell states (s)
         self.mode = "lockstep"  # the run's clock
         self.rate = 0.0  # realtime: control periods per second
@@ -117,7 +114,8 @@ class AgentSession:
         self.latest_tick: dict[str, Any] | None = None
         self.respawned_at: int | None = None
         self.world_gone_since: float | None = None
-        self.rings: dict[tuple[str, tuple[int, int]], Any] = {}  # ("cell" | "pose", cell) -> ring
+        self.rings: dict[tuple[str, tuple[int, int]], Any] = {}  # ("view" | "pose", cell) -> ring
+        self._blocks: dict[tuple[int, int], frozenset[tuple[int, int]]] = {}  # cell -> its view block
         self.faults = None  # counters of a FaultyBus, when faults are injected
         self.cpu_start: tuple[float, float] | None = None  # process and thread CPU when the run started
         self._logged: set[str] = set()
@@ -204,26 +202,29 @@ class AgentSession:
         warm_up(cfg)
 
     # -- focus -----------------------------------------------------------------------
-    def focus(self, pos: np.ndarray) -> None:
-        """Subscribe to the cells within sensing range + one step of pos, release the others.
+    def focus(self, *positions: Any) -> None:
+        """Subscribe to the views of the cells of `positions`, release the others.
 
-        Called before the move (or the ready, or the token) is sent: wherever the world puts
-        us next (our move, or where we are if the move is not accepted) is within one step,
-        so the next tick's cells within sensing range are all among these, and the router
-        handles our declarations before our move, so before the next tick's cell states
-        (protocol.md, section 8). New cells are declared before old ones are released.
+        Called before the move (or the ready, or the token) is sent, with where the world
+        has us now and where we move to: the world puts us at one of the two next (our move,
+        or where we are if the move is not accepted), and the view of that cell holds every
+        cell state we may need there; the router handles our declarations before our move,
+        so before the next tick's views (protocol.md, section 8). Realtime without relay,
+        also the others' pose keys in the cells within sensing range + one step of the last
+        position. New subscriptions are declared before old ones are released.
         """
-        cells = wire.cells_covering(pos, self.focus_radius, self.cell_size)
-        want = {("cell", c) for c in cells}
+        size = self.cell_size
+        want = {("view", wire.cell_of(p, size)) for p in positions}
         if self.direct_poses:  # read the others' own poses, per cell
-            want |= {("pose", c) for c in cells}
+            want |= {("pose", c) for c in wire.cells_covering(positions[-1], self.focus_radius, size)}
         for k in want - self.rings.keys():
             kind, c = k
-            key = wire.cell_key(self.run_id, c) if kind == "cell" else wire.pose_sub(self.run_id, c)
+            key = wire.view_key(self.run_id, c) if kind == "view" else wire.pose_sub(self.run_id, c)
             self.rings[k] = self.bus.ring(key)
+        if len(want) == len(self.rings):
+            return
         gone = [k for k in self.rings if k not in want]
-        if gone:
-            self.collect()  # keep what already arrived through them
+        self.collect()  # keep what already arrived through them
         for k in gone:
             self.rings.pop(k).undeclare()
 
@@ -245,23 +246,21 @@ class AgentSession:
                 self.stats.stale += 1
         elif key.kind == "respawn":
             self._respawn_order(wire.decode("respawn", item.payload))
-        elif key.kind == "cell":
-            self._cell(key.args, wire.decode("cell", item.payload))
 
     def dispatch_all(self) -> None:
         for item in self.inbox.drain():
             self.dispatch(item)
 
     def collect(self) -> None:
-        """Take every cell state (and pose) waiting in the rings, handing the valid ones to the sink."""
+        """Take every view (and pose) waiting in the rings, handing the valid ones to the sink."""
         for ring in list(self.rings.values()):
             for s in ring.drain():
                 self.stats.deliveries += 1
                 receive(self.keys, s.key, lambda key, s=s: self._drained(key, s.payload), self.malformed)
 
     def _drained(self, key: wire.Key, payload: bytes) -> None:
-        if key.kind == "cell":
-            self._cell(key.args, wire.decode("cell", payload))
+        if key.kind == "view":
+            self._view(key.args, wire.decode("view", payload))
         elif key.kind == "pose" and self.direct_poses:
             msg = wire.decode("pose", payload)
             if wire.cell_of(msg["pos"], self.cell_size) != key.args[:2]:
@@ -270,16 +269,26 @@ class AgentSession:
         else:
             raise wire.WireError(f"not a key we subscribed to: {key!r}")
 
-    def _cell(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
-        cx, cy = cell
-        if (msg["cx"], msg["cy"]) != (cx, cy):
-            raise wire.WireError(f"cell state for {(msg['cx'], msg['cy'])} on the key of cell {cell}")
-        size = itertools.repeat(self.cell_size)
-        for xy in (msg["robot_xy"], msg["obstacle_xy"]):
-            if xy and (set(map(math.floor, map(operator.truediv, xy[0::2], size))) != {cx}
-                       or set(map(math.floor, map(operator.truediv, xy[1::2], size))) != {cy}):
-                raise wire.WireError(f"cell {cell}: positions outside the cell in {xy!r:.80}")
-        self.sink.cell(cell, msg)
+    def _view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
+        """A view must be the one of its key's cell, hold only cells of that cell's view block,
+        and every position in it must lie in the cell it is listed in."""
+        if (msg["cx"], msg["cy"]) != cell:
+            raise wire.WireError(f"view of {(msg['cx'], msg['cy'])} on the key of cell {cell}")
+        block = self._blocks.get(cell)
+        if block is None:
+            if len(self._blocks) > 1024:
+                self._blocks.clear()
+            block = self._blocks[cell] = frozenset(wire.view_block(cell, self.sensing_range, self.cell_size))
+        size, floor = self.cell_size, math.floor
+        for cx, cy, _, rxy, _, oxy in msg["cells"]:
+            if (cx, cy) not in block:
+                raise wire.WireError(f"view of {cell}: cell {(cx, cy)} is not in its block")
+            # floor(v / size) is monotonic in v: the extremes decide for every position between
+            for xy in (rxy, oxy):
+                if xy and (floor(min(xs := xy[0::2]) / size) != cx or floor(max(xs) / size) != cx
+                           or floor(min(ys := xy[1::2]) / size) != cy or floor(max(ys) / size) != cy):
+                    raise wire.WireError(f"view of {cell}: positions outside cell {(cx, cy)} in {xy!r:.80}")
+        self.sink.view(cell, msg)
 
     def check_world(self) -> None:
         """Raise WorldGone once the world's token has been gone for the grace period."""

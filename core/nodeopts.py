@@ -158,6 +158,9 @@ class WorldOptions(NodeOptions):
     poses: str = opt("relay", "realtime: robots read each other from the world's cell states (relay: fewer "
                      "deliveries) or from each other's pose messages (direct: fresher)", _str,
                      choices=("relay", "direct"))
+    cell_states: str = opt("off", "also put every occupied cell's own `cell` state each tick, for observers "
+                           "(the live view); robots read the per-cell views either way", _str,
+                           choices=("off", "on"))
 
     def _rules(self) -> list[tuple[str, bool, str]]:
         return [("move_deadline", self.move_deadline > 0, "must be > 0"),

@@ -79,6 +79,7 @@ class WorldSession:
         self.lost_at: float | None = None  # clock time of the first loss not yet waited for (refill)
         self.record = WorldRecord(opts.out)
         self.sink: MoveSink | None = None
+        self._blocks: dict[tuple[int, int], list[tuple[int, int]]] = {}  # cell -> its view block
         self.reply_extra: dict[str, Any] = ({"clock": "realtime", "rate": opts.rate, "expire": opts.expire,
                                              "relay": opts.relay} if opts.clock == "realtime" else {})
 
@@ -105,10 +106,35 @@ class WorldSession:
 
     def publish_cells(self, t: int, robots: bool = True, drop: bool = False,
                       times: dict[int, float] | None = None) -> list[list]:
-        """One `cell` message per occupied cell (ascending (cx, cy)); returns the tick's
-        `cells` list. robots=False (realtime without relay): the messages carry the
-        obstacles only, and only cells with obstacles get one; the returned list still has
-        the robots. times: robot id -> pose sample time, sent as `robot_time`."""
+        """The state at t: one `view` message per cell holding a robot (the states of the
+        occupied cells of its view block), and with `cell_states` also one `cell` message
+        per occupied cell, ascending (cx, cy) both; returns the tick's `cells` list.
+        robots=False (realtime without relay): the states carry the obstacles only, only
+        cells with obstacles are in them (and get a `cell` message), and a view with none
+        is not sent; the returned list still has the robots. times: robot id -> pose
+        sample time, sent as `robot_time`."""
+        by_cell = sorted(self._by_cell().items())
+        if self.o.cell_states == "on":
+            self._put_cell_states(t, by_cell, robots, drop, times)
+        # the states as a view carries them: [cx, cy, robots, robot_xy, obstacles, obstacle_xy]
+        states = {c: [c[0], c[1], rob, rxy, obs, oxy] if robots else [c[0], c[1], [], [], obs, oxy]
+                  for c, (rob, rxy, obs, oxy) in by_cell if robots or obs}
+        run, blocks = self.run_id, self._blocks
+        for c, (rob, _, _, _) in by_cell:
+            if not rob:
+                continue
+            block = blocks.get(c)
+            if block is None:
+                block = blocks[c] = wire.view_block(c, self.cfg.robot.sensing_range, self.cell_size)
+            inner = [states[b] for b in block if b in states]
+            if not inner:
+                continue
+            extra = {} if times is None else {"robot_time": [[times[i] for i in st[2]] for st in inner]}
+            self.send(wire.view_key(run, c), "view", drop=drop, t=t, cx=c[0], cy=c[1], cells=inner, **extra)
+        return [[cx, cy, rob, obs] for (cx, cy), (rob, _, obs, _) in by_cell]
+
+    def _by_cell(self) -> dict[tuple[int, int], tuple[list, list, list, list]]:
+        """(cx, cy) -> (robot ids, robot_xy, obstacle ids, obstacle_xy) of every occupied cell."""
         sim, size = self.sim, self.cell_size
         by_cell: dict[tuple[int, int], tuple[list, list, list, list]] = {}
         ids = sorted(sim.pos)
@@ -126,8 +152,12 @@ class WorldSession:
                 c = by_cell.get((cx, cy)) or by_cell.setdefault((cx, cy), ([], [], [], []))
                 c[2].append(j)
                 c[3].extend((x, y))
-        out = []
-        for (cx, cy), (rob, rxy, obs_, oxy) in sorted(by_cell.items()):
+        return by_cell
+
+    def _put_cell_states(self, t: int, by_cell: list, robots: bool, drop: bool,
+                         times: dict[int, float] | None) -> None:
+        """One `cell` message per occupied cell (for observers: the live view)."""
+        for (cx, cy), (rob, rxy, obs_, oxy) in by_cell:
             if robots:
                 extra = {} if times is None else {"robot_time": [times[i] for i in rob]}
                 self.send(wire.cell_key(self.run_id, (cx, cy)), "cell", drop=drop, t=t, cx=cx, cy=cy,
@@ -135,8 +165,6 @@ class WorldSession:
             elif obs_:
                 self.send(wire.cell_key(self.run_id, (cx, cy)), "cell", drop=drop, t=t, cx=cx, cy=cy,
                           robots=[], robot_xy=[], obstacles=obs_, obstacle_xy=oxy)
-            out.append([cx, cy, rob, obs_])
-        return out
 
     # -- the run's frame -------------------------------------------------------------
     def declare(self) -> None:

@@ -113,7 +113,9 @@ class LaunchOptions:
 
     def world_options(self, run: str, run_dir: Path) -> WorldOptions:
         return dataclasses.replace(self.world, run=run, config_json=run_dir / "config.json", out=run_dir,
-                                   refill_timeout=self.refill_timeout if self.replace_lost else 0.0)
+                                   refill_timeout=self.refill_timeout if self.replace_lost else 0.0,
+                                   # the live view reads the cells' own states (robots read views)
+                                   cell_states="on" if self.live is not None else self.world.cell_states)
 
     def agent_options(self, run: str, run_dir: Path, want_id: int | None = None) -> AgentOptions:
         """Robot want_id's options (None: a replacement, any id), with its fault windows."""

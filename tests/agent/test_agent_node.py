@@ -1,4 +1,4 @@
-"""Agent protocol logic against a fake bus: validation, windows, cell focus, one tick.
+"""Agent protocol logic against a fake bus: validation, windows, the view focus, one tick.
 
 Only public interfaces: the session joins through the fake bus (a join reply queued for its
 query), the lockstep loop is driven tick by tick (`LockstepLoop.tick`)."""
@@ -19,7 +19,6 @@ from tests.fakes import FakeBus, ManualClock
 RUN = "t1"
 CFG = Config().replace(run__method="naive", obstacles__count=1)
 SIZE = CFG.robot.sensing_range * (1 + 1e-6)
-FOCUS = CFG.robot.sensing_range + CFG.robot.step * (1 + 1e-6)
 
 
 def join_reply(pos, cfg=CFG, pose_deadline=1.0, t=0, **extra):
@@ -48,48 +47,53 @@ def test_joining_declares_the_focus_before_the_token():
     assert session.robot.id == 3 and session.mode == "lockstep"
 
 
-def _cell(t, cell, robots=(), obstacles=(), seq=1, time=0.0, **extra):
-    """A cell state: robots / obstacles as {id: (x, y)}."""
-    rob, obs = dict(robots), dict(obstacles)
-    return Sample(wire.cell_key(RUN, cell), wire.encode(
-        "cell", seq=seq, time=time, t=t, cx=cell[0], cy=cell[1],
-        robots=sorted(rob), robot_xy=[c for k in sorted(rob) for c in rob[k]],
-        obstacles=sorted(obs), obstacle_xy=[c for k in sorted(obs) for c in obs[k]], **extra))
+def _view(t, cell, states=None, seq=1, time=0.0, key=None, times=None):
+    """The view of `cell` at t: states {cell: (robots {id: (x, y)}, obstacles {id: (x, y)})}
+    (default: the cell itself, empty); times: one list of sample times per cell (relay)."""
+    cells = []
+    for c, (rob, obs) in sorted((states or {cell: ({}, {})}).items()):
+        cells.append([c[0], c[1], sorted(rob), [v for k in sorted(rob) for v in rob[k]],
+                      sorted(obs), [v for k in sorted(obs) for v in obs[k]]])
+    extra = {} if times is None else {"robot_time": times}
+    return Sample(wire.view_key(RUN, key or cell), wire.encode("view", seq=seq, time=time, t=t, cx=cell[0],
+                                                               cy=cell[1], cells=cells, **extra))
 
 
 def test_garbage_is_counted_and_dropped():
     node, bus = _node()
     for item in (Sample(wire.tick_key(RUN), b"\xff\x00garbage"),
-                 Sample(wire.cell_key(RUN, (0, 0)), b"\x93\x01\x02"),
-                 Sample("swarm/other-run/tick", b""),
-                 _cell(0, (1, 0), {5: (1.0, 1.0)})):  # a state that lies about its cell...
+                 Sample("swarm/other-run/tick", b"")):
         node.s.dispatch(item)
-    lying = _cell(0, (0, 0), {5: (1.0, 1.0)})
-    bus.deliver(Sample(wire.cell_key(RUN, (1, 0)), lying.payload))  # ... on the key of another
-    bus.deliver(_cell(0, (0, 0), {6: (9.5, 1.0)}))  # a robot outside the cell it is listed in
+    here = {(0, 0): ({5: (1.0, 1.0)}, {})}
+    for item in (Sample(wire.view_key(RUN, (0, 0)), b"\x93\x01\x02"),
+                 _view(0, (1, 0), {(1, 0): ({5: (9.0, 1.0)}, {})}, key=(0, 0)),  # the view of another cell
+                 _view(0, (0, 0), {**here, (2, 0): ({6: (17.0, 1.0)}, {})}),  # a cell outside its block
+                 _view(0, (0, 0), {(0, 0): ({6: (9.5, 1.0)}, {})}),  # a robot outside the cell it is listed in
+                 _view(0, (0, 0), {(0, 0): ({}, {0: (1.0, -0.5)})})):  # an obstacle likewise
+        bus.deliver(item)
     node.s.collect()
-    assert node.s.stats.malformed == 6
+    assert node.s.stats.malformed == 7
     assert node.s.latest_tick is None and not any(node.snaps.values())
 
 
-def test_stale_and_duplicate_cell_states_are_dropped():
+def test_stale_and_duplicate_views_are_dropped():
     node, bus = _node()
     node.s.t = 5
     for t in (4, 99, 5):
-        bus.deliver(_cell(t, (0, 0), {1: (2.0, 2.0)}))
-    bus.deliver(_cell(5, (0, 0), {1: (2.5, 2.0)}, seq=2))
+        bus.deliver(_view(t, (0, 0), {(0, 0): ({1: (2.0, 2.0)}, {})}))
+    bus.deliver(_view(5, (0, 0), {(0, 0): ({1: (2.5, 2.0)}, {})}, seq=2))
     node.s.collect()
     assert node.s.stats.stale == 2 and node.s.stats.duplicate == 1
-    assert node.snaps[5][(0, 0)]["robot_xy"] == [2.0, 2.0]
+    assert node.snaps[5][(0, 0)][3] == [2.0, 2.0]
 
 
-def test_focus_covers_range_plus_a_step_and_follows_the_robot():
+def test_focus_is_the_view_of_our_cell_and_of_the_cell_we_move_to():
     node, bus = _node((1.0, 1.0))
-    want = {wire.cell_key(RUN, c) for c in wire.cells_covering((1.0, 1.0), FOCUS, SIZE)}
-    assert set(bus.subs("ring")) == want and len(want) == 8  # (1, 1)'s nearest corner is 9.9 away
-    node.s.focus(np.array([9.0, 1.0]))  # one cell to the right: 3 new, 3 released
-    assert set(bus.subs("ring")) == {wire.cell_key(RUN, c) for c in wire.cells_covering((9.0, 1.0), FOCUS, SIZE)}
-    assert wire.cell_key(RUN, (2, 0)) in bus.subs("ring") and wire.cell_key(RUN, (-1, 0)) not in bus.subs("ring")
+    assert bus.subs("ring") == [wire.view_key(RUN, (0, 0))]  # one subscription, whatever the range
+    node.s.focus(np.array([7.9, 1.0]), np.array([8.2, 1.0]))  # crossing into the next cell
+    assert bus.subs("ring") == sorted([wire.view_key(RUN, (0, 0)), wire.view_key(RUN, (1, 0))])
+    node.s.focus(np.array([8.2, 1.0]), np.array([8.6, 1.0]))  # then the old one is released
+    assert bus.subs("ring") == [wire.view_key(RUN, (1, 0))]
 
 
 def test_one_tick_uses_the_world_s_cells_and_moves_like_the_robot():
@@ -100,13 +104,13 @@ def test_one_tick_uses_the_world_s_cells_and_moves_like_the_robot():
     obstacle = np.array([3.0, 1.0])
     tick = {"t": 0, "end": False, "respawns": [], "cells": [[0, 0, [3, 7], [0]], [-1, 0, [8], []]]}
     node.s.latest_tick = tick
-    bus.deliver(_cell(0, (0, 0), {3: (1.0, 1.0), 7: tuple(others[7])}, {0: tuple(obstacle)}))
 
     async def go():
         task = asyncio.create_task(node.tick(tick))
         await clock.advance(0.05)
-        assert not task.done()  # it waits for the other cell it needs
-        bus.deliver(_cell(0, (-1, 0), {8: tuple(others[8])}))  # ... which comes late
+        assert not task.done()  # it waits for the view of its cell
+        bus.deliver(_view(0, (0, 0), {(0, 0): ({3: (1.0, 1.0), 7: tuple(others[7])}, {0: tuple(obstacle)}),
+                                      (-1, 0): ({8: tuple(others[8])}, {})}))  # ... which comes late
         await clock.advance(0.05)  # its next look at the rings
         return await asyncio.wait_for(task, 5)
 
@@ -127,7 +131,7 @@ def test_the_world_s_position_wins_over_our_own_belief():
     node.s.robot.pos = np.array([1.4, 1.0])  # what we moved to; the world held us at (1, 1)
     tick = {"t": 1, "end": False, "respawns": [], "cells": [[0, 0, [3], []]]}
     node.s.latest_tick = tick
-    bus.deliver(_cell(1, (0, 0), {3: (1.0, 1.0)}))
+    bus.deliver(_view(1, (0, 0), {(0, 0): ({3: (1.0, 1.0)}, {})}))
     assert asyncio.run(node.tick(tick))
     np.testing.assert_array_equal(node.s.robot.last_pos, [1.0, 1.0])
 
@@ -137,7 +141,7 @@ def test_a_missing_cell_state_costs_the_pose_deadline_then_the_tick_goes_on():
     node, bus = _node((1.0, 1.0), clock, pose_deadline=0.2)
     tick = {"t": 0, "end": False, "respawns": [], "cells": [[0, 0, [3], []], [-1, 0, [8], []]]}
     node.s.latest_tick = tick
-    bus.deliver(_cell(0, (0, 0), {3: (1.0, 1.0)}))
+    bus.deliver(_view(0, (0, 0), {(0, 0): ({3: (1.0, 1.0)}, {})}))  # a view without (-1, 0): garbled
 
     async def go():
         task = asyncio.create_task(node.tick(tick))
@@ -177,7 +181,7 @@ def test_a_realtime_robot_controls_once_per_period_and_forgets_a_silent_neighbou
         await clock.advance(0.0)
         t0 = clock.now()
         # robot 7's pose, relayed by the world with its sample time: heard now, then never again
-        bus.deliver(_cell(0, (0, 0), {3: (1.0, 1.0), 7: (2.0, 3.0)}, time=t0, robot_time=[t0, t0]))
+        bus.deliver(_view(0, (0, 0), {(0, 0): ({3: (1.0, 1.0), 7: (2.0, 3.0)}, {})}, time=t0, times=[[t0, t0]]))
         await clock.advance(1.0)  # ten periods
         ticks_1s = session.stats.ticks
         sensed = session.stats.sensed_time.get("7")

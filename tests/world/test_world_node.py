@@ -103,11 +103,10 @@ def test_a_silent_robot_is_held_then_dropped_and_the_tick_goes_on():
     ticks = [wire.decode("tick", p) for k, p in bus.puts if k == wire.tick_key(RUN)]
     assert [t["t"] for t in ticks] == [0, 1]
     # "you are still here": tick 1's cell states put robot 2 where it was at tick 0
-    states = [wire.decode("cell", p) for k, p in bus.puts if wire.parse_key(RUN, k).kind == "cell"]
-    at1 = [s for s in states if s["t"] == 1 and 2 in s["robots"]]
+    at1 = [s for s in _states(bus, 1).values() if 2 in s[2]]
     assert len(at1) == 1
-    k = at1[0]["robots"].index(2)
-    assert at1[0]["robot_xy"][2 * k:2 * k + 2] == [float(held[0]), float(held[1])]
+    k = at1[0][2].index(2)
+    assert at1[0][3][2 * k:2 * k + 2] == [float(held[0]), float(held[1])]
 
 
 def test_a_dead_robot_is_removed_without_waiting():
@@ -126,29 +125,67 @@ def test_a_dead_robot_is_removed_without_waiting():
     assert node.events[-1] == {"event": "lost", "tick": 0, "robot": 2, "reason": "liveliness"}
 
 
-def test_cell_states_precede_the_tick_and_cover_every_robot_and_obstacle():
-    node, bus = _world()
-    _activate_all(node)
-    before = {rid: p.tolist() for rid, p in node.sim.pos.items()}
+def _views(bus, t=None):
+    """(cell, view) of every view put (of tick t)."""
+    out = [(wire.parse_key(RUN, k).args, wire.decode("view", p)) for k, p in bus.puts
+           if wire.parse_key(RUN, k).kind == "view"]
+    return [(c, v) for c, v in out if t is None or v["t"] == t]
 
+
+def _states(bus, t):
+    """cell -> [cx, cy, robots, robot_xy, obstacles, obstacle_xy] at t, from the views of t."""
+    return {(st[0], st[1]): st for _, v in _views(bus, t) for st in v["cells"]}
+
+
+def _one_tick(node):
     async def tick():
         for rid in range(3):
             node.inbox.offer(_move(rid, 0, node.sim.pos[rid], 1))
         await node.tick([])
 
     asyncio.run(tick())
+
+
+def test_views_precede_the_tick_and_hold_every_cell_a_robot_there_may_sense():
+    node, bus = _world()
+    _activate_all(node)
+    before = {rid: p.tolist() for rid, p in node.sim.pos.items()}
+    _one_tick(node)
     kinds = [wire.parse_key(RUN, k).kind for k, _ in bus.puts]
     first_tick = kinds.index("tick")
-    assert set(kinds[:first_tick]) == {"cell"}
-    states = [wire.decode("cell", p) for k, p in bus.puts[:first_tick]]
+    assert set(kinds[:first_tick]) == {"view"}  # no `cell` states unless asked for
     tick = wire.decode("tick", bus.puts[first_tick][1])
-    assert [[s["cx"], s["cy"], s["robots"], s["obstacles"]] for s in states] == [list(c) for c in tick["cells"]]
-    assert sorted(r for s in states for r in s["robots"]) == [0, 1, 2]
-    assert sorted(o for s in states for o in s["obstacles"]) == [0, 1]
-    for s in states:
-        for k, rid in enumerate(s["robots"]):
-            assert s["robot_xy"][2 * k:2 * k + 2] == before[rid]
-            assert wire.cell_of(s["robot_xy"][2 * k:2 * k + 2], node.cell_size) == (s["cx"], s["cy"])
+    occupied = {(c[0], c[1]): c for c in tick["cells"]}
+    views = _views(bus, 0)
+    # one view per cell holding a robot, of that cell, on its key
+    assert sorted(c for c, _ in views) == sorted(c for c, e in occupied.items() if e[2])
+    assert all(v["cx"] == c[0] and v["cy"] == c[1] for c, v in views)
+    for c, v in views:  # exactly the occupied cells of its block, as the tick lists them
+        block = wire.view_block(c, CFG.robot.sensing_range, node.cell_size)
+        assert [(s[0], s[1]) for s in v["cells"]] == [b for b in block if b in occupied]
+        assert all([s[0], s[1], s[2], s[4]] == list(occupied[(s[0], s[1])]) for s in v["cells"])
+    states = _states(bus, 0)
+    assert sorted(r for s in states.values() for r in s[2]) == [0, 1, 2]
+    near = {b for c, _ in views for b in wire.view_block(c, CFG.robot.sensing_range, node.cell_size)}
+    # every obstacle near a robot's cell; one far from all of them is in no view
+    assert sorted(o for s in states.values() for o in s[4]) == sorted(o for c, e in occupied.items() if c in near
+                                                                      for o in e[3])
+    for s in states.values():
+        for k, rid in enumerate(s[2]):
+            assert s[3][2 * k:2 * k + 2] == before[rid]
+            assert wire.cell_of(s[3][2 * k:2 * k + 2], node.cell_size) == (s[0], s[1])
+
+
+def test_cell_states_too_when_asked_for_them():
+    node, bus = _world(cell_states="on")
+    _activate_all(node)
+    _one_tick(node)
+    kinds = [wire.parse_key(RUN, k).kind for k, _ in bus.puts]
+    first_tick = kinds.index("tick")
+    assert set(kinds[:first_tick]) == {"cell", "view"}
+    cells = [wire.decode("cell", p) for k, p in bus.puts[:first_tick] if wire.parse_key(RUN, k).kind == "cell"]
+    tick = wire.decode("tick", bus.puts[first_tick][1])
+    assert [[s["cx"], s["cy"], s["robots"], s["obstacles"]] for s in cells] == [list(c) for c in tick["cells"]]
 
 
 # -- the realtime loop, on a clock the test moves -----------------------------------------
