@@ -140,17 +140,21 @@ class WorldSim:
             self._record_potential()
         return before, self.obstacles.pos
 
-    def judge(self, rid: int, a: np.ndarray, b: np.ndarray, before: np.ndarray, after: np.ndarray) -> Collision | None:
-        """Did robot rid, going a -> b while the obstacles went before -> after, come within
-        the collision radius? Then it respawns: the Collision carries its new position."""
-        if not self.m:
-            return None
-        dmin = swept_min_distance(a[None, :], b[None, :], before, after)  # (m,)
-        if not (dmin < self.cfg.robot.collision_radius).any():
-            return None
-        p = respawn_point(self.rng["respawn"], self.arena, after, self.cfg.spawn)
-        self.pos[rid] = np.array(p, dtype=float)
-        return Collision(self.t, rid, int(np.argmin(dmin)), (float(p[0]), float(p[1])))
+    def judge(self, rids: list[int], a: np.ndarray, b: np.ndarray, before: np.ndarray,
+              after: np.ndarray) -> list[Collision]:
+        """Which of the robots rids, going a -> b ((k, 2) each) while the obstacles went
+        before -> after, came within the collision radius? They respawn, in the order of
+        rids (the respawn stream is drawn in that order), and each Collision carries the
+        new position. One array pass for all of them: the numbers of one robot at a time."""
+        if not self.m or not rids:
+            return []
+        dmin = swept_min_distance(a[:, None, :], b[:, None, :], before[None], after[None])  # (k, m)
+        out = []
+        for k in np.nonzero((dmin < self.cfg.robot.collision_radius).any(axis=-1))[0]:
+            p = respawn_point(self.rng["respawn"], self.arena, after, self.cfg.spawn)
+            self.pos[rids[k]] = np.array(p, dtype=float)
+            out.append(Collision(self.t, rids[k], int(np.argmin(dmin[k])), (float(p[0]), float(p[1]))))
+        return out
 
     def _record_potential(self) -> None:
         if not self.pos:

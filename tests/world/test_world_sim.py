@@ -88,3 +88,19 @@ def test_a_robot_that_does_not_move_stays_and_others_go_on():
     w.advance({0: before[0] + 0.1})
     np.testing.assert_array_equal(w.pos[1], before[1])
     assert w.t == 1
+
+
+def test_the_realtime_judge_of_many_robots_is_the_judge_of_each():
+    """One array pass for k robots gives the hits, nearest obstacles and respawns (drawn in
+    the order of rids) that judging them one at a time does."""
+    cfg = Config().replace(run__robots=40, obstacles__count=4, robot__collision_radius=6.0)
+    many, one = WorldSim(cfg), WorldSim(cfg)
+    before, after = many.obstacle_pos.copy(), many.obstacle_pos + 0.3
+    rng = np.random.default_rng(5)
+    rids = sorted(rng.choice(100, 40, replace=False).tolist())
+    a = np.asarray(many.initial, dtype=float)
+    b = a + rng.normal(0.0, 0.5, a.shape)
+    hits = many.judge(rids, a, b, before, after)
+    each = [h for k, rid in enumerate(rids) for h in one.judge([rid], a[k:k + 1], b[k:k + 1], before, after)]
+    assert hits == each and len(hits) > 2
+    assert {r: p.tolist() for r, p in many.pos.items()} == {r: p.tolist() for r, p in one.pos.items()}
