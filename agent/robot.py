@@ -83,9 +83,13 @@ class Robot:
                       obs_xy: Sequence[float]) -> Perception:
         """The same from flat lists, as the world's cell states carry them: robot ids (any
         order, unique) with positions [x0, y0, x1, y1, ...], and obstacles alike (self and
-        obstacle ids outside 0..m-1 are ignored)."""
+        obstacle ids outside 0..m-1 are ignored). Only the robots within range go into the
+        perception (a view holds about three times as many): every law skips the others, so
+        the numbers are those of the whole list with its mask."""
         pos = np.array(xy, dtype=float).reshape(len(ids), 2)
-        order = sorted((i, k) for k, i in enumerate(ids) if i != self.id)
+        dx, dy = self.pos[0] - pos[:, 0], self.pos[1] - pos[:, 1]  # _perceive's test, the same bits
+        order = sorted((i, k) for k in np.flatnonzero(dx * dx + dy * dy <= self.sensing2).tolist()
+                       if (i := ids[k]) != self.id)
         nbr = pos[[k for _, k in order]].reshape(len(order), 2)
         obs = np.zeros((self.m, 2))
         present = np.zeros(self.m, dtype=bool)
@@ -127,10 +131,13 @@ class Robot:
 
     def decide(self, now: float, ids: list[int], nbr: np.ndarray) -> np.ndarray:
         """Move at time `now` (steps) from the last `observe` and the neighbours' latest
-        poses nbr (K, 2), sorted by id. Returns (and adopts) the new position."""
+        poses nbr (K, 2), sorted by id. Returns (and adopts) the new position. Only those
+        within range go into the perception (the laws skip the others: the same numbers)."""
         dx, dy = self.pos[0] - nbr[:, 0], self.pos[1] - nbr[:, 1]
-        nbr_mask = dx * dx + dy * dy <= self.sensing2
-        self.last_sensed = [i for i, ok in zip(ids, nbr_mask.tolist(), strict=True) if ok]
+        keep = np.flatnonzero(dx * dx + dy * dy <= self.sensing2)
+        self.last_sensed = [ids[k] for k in keep.tolist()]
+        nbr = nbr[keep].reshape(len(keep), 2)
+        nbr_mask = np.ones(len(keep), dtype=bool)
         if self.memory is not None:
             opos, otime, ocount = self.memory.records(now, self.cfg.prediction, self.seen)
         else:

@@ -221,12 +221,14 @@ def _view_post(msg: dict[str, Any]) -> dict[str, Any]:
     if times is not None and len(times) != len(cells):
         raise WireError("view: need one robot_time list per cell")
     last = None
-    for i, (cx, cy, robots, rxy, obstacles, oxy) in enumerate(cells):
-        if len(rxy) != 2 * len(robots) or len(oxy) != 2 * len(obstacles):
-            raise WireError(f"view: cell {(cx, cy)}: need one x, y pair per robot and per obstacle")
-        if times is not None and len(times[i]) != len(robots):
-            raise WireError(f"view: cell {(cx, cy)}: need one robot_time per robot")
-        if not (_ascending(robots) and _ascending(obstacles)):
+    lt = _lt
+    for i, (cx, cy, robots, rxy, obstacles, oxy) in enumerate(cells):  # one robot takes one a tick: inlined
+        n = len(robots)
+        if len(rxy) != 2 * n or len(oxy) != 2 * len(obstacles) or (times is not None and len(times[i]) != n):
+            raise WireError(f"view: cell {(cx, cy)}: need one x, y pair per robot and per obstacle, and one "
+                            "robot_time per robot")
+        if (n > 1 and not all(map(lt, robots, robots[1:]))) or (
+                len(obstacles) > 1 and not all(map(lt, obstacles, obstacles[1:]))):
             raise WireError(f"view: cell {(cx, cy)}: expected ids in strictly ascending order")
         if last is not None and (cx, cy) <= last:
             raise WireError(f"view: expected cells in strictly ascending (cx, cy) order, got {(cx, cy)} after {last}")
