@@ -55,6 +55,7 @@ def test_garbage_on_real_keys_is_counted_and_the_run_completes(tmp_path):
         for cx in range(-3, 3):
             for cy in range(-3, 3):
                 s.put(wire.cell_key(run, (cx, cy)), junk if (cx + cy) % 2 else b"\x81\xa1v\x02")  # {"v": 2} only
+                s.put(wire.view_key(run, (cx, cy)), b"\x81\xa1v\x02" if (cx + cy) % 2 else junk)  # what robots read
         s.put(wire.move_key(run, 0), junk)
         s.put(f"swarm/{run}/move/zero", junk)
         s.put(wire.move_key(run, 1), b"\x84\xa1v\x01\xa3seq\x01\xa4time\xcb\x7f\xf8\x00\x00\x00\x00\x00\x00\xa1t\x00")
