@@ -9,12 +9,12 @@ This module only *builds* that configuration, as plain data (no zenoh import); `
 
 Roles (user names; docs/protocol.md, "Roles"):
 
-- ``world``: the one world process. Publishes ticks, cell states, respawn orders and events,
+- ``world``: the one world process. Publishes ticks, cell states, views, respawn orders and events,
   answers joins, reads moves, readies and poses, watches the robots' liveliness.
 - ``robot-<id>``: robot `id`. Publishes only its own ``move/<id>``, ``ready/<id>``,
-  ``pose/<cx>/<cy>/<id>`` and its token ``alive/robot/<id>``; reads ticks, cell states, its
+  ``pose/<cx>/<cy>/<id>`` and its token ``alive/robot/<id>``; reads ticks, cell states, views, its
   own respawn orders and (realtime, direct poses) the others' poses; asks to join.
-- ``orchestrator``: reads ticks, events, cell states (the live view) and liveliness; its only
+- ``orchestrator``: reads ticks, events, cell states and views (the live view) and liveliness; its only
   declaration is its own presence token ``alive/orchestrator/0``. It publishes nothing.
 - ``joiner``: may only ask to join (and watch the world's token): an agent that does not
   know its id yet (compose) asks with it, then logs in as ``robot-<id>`` for the id the
@@ -184,14 +184,16 @@ def grants(run: str, user: str) -> dict[str, list[str]]:
     _check_user(user)
     run = wire.check_run_id(run)
     cells, poses = _wild(wire.cell_key(run, (0, 0)), -2, -1), wire.pose_all(run)
+    views = _wild(wire.view_key(run, (0, 0)), -2, -1)
     if user == WORLD:
-        return {"publish": [wire.tick_key(run), cells, _wild(wire.respawn_key(run, 0), -1), wire.event_sub(run)],
+        return {"publish": [wire.tick_key(run), cells, views, _wild(wire.respawn_key(run, 0), -1),
+                            wire.event_sub(run)],
                 "read": [wire.move_sub(run), wire.ready_sub(run), poses],
                 "token": [wire.alive_key(run, "world", 0)],
                 "watch": [wire.alive_sub(run, "robot")],
                 "answer": [wire.join_key(run)]}
     if user == ORCHESTRATOR:
-        return {"read": [wire.tick_key(run), wire.event_sub(run), wire.cell_all(run)],
+        return {"read": [wire.tick_key(run), wire.event_sub(run), wire.cell_all(run), wire.view_all(run)],
                 "token": [wire.alive_key(run, "orchestrator", 0)],
                 "watch": [wire.alive_sub(run, "*")]}
     if user == JOINER:
@@ -199,7 +201,7 @@ def grants(run: str, user: str) -> dict[str, list[str]]:
     rid = robot_id(user)
     assert rid is not None
     return {"publish": [wire.move_key(run, rid), wire.ready_key(run, rid), _wild(wire.pose_key(run, (0, 0), rid), -3, -2)],
-            "read": [wire.tick_key(run), cells, wire.respawn_key(run, rid), poses],
+            "read": [wire.tick_key(run), cells, views, wire.respawn_key(run, rid), poses],
             "token": [wire.alive_key(run, "robot", rid)],
             "watch": [wire.alive_sub(run, "world")],
             "ask": [wire.join_key(run)]}

@@ -110,7 +110,7 @@ def test_no_credentials_wrong_password_or_unknown_user_cannot_connect(fleet_rout
 
 
 def test_a_robot_can_forge_nothing_of_the_world_nor_of_another_robot(fleet_router):
-    """The probe's forgeries, sent by robot 1: a tick with end=true, a cell state, a respawn
+    """The probe's forgeries, sent by robot 1: a tick with end=true, a cell state, a view, a respawn
     order and a collision event (the world's keys), robot 2's move (huge seq), ready, pose and
     liveliness token (declared and dropped), and an answer to robot 2's join; none reaches
     the world, robot 2 or the orchestrator. Robot 1's own move, ready, pose and token do."""
@@ -127,8 +127,8 @@ def test_a_robot_can_forge_nothing_of_the_world_nor_of_another_robot(fleet_route
             world.subscribe(wire.pose_all(RUN), at_world)
             world.watch_liveliness(wire.alive_sub(RUN, "robot"), at_world)
             world.queryable(wire.join_key(RUN), joins)
-            for key in (wire.tick_key(RUN), wire.cell_key(RUN, (0, 0)), wire.respawn_key(RUN, 2),
-                        wire.pose_sub(RUN, (0, 0))):
+            for key in (wire.tick_key(RUN), wire.cell_key(RUN, (0, 0)), wire.view_key(RUN, (0, 0)),
+                        wire.respawn_key(RUN, 2), wire.pose_sub(RUN, (0, 0))):
                 victim.subscribe(key, at_victim)
             victim.watch_liveliness(wire.alive_sub(RUN, "world"), at_victim)
             orch.subscribe(wire.event_sub(RUN), orch_events := Inbox())
@@ -140,8 +140,8 @@ def test_a_robot_can_forge_nothing_of_the_world_nor_of_another_robot(fleet_route
             await until(at_orch, wire.alive_key(RUN, "world", 0))
 
             await knows_subscribers(forger, [
-                wire.tick_key(RUN), wire.cell_key(RUN, (0, 0)), wire.respawn_key(RUN, 2),
-                wire.event_key(RUN, "collision"), wire.move_key(RUN, 2), wire.ready_key(RUN, 2),
+                wire.tick_key(RUN), wire.cell_key(RUN, (0, 0)), wire.view_key(RUN, (0, 0)),
+                wire.respawn_key(RUN, 2), wire.event_key(RUN, "collision"), wire.move_key(RUN, 2), wire.ready_key(RUN, 2),
                 wire.pose_key(RUN, (0, 0), 2), wire.move_key(RUN, 1), wire.ready_key(RUN, 1),
                 wire.pose_key(RUN, (0, 0), 1)])
 
@@ -149,6 +149,7 @@ def test_a_robot_can_forge_nothing_of_the_world_nor_of_another_robot(fleet_route
             forger.put(wire.tick_key(RUN), msg("tick", t=5, end=True, cells=[], respawns=[]))
             forger.put(wire.cell_key(RUN, (0, 0)), msg("cell", t=5, cx=0, cy=0, robots=[2], robot_xy=[0.5, 0.5],
                                                        obstacles=[], obstacle_xy=[]))
+            forger.put(wire.view_key(RUN, (0, 0)), b"a forged view: the router drops it by its key")
             forger.put(wire.respawn_key(RUN, 2), msg("respawn", t=5, id=2, pos=[0.5, 0.5]))
             forger.put(wire.event_key(RUN, "collision"), msg("collision", tick=5, robot=2, obstacle=0, pos=[0.0, 0.0]))
             forger.put(wire.move_key(RUN, 2), msg("move", t=5, id=2, pos=[0.5, 0.5]))
@@ -260,7 +261,8 @@ def test_rules_are_per_role_and_written_from_the_wire():
     assert allowed(auth.ORCHESTRATOR, "put", "ingress") == set()
     assert allowed(auth.JOINER, "put", "ingress") == set() == allowed(auth.JOINER, "liveliness_token", "ingress")
     assert allowed(auth.WORLD, "put", "ingress") == {wire.tick_key(RUN), f"swarm/{RUN}/cell/*/*",
-                                                     f"swarm/{RUN}/respawn/*", wire.event_sub(RUN)}
+                                                     f"swarm/{RUN}/view/*/*", f"swarm/{RUN}/respawn/*",
+                                                     wire.event_sub(RUN)}
     assert allowed(auth.WORLD, "reply", "ingress") == {wire.join_key(RUN)}
     acl = auth.access_control(RUN, ["world", "robot-3"], tls=True)
     assert acl["default_permission"] == "deny" and acl["enabled"] is True
