@@ -58,12 +58,32 @@ def _program() -> str:
     return "foresight" if name in ("__main__.py", "foresight") else name
 
 
+def _cpu() -> dict[str, Any]:
+    """The CPU and the SIMD extensions numpy dispatches to on it. Runs are bit-reproducible
+    only where these match: numpy picks its transcendental kernels (arcsinh, exp, ...) by
+    them, their last bits differ between, e.g., AVX2 and AVX-512, and a chaotic trajectory
+    carries such a bit into different collisions after a few thousand steps."""
+    model = None
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), None)
+    except OSError:
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__  # numpy >= 2: private, stable
+        simd: list[str] | None = sorted(k for k, on in __cpu_features__.items() if on)
+    except ImportError:
+        simd = None
+    return {"model": model or platform.processor() or None, "numpy_simd": simd}
+
+
 def provenance(**extra: Any) -> dict[str, Any]:
     return {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command": [_program(), *sys.argv[1:]],
         "git": git_state(),
         "versions": _versions(),
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "node": platform.node()},
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "node": platform.node(),
+                    "cpu": _cpu()},
         **extra,
     }
