@@ -73,6 +73,7 @@ class WorldSession:
         self.c = Counters()
         self.seqs = wire.SeqTracker()
         self.keys = wire.KeyCache(self.run_id)
+        self.keys_join, self.keys_log = wire.join_key(self.run_id), wire.event_log_key(self.run_id)
         self.seq = 0
         self.readies: set[int] = set()  # robots whose `ready` for the current respawns came in
         self.pending_activation: list[int] = []  # joined mid-run: active from the next tick
@@ -89,8 +90,11 @@ class WorldSession:
         self.bus.put(key, wire.encode(kind, seq=self.seq, time=self.clock.now(), **fields), drop)
 
     def event(self, kind: str, **fields: Any) -> None:
-        self.send(wire.event_key(self.run_id, kind), kind, **fields)
-        self.record.event(kind, fields)
+        """Publish an event and keep it, payload and all, in the record and the event log."""
+        self.seq += 1
+        payload = wire.encode(kind, seq=self.seq, time=self.clock.now(), **fields)
+        self.record.event(kind, fields, payload)
+        self.bus.put(wire.event_key(self.run_id, kind), payload)
 
     def send_tick(self, t: int, cells: list, respawns: list, end: bool = False, drop: bool = False) -> None:
         self.send(wire.tick_key(self.run_id), "tick", drop=drop, t=t, end=end, cells=cells, respawns=respawns)
@@ -169,7 +173,7 @@ class WorldSession:
     # -- the run's frame -------------------------------------------------------------
     def declare(self) -> None:
         """Subscriptions (moves or, realtime, poses; readies; the robots' liveliness), the
-        join queryable, then the world's token."""
+        join and event log queryables, then the world's token."""
         bus, run = self.bus, self.run_id
         # payloads over the kind's wire limit are dropped in the receive thread, uncopied
         realtime = self.o.clock == "realtime"
@@ -178,6 +182,7 @@ class WorldSession:
         bus.subscribe(wire.ready_sub(run), self.inbox, urgent=False, max_payload=wire.SCHEMAS["ready"][0])
         bus.watch_liveliness(wire.alive_sub(run, "robot"), self.inbox)
         bus.queryable(wire.join_key(run), self.inbox)
+        bus.queryable(wire.event_log_key(run), self.inbox)
         bus.declare_token(wire.alive_key(run, "world", 0))
 
     async def pump(self, done: Callable[[], bool], until: float, want: Callable[[], int] = lambda: 1) -> bool:
@@ -224,10 +229,16 @@ class WorldSession:
 
     # -- inbound ---------------------------------------------------------------------
     def dispatch(self, item: Any) -> None:
-        """One inbox item: a join query, a move, a pose, a ready, a robot's liveliness (or garbage)."""
+        """One inbox item: a join or event log query, a move, a pose, a ready, a robot's
+        liveliness (or garbage)."""
         if isinstance(item, IncomingQuery):
             try:
-                self._answer_join(item)
+                if item.key == self.keys_join:
+                    self._answer_join(item)
+                elif item.key == self.keys_log:
+                    self._answer_log(item)
+                else:  # a wildcard reaching both queryables: neither is answered
+                    self.c.unexpected += 1
             finally:
                 item.close()
             return
@@ -304,6 +315,19 @@ class WorldSession:
             self.lost_at = self.clock.now()
         log.info("robot %d lost at tick %d (%s)", rid, self.sim.t, reason)
         self.event("lost", tick=self.sim.t, robot=rid, reason=reason)
+
+    def _answer_log(self, q: IncomingQuery) -> None:
+        """One page of the event log (docs/protocol.md, "The event log"); a malformed query
+        is counted and gets no reply."""
+        try:
+            req = wire.decode("event_query", q.payload)
+        except wire.WireError as e:
+            self.malformed("event_query", e)
+            return
+        log_ = self.record.log
+        self.seq += 1
+        q.reply(self.keys_log, wire.encode("event_page", seq=self.seq, time=self.clock.now(), since=req["since"],
+                                           total=len(log_), events=self.record.page(req["since"], req["limit"])))
 
     def _answer_join(self, q: IncomingQuery) -> None:
         def reply(ok: bool, error: str = "", rid: int = 0, pos=(0.0, 0.0)) -> None:

@@ -191,11 +191,12 @@ def grants(run: str, user: str) -> dict[str, list[str]]:
                 "read": [wire.move_sub(run), wire.ready_sub(run), poses],
                 "token": [wire.alive_key(run, "world", 0)],
                 "watch": [wire.alive_sub(run, "robot")],
-                "answer": [wire.join_key(run)]}
-    if user == ORCHESTRATOR:
+                "answer": [wire.join_key(run), wire.event_log_key(run)]}
+    if user == ORCHESTRATOR:  # reads, and asks the world's event log for what it missed
         return {"read": [wire.tick_key(run), wire.event_sub(run), wire.cell_all(run), wire.view_all(run)],
                 "token": [wire.alive_key(run, "orchestrator", 0)],
-                "watch": [wire.alive_sub(run, "*")]}
+                "watch": [wire.alive_sub(run, "*")],
+                "ask": [wire.event_log_key(run)]}
     if user == JOINER:
         return {"ask": [wire.join_key(run)], "watch": [wire.alive_sub(run, "world")]}
     rid = robot_id(user)

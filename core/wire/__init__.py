@@ -38,6 +38,7 @@ from .keys import (
     cells_covering,
     check_run_id,
     event_key,
+    event_log_key,
     event_sub,
     join_key,
     move_key,
@@ -54,7 +55,7 @@ from .keys import (
     view_block,
     view_key,
 )
-from .schemas import KINDS, MAX_LIST, SCHEMAS, VERSION
+from .schemas import KINDS, MAX_LIST, MAX_PAGE, SCHEMAS, VERSION
 
 __all__ = [
     "EVENTS",
@@ -62,6 +63,7 @@ __all__ = [
     "MAX_CELL",
     "MAX_ID",
     "MAX_LIST",
+    "MAX_PAGE",
     "ROLES",
     "ROOT",
     "SCHEMAS",
@@ -82,6 +84,7 @@ __all__ = [
     "decode",
     "encode",
     "event_key",
+    "event_log_key",
     "event_sub",
     "join_key",
     "move_key",

@@ -130,6 +130,12 @@ def event_sub(run: str) -> str:
     return f"{ROOT}/{run}/event/*"
 
 
+def event_log_key(run: str) -> str:
+    """The world's event log, a queryable: every event it has published, in order, by page
+    (`event_query` -> `event_page`); an orchestrator catches up on what it missed."""
+    return f"{ROOT}/{run}/events/log"
+
+
 class Key(tuple[str, tuple[Any, ...]]):
     """A parsed key: (kind, args), e.g. ("cell", (cx, cy)), ("alive", ("robot", "3"))."""
 
@@ -193,6 +199,8 @@ def parse_key(run: str, key: str) -> Key:
         return Key(kind, (rest[0], rest[1]))
     if kind == "event" and len(rest) == 1 and rest[0] in EVENTS:
         return Key(kind, (rest[0],))
+    if kind == "events" and rest == ["log"]:
+        return Key("event_log")
     raise WireError(f"unknown key layout {key!r}")
 
 

@@ -22,10 +22,11 @@ from typing import Annotated, Any, Literal, NotRequired, TypedDict
 from msgspec import Meta
 
 from .errors import WireError
-from .keys import MAX_CELL, MAX_ID
+from .keys import EVENTS, MAX_CELL, MAX_ID
 
 VERSION = 2
 MAX_LIST = 1 << 16  # ids, cells, respawns, times per message
+MAX_PAGE = 256  # events per page of the world's event log (event_page)
 
 _DBL = sys.float_info.max
 Float = Annotated[float, Meta(ge=-_DBL, le=_DBL)]
@@ -177,6 +178,30 @@ class JoinedMsg(Common):
     pos: Vec2
 
 
+class EventQueryMsg(Common):
+    """Orchestrator -> world, on event_log_key: the events of the log from position `since`
+    on (0: the first event the world published), at most `limit` of them."""
+
+    since: Tick
+    limit: Annotated[int, Meta(ge=1, le=MAX_PAGE)]
+
+
+EVENT_BYTES = 512  # == SCHEMAS["collision" | "lost" | "joined"][0], checked below
+
+
+class EventPageMsg(Common):
+    """World -> orchestrator: the reply to an event_query. `events` are the log's entries
+    since, since + 1, ...: each [kind, the event's payload exactly as published on
+    event_key(kind)] (each decoded, and validated, as its kind by the reader); `total` is
+    how many events the log held when the world answered (the next page starts at
+    since + len(events); there is more while that is below total)."""
+
+    since: Tick
+    total: Tick
+    events: Annotated[list[tuple[Literal[EVENTS], Annotated[bytes, Meta(max_length=EVENT_BYTES)]]],
+                      Meta(max_length=MAX_PAGE)]
+
+
 # kind -> (max payload bytes, schema)
 SCHEMAS: dict[str, tuple[int, type]] = {
     "cell": (1 << 20, CellMsg),
@@ -191,7 +216,10 @@ SCHEMAS: dict[str, tuple[int, type]] = {
     "collision": (512, CollisionMsg),
     "lost": (512, LostMsg),
     "joined": (512, JoinedMsg),
+    "event_query": (256, EventQueryMsg),
+    "event_page": (1 << 18, EventPageMsg),  # MAX_PAGE events of EVENT_BYTES and their framing
 }
+assert all(SCHEMAS[k][0] == EVENT_BYTES for k in EVENTS) and MAX_PAGE * (EVENT_BYTES + 16) + 256 <= 1 << 18
 KINDS = tuple(SCHEMAS)
 
 
@@ -246,5 +274,14 @@ def _tick_post(msg: dict[str, Any]) -> dict[str, Any]:
     return msg
 
 
+def _page_post(msg: dict[str, Any]) -> dict[str, Any]:
+    events = msg["events"]
+    if events and msg["since"] + len(events) > msg["total"]:
+        raise WireError(f"event_page: events {msg['since']}..{msg['since'] + len(events) - 1} "
+                        f"past the log's total {msg['total']}")
+    msg["events"] = list(map(list, events))
+    return msg
+
+
 POST: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {"cell": _cell_post, "view": _view_post,
-                                                               "tick": _tick_post}
+                                                               "tick": _tick_post, "event_page": _page_post}

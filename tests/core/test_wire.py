@@ -29,6 +29,10 @@ GOOD = {
     "lost": dict(tick=5, robot=1, reason="liveliness"),
     "joined": dict(tick=5, robot=21, pos=[3.0, 4.0]),
     "pose": dict(t=12, id=7, pos=[-3.5, 0.25], life=2),
+    "event_query": dict(since=3, limit=100),
+    "event_page": dict(since=3, total=5, events=[
+        ["lost", wire.encode("lost", seq=9, time=1.0, tick=5, robot=1, reason="liveliness")],
+        ["joined", wire.encode("joined", seq=10, time=1.0, tick=5, robot=21, pos=[3.0, 4.0])]]),
 }
 
 

@@ -94,6 +94,17 @@ class Str(Rule):  # at most n characters
         return ["", "x" * n, "é" * n, "x" * (n + 1), "😀" * (n + 1), b"x", 1, None]
 
 
+class Bytes(Rule):  # msgpack bin, at most n bytes
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def ok(self, v: Any) -> bool:
+        return type(v) is bytes and len(v) <= self.n
+
+    def edges(self) -> list[Any]:
+        return [b"", b"x" * self.n, b"x" * (self.n + 1), "x", 1, None]
+
+
 class Choice(Rule):
     def __init__(self, *values: str) -> None:
         self.values = values
@@ -195,6 +206,13 @@ def _view_ok(m: dict) -> bool:
                                                                    for ts, c in zip(times, cells)))))
 
 
+def _in_log(m: dict) -> bool:  # a page's events are entries of the log: since + len <= total
+    return not m["events"] or m["since"] + len(m["events"]) <= m["total"]
+
+
+EVENT = Choice("collision", "lost", "joined")
+
+
 # kind -> (max bytes, required fields, optional fields, check across fields): docs/protocol.md section 5
 SPEC: dict[str, tuple[int, dict[str, Rule], dict[str, Rule], Callable[[dict], bool]]] = {
     "cell": (1 << 20, {"t": T, "cx": CELLC, "cy": CELLC, "robots": IDS, "robot_xy": List(NUM, 2 * MAX_LIST),
@@ -218,6 +236,8 @@ SPEC: dict[str, tuple[int, dict[str, Rule], dict[str, Rule], Callable[[dict], bo
     "collision": (512, {"tick": T, "robot": ID, "obstacle": ID, "pos": VEC2}, {}, _anything),
     "lost": (512, {"tick": T, "robot": ID, "reason": Str(64)}, {}, _anything),
     "joined": (512, {"tick": T, "robot": ID, "pos": VEC2}, {}, _anything),
+    "event_query": (256, {"since": T, "limit": Int(1, 256)}, {}, _anything),
+    "event_page": (1 << 18, {"since": T, "total": T, "events": List(Entry(EVENT, Bytes(512)), 256)}, {}, _in_log),
 }
 
 
@@ -296,6 +316,8 @@ BASE: dict[str, dict] = {
     "collision": dict(tick=5, robot=1, obstacle=0, pos=[3.0, 4.0]),
     "lost": dict(tick=5, robot=1, reason="liveliness"),
     "joined": dict(tick=5, robot=21, pos=[3.0, 4.0]),
+    "event_query": dict(since=7, limit=256),
+    "event_page": dict(since=7, total=2**40, events=[["lost", b"\x80"], ["collision", b"x" * 512]]),
 }
 
 
@@ -387,6 +409,15 @@ def _join_reply(draw) -> dict:
     return msg
 
 
+@st.composite
+def _event_page(draw) -> dict:
+    events = draw(st.lists(st.tuples(EVENT_ST, st.binary(max_size=512)).map(list), max_size=4))
+    since = draw(st.integers(0, 2**40 - len(events)))
+    total = draw(st.integers(since + len(events), 2**40) if events else TICK)  # empty: any total (a shorter log too)
+    return dict(since=since, total=total, events=events)
+
+
+EVENT_ST = st.sampled_from(["collision", "lost", "joined"])
 VALID: dict[str, st.SearchStrategy[dict]] = {
     "cell": _cell(),
     "view": _view(),
@@ -401,6 +432,8 @@ VALID: dict[str, st.SearchStrategy[dict]] = {
     "collision": st.fixed_dictionaries(dict(tick=TICK, robot=ID_ST, obstacle=ID_ST, pos=VEC)),
     "lost": st.fixed_dictionaries(dict(tick=TICK, robot=ID_ST, reason=st.text(TEXT, max_size=64))),
     "joined": st.fixed_dictionaries(dict(tick=TICK, robot=ID_ST, pos=VEC)),
+    "event_query": st.fixed_dictionaries(dict(since=TICK, limit=st.integers(1, 256))),
+    "event_page": _event_page(),
 }
 SEQ, TIME = st.integers(0, 2**63 - 1), FLOAT
 
@@ -592,13 +625,13 @@ def _rebuild(key: wire.Key) -> str:
              "move": lambda: wire.move_key(RUN, *a), "respawn": lambda: wire.respawn_key(RUN, *a),
              "ready": lambda: wire.ready_key(RUN, *a), "tick": lambda: wire.tick_key(RUN),
              "join": lambda: wire.join_key(RUN), "alive": lambda: wire.alive_key(RUN, *a),
-             "event": lambda: wire.event_key(RUN, *a)}
+             "event": lambda: wire.event_key(RUN, *a), "event_log": lambda: wire.event_log_key(RUN)}
     return build[kind]()
 
 
 SEGMENT = st.one_of(
     st.sampled_from(["cell", "view", "pose", "move", "respawn", "ready", "tick", "join", "alive", "event", "world",
-                     "robot", "orchestrator", "collision", "lost", "joined", "king", "", "*", "**", RUN]),
+                     "robot", "orchestrator", "collision", "lost", "joined", "events", "log", "king", "", "*", "**", RUN]),
     st.integers(-(10**11), 10**11).map(str),
     st.sampled_from(["-0", "00", "01", "-01", "+1", " 1", "1 ", "1e3", "0x1", "٣", "2147483647", "2147483648",
                      "1000000", "1000001", "-1000000", "-1000001", "9999999999", "10000000000"]),

@@ -263,7 +263,9 @@ def test_rules_are_per_role_and_written_from_the_wire():
     assert allowed(auth.WORLD, "put", "ingress") == {wire.tick_key(RUN), f"swarm/{RUN}/cell/*/*",
                                                      f"swarm/{RUN}/view/*/*", f"swarm/{RUN}/respawn/*",
                                                      wire.event_sub(RUN)}
-    assert allowed(auth.WORLD, "reply", "ingress") == {wire.join_key(RUN)}
+    assert allowed(auth.WORLD, "reply", "ingress") == {wire.join_key(RUN), wire.event_log_key(RUN)}
+    assert allowed(auth.ORCHESTRATOR, "query", "ingress") == {wire.event_log_key(RUN)}  # the event log only
+    assert allowed("robot-3", "query", "ingress") == {wire.join_key(RUN)}
     acl = auth.access_control(RUN, ["world", "robot-3"], tls=True)
     assert acl["default_permission"] == "deny" and acl["enabled"] is True
     assert {s["id"]: s for s in acl["subjects"]}["robot-3"] == {"id": "robot-3", "usernames": ["robot-3"],

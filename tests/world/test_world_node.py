@@ -228,3 +228,34 @@ def test_the_realtime_world_ticks_on_its_clock_and_drops_a_silent_robot():
     # silent for more than 0.35 s: dropped at the first period after that, not before
     assert 0.35 < session.record.tick_starts[lost[0]["tick"]] - session.record.tick_starts[0] <= 0.45
     assert set(sim.pos) == {0, 1} and session.c.malformed == 0
+
+
+def _log_page(node, payload, key=None):
+    q = FakeQuery(key or wire.event_log_key(RUN), payload)
+    node.dispatch(q)
+    assert q.closed  # always finalized, answered or not
+    return [wire.decode("event_page", p) for _, p in q.replies]
+
+
+def test_the_event_log_serves_every_published_event_by_page():
+    """The log holds each event's payload exactly as put on event/<kind>, in order; a query
+    reads it from any position, at most `limit` at a time; junk is counted, never answered."""
+    node, bus = _world()
+    for rid in range(3):
+        node.s.event("lost", tick=rid, robot=rid, reason="test")
+    published = [(k.rsplit("/", 1)[1], p) for k, p in bus.puts if k.startswith(f"swarm/{RUN}/event/")]
+    assert len(published) == 3
+
+    def query(since, limit):
+        return wire.encode("event_query", seq=1, time=0.0, since=since, limit=limit)
+
+    (page,) = _log_page(node, query(0, 2))
+    assert (page["since"], page["total"]) == (0, 3) and [tuple(e) for e in page["events"]] == published[:2]
+    (page,) = _log_page(node, query(2, 256))
+    assert [tuple(e) for e in page["events"]] == published[2:]
+    (page,) = _log_page(node, query(7, 1))  # past the end: nothing, and the log's length
+    assert page["events"] == [] and page["total"] == 3
+    for junk in (b"", b"\xc1", wire.encode("event_query", seq=1, time=0.0, since=0, limit=1)[:-1]):
+        assert _log_page(node, junk) == []
+    assert node.c.malformed == 3
+    assert _log_page(node, query(0, 1), key=f"swarm/{RUN}/*") == [] and node.c.unexpected == 1
