@@ -16,6 +16,14 @@ writes `<out>/<run>/`:
   replaced, ticks, observed tick rate) and, when the world's own record is readable
   (`--world-dir`, a shared volume in compose), its mean potential and a cross-check.
 
+Events are also stored, as they come, in `events.sqlite` (orchestrator/fleet/events.py,
+keyed by each event's natural id), and what attach missed while it was not there (killed,
+started again: `foresight attach` on the same `--out` carries on the same record) it reads
+from the world's event log (`swarm/<run>/events/log`, docs/protocol.md section 14): it
+subscribes first, then reads the log from where it had got to, on starting, whenever the
+world's token appears (the world came up, or a router restart made it blink) and on the
+end tick. Nothing is missing and nothing is stored twice.
+
 The run is over when the world publishes the end tick; attach then waits (bounded) for the
 world's liveliness token to go, so that the world has written world.json. If the world's
 token goes without an end tick and does not come back within `world_grace` (a router
@@ -56,6 +64,7 @@ log = logging.getLogger("attach")
 
 EVENTS_DB = "events.sqlite"  # the durable record (orchestrator/fleet/events.py)
 EXIT_CODES = {"complete": 0, "timeout": 1, "world lost": 3, "interrupted": 130}
+LOG_TIMEOUT = 5.0  # s: one page of the world's event log
 
 
 class Attach:
@@ -80,6 +89,8 @@ class Attach:
         self._events: Any = None
         self._t0 = 0.0
         self._last_log = 0.0
+        self._catch_up_due = True  # read the world's event log before the next sample
+        self._query_seq = 0
         self.status = "interrupted"
 
     @property
@@ -117,7 +128,7 @@ class Attach:
                 log.info("attached to run %s via %s", self.run, ", ".join(self.bus_config.connect))
                 if self.on_ready is not None:
                     self.on_ready()
-                self.status = await self._pump()
+                self.status = await self._pump(bus)
         finally:
             self._events.close()
         return self.finish()
@@ -127,11 +138,14 @@ class Attach:
             self.store.close()
             self.store = None
 
-    async def _pump(self) -> str:
+    async def _pump(self, bus: Bus) -> str:
         loop = asyncio.get_running_loop()
         mon = self.mon
         hard = self._t0 + self.timeout if self.timeout is not None else None
         while True:
+            if self._catch_up_due:  # subscribed already: what is put meanwhile waits in the inbox
+                self._catch_up_due = False
+                await self._catch_up(bus)
             now = loop.time()
             end_by = mon.end_time + self.linger if mon.end_time is not None else None
             lost_by = mon.world_gone_at + self.world_grace if mon.world_gone_at is not None and not mon.ended else None
@@ -150,6 +164,37 @@ class Attach:
             mon.handle(item)
             self._progress()
 
+    async def _catch_up(self, bus: Bus) -> None:
+        """Read the world's event log from the stored position to its end, page by page;
+        every entry goes through the monitor (stored once, by natural id). No answer (no
+        world yet, or it has gone): nothing to read now, asked again when its token appears."""
+        key, store, pos, reset = wire.event_log_key(self.run), self.store, self.store.log_position(), False
+        while True:
+            self._query_seq += 1
+            query = wire.encode("event_query", seq=self._query_seq, time=time.time(), since=pos, limit=wire.MAX_PAGE)
+            try:
+                replies = await bus.get(key, query, timeout=LOG_TIMEOUT)
+            except TimeoutError:
+                log.warning("the world's event log did not answer within %.0f s", LOG_TIMEOUT)
+                return
+            got = next((g for r in replies if r.kind == "put" and r.key == key
+                        and (g := self.mon.log_page(r.payload, pos)) is not None), None)
+            if got is None:
+                return
+            nxt, total = got
+            if total < pos and not reset:  # a position from another log (another world of this run id)
+                log.warning("the world's event log holds %d events, fewer than the %d read: reading it from 0",
+                            total, pos)
+                pos, reset = 0, True
+                continue
+            if nxt > pos:
+                store.set_log_position(nxt)  # after the events it covers are stored
+            if nxt >= total or nxt == pos:
+                if self.mon.from_log:
+                    log.info("event log read to %d: %d events missed live so far", nxt, self.mon.from_log)
+                return
+            pos = nxt
+
     # -- the record ------------------------------------------------------------------
     def _record(self, rec: dict[str, Any]) -> None:
         rec = {"recv_time": round(time.time(), 6), **rec}
@@ -157,11 +202,14 @@ class Attach:
         self._events.flush()
 
     def _on_liveliness(self, role: str, ident: str, alive: bool) -> None:
+        if role == "world" and alive:
+            self._catch_up_due = True  # it came up, or came back (a router restart): read what was missed
         self._record({"event": "liveliness", "role": role, "id": ident, "alive": alive})
 
     def _on_tick(self, msg: dict[str, Any]) -> None:
         mon = self.mon
         if msg["end"]:
+            self._catch_up_due = True  # a last look at the log before the world exits
             self._record({"event": "end", "tick": msg["t"]})
             log.info("the world ended the run at tick %d", msg["t"])
         elif mon.ticks_seen == 1:
@@ -219,7 +267,9 @@ class Attach:
             "router": list(self.bus_config.connect),
             "malformed": mon.malformed, "duplicates": mon.duplicates, "inbox_overflow": self.inbox.overflow,
             "world_record": None, "events": "events.jsonl", "events_db": EVENTS_DB,
-            "events_restored": mon.restored, "provenance": "provenance.json",
+            "events_restored": mon.restored, "events_from_log": mon.from_log, "log_known": mon.log_known,
+            "log_position": self.store.log_position() if self.store is not None else 0,
+            "provenance": "provenance.json",
         }
         if world is not None:
             summary["world_record"] = {

@@ -6,6 +6,10 @@ and joins once (ids are never reused). `add` is an INSERT OR IGNORE on that key 
 row is committed as it comes, so an orchestrator killed with SIGKILL loses nothing it had
 stored, and one started again on the same file (`foresight attach` again) carries on the
 same record: what it hears twice is stored once.
+
+It also keeps how far the world's event log has been read (`log_position`, docs/protocol.md
+section 14), written after the events it covers: a store killed in between only reads some
+of the log again, and stores none of it twice.
 """
 
 from __future__ import annotations
@@ -24,7 +28,11 @@ CREATE TABLE IF NOT EXISTS events (
     tick INTEGER NOT NULL,
     robot INTEGER NOT NULL,
     body TEXT NOT NULL            -- the event as JSON
-)
+);
+CREATE TABLE IF NOT EXISTS progress (
+    name TEXT PRIMARY KEY,        -- 'log_position': events of the world's log read and stored
+    value INTEGER NOT NULL
+);
 """
 
 
@@ -46,7 +54,7 @@ class EventStore:
         self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: durable across a process kill
-        self._db.execute(_SCHEMA)
+        self._db.executescript(_SCHEMA)
 
     def __enter__(self) -> EventStore:
         return self
@@ -68,6 +76,15 @@ class EventStore:
         """Every stored event (of one kind), in (tick, robot) order."""
         q = "SELECT body FROM events" + (" WHERE kind = ?" if kind else "") + " ORDER BY tick, robot, kind"
         return [json.loads(b) for (b,) in self._db.execute(q, (kind,) if kind else ())]
+
+    def log_position(self) -> int:
+        """How many events of the world's event log are read and stored (0: none)."""
+        row = self._db.execute("SELECT value FROM progress WHERE name = 'log_position'").fetchone()
+        return int(row[0]) if row else 0
+
+    def set_log_position(self, n: int) -> None:
+        self._db.execute("INSERT INTO progress (name, value) VALUES ('log_position', ?) "
+                         "ON CONFLICT (name) DO UPDATE SET value = excluded.value", (int(n),))
 
     def ids(self) -> set[str]:
         return {i for (i,) in self._db.execute("SELECT id FROM events")}

@@ -8,7 +8,9 @@ tick not newer than the last one; an event whose natural id was seen: a robot co
 most once a tick, is lost once and joins once, since ids are never reused) and tells its
 owner about the rest through three hooks. With an EventStore, every new event is
 committed to it as it comes, and a monitor started on the same store carries on the same
-record (what it hears again counts as a duplicate).
+record (what it hears again counts as a duplicate). Pages of the world's event log
+(`log_page`, docs/protocol.md section 14) go through the same checks and the same
+natural ids: an event both heard and read from the log is stored once.
 """
 
 from __future__ import annotations
@@ -70,7 +72,9 @@ class RunMonitor:
         self.collision_messages = 0  # every collision message heard, repeats included
         self.lost: dict[int, dict[str, Any]] = {}
         self.joined: dict[int, dict[str, Any]] = {}
-        self.duplicates = 0
+        self.duplicates = 0  # repeats heard live
+        self.from_log = 0  # events first learned from the world's event log (missed live)
+        self.log_known = 0  # entries of the log already known (heard live, or read before)
         self.malformed = 0
         self._logged: set[str] = set()
         self.restored = 0  # events an earlier monitor of this run had stored
@@ -156,13 +160,36 @@ class RunMonitor:
         if self.on_tick is not None:
             self.on_tick(msg)
 
-    def _event(self, kind: str, msg: dict[str, Any]) -> None:
-        if kind == "collision":
+    def log_page(self, payload: bytes, since: int) -> tuple[int, int] | None:
+        """One reply of the world's event log to a query from position `since`: each entry
+        validated as its kind (a malformed one is counted and dropped) and stored if new.
+        Returns (the position after the page, the log's total), or None for a malformed page."""
+        try:
+            page = wire.decode("event_page", payload)
+            if page["since"] != since:
+                raise wire.WireError(f"event_page: asked from {since}, got a page from {page['since']}")
+        except wire.WireError as e:
+            self._bad("event_page", e)
+            return None
+        for kind, data in page["events"]:
+            try:
+                self._event(kind, wire.decode(kind, data), live=False)
+            except wire.WireError as e:
+                self._bad(f"logged {kind}", e)
+        return since + len(page["events"]), page["total"]
+
+    def _event(self, kind: str, msg: dict[str, Any], live: bool = True) -> None:
+        if kind == "collision" and live:
             self.collision_messages += 1
         store, ident = self._stores[kind], self._ident(kind, msg)
         if ident in store:
-            self.duplicates += 1
+            if live:
+                self.duplicates += 1
+            else:
+                self.log_known += 1
             return
+        if not live:
+            self.from_log += 1
         rec = {"event": kind, **{k: list(v) if isinstance(v, tuple) else v for k, v in msg.items()
                                  if k not in ("v", "seq", "time")}, "sent_time": msg["time"]}
         store[ident] = rec

@@ -6,6 +6,9 @@ import subprocess
 import sys
 import textwrap
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from core import wire
 from core.bus import Sample
 from orchestrator.fleet.events import EventStore
@@ -77,3 +80,68 @@ def test_malformed_events_are_counted_and_never_stored(tmp_path):
         mon.handle(Sample(wire.event_key(RUN, "collision"), b"\xc1 junk"))
         mon.handle(Sample(f"swarm/{RUN}/event/nope", b""))
         assert mon.malformed == 2 and store.events() == []
+
+
+def _page(since, total, entries):
+    return wire.encode("event_page", seq=1, time=1.0, since=since, total=total, events=entries)
+
+
+def _entry(sample):
+    return [sample.key.rsplit("/", 1)[1], sample.payload]
+
+
+def test_a_page_of_the_event_log_is_stored_once_with_what_was_heard_live(tmp_path):
+    """The world's event log read after the live stream: what was heard is not stored
+    again (nor counted as a live duplicate), what was missed is added."""
+    with EventStore(tmp_path / "e.sqlite") as store:
+        mon = RunMonitor(RUN, store=store)
+        mon.handle(_collision(3, 1))  # heard live
+        got = mon.log_page(_page(0, 3, [_entry(_collision(3, 1)), _entry(_collision(4, 2)), _entry(_lost(6, 5))]), 0)
+        assert got == (3, 3)
+        assert (mon.from_log, mon.log_known, mon.duplicates, mon.collision_messages) == (2, 1, 0, 1)
+        assert sorted(store.ids()) == ["collision/3/1", "collision/4/2", "lost/5"]
+        store.set_log_position(3)
+        mon.handle(_collision(4, 2))  # heard live after reading it from the log: a duplicate
+        assert mon.duplicates == 1
+    with EventStore(tmp_path / "e.sqlite") as store:
+        assert store.log_position() == 3 and len(store.events()) == 3
+
+
+def test_hostile_pages_and_entries_are_counted_and_dropped(tmp_path):
+    """A malformed page, a page from another position, and malformed entries inside a valid
+    page (junk bytes, an entry of one kind holding another's payload, a valid payload whose
+    fields are out of bounds) are counted; the valid entries of the page still count."""
+    import msgpack
+
+    out_of_bounds = msgpack.packb({"v": 2, "seq": 1, "time": 1.0, "tick": -1, "robot": 0, "reason": "x"})
+    with EventStore(tmp_path / "e.sqlite") as store:
+        mon = RunMonitor(RUN, store=store)
+        for junk in (b"", b"\xc1", _page(0, 1, [])[:-1], _page(5, 9, [])):  # the last: asked from 0
+            assert mon.log_page(junk, 0) is None
+        assert mon.malformed == 4
+        page = _page(0, 5, [["lost", b"\xc1junk"], ["collision", _lost(1, 1).payload], ["lost", out_of_bounds],
+                            ["joined", b""], _entry(_collision(8, 3))])
+        assert mon.log_page(page, 0) == (5, 5)
+        assert mon.malformed == 8 and store.ids() == {"collision/8/3"} and mon.from_log == 1
+
+
+_KIND = st.sampled_from(["collision", "lost", "joined"])
+_ENTRY = st.one_of(st.tuples(_KIND, st.binary(max_size=40)).map(list),
+                   st.tuples(_KIND, st.builds(lambda t, r: _collision(t, r).payload, st.integers(0, 9),
+                                              st.integers(0, 9))).map(list))
+
+
+@given(data=st.one_of(st.binary(max_size=200),
+                      st.builds(lambda since, entries, extra: _page(since, since + len(entries) + extra, entries),
+                                st.integers(0, 3), st.lists(_ENTRY, max_size=6), st.integers(0, 3))),
+       since=st.integers(0, 3))
+@settings(max_examples=300, deadline=None)
+def test_any_page_is_read_or_counted_never_a_crash(data, since):
+    mon = RunMonitor(RUN)
+    got = mon.log_page(data, since)
+    if got is None:  # the page itself is refused: counted once, nothing stored
+        assert mon.malformed == 1 and not (mon.collisions or mon.lost or mon.joined)
+    else:  # every entry either stored, known, or counted as malformed
+        n = got[0] - since
+        assert mon.from_log + mon.log_known + mon.malformed == n
+        assert len(mon.collisions) + len(mon.lost) + len(mon.joined) == mon.from_log
