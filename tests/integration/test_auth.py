@@ -291,3 +291,36 @@ def test_credential_files_are_private_and_never_shown(tmp_path):
     assert "s3cret" not in str(e.value)
     with pytest.raises(auth.AuthError, match="say which"):
         auth.pick(s.users_file)  # two users: say which
+
+
+def test_only_the_orchestrator_reads_the_world_event_log(fleet_router):
+    """The world answers `events/log`; the orchestrator's query reaches it and gets the page,
+    a robot's and the joiner's are dropped at the router (the world sees only the
+    orchestrator's, which it handles after theirs would have come: one queryable, in order)."""
+    endpoint, secrets = fleet_router
+
+    async def go():
+        async with session(endpoint, secrets, auth.WORLD) as world, \
+                session(endpoint, secrets, "robot-1") as robot, \
+                session(endpoint, secrets, auth.JOINER) as joiner, \
+                session(endpoint, secrets, auth.ORCHESTRATOR) as orch:
+            queries = Inbox()
+            world.queryable(wire.event_log_key(RUN), queries)
+            page = msg("event_page", since=0, total=0, events=[])
+
+            async def answer():
+                q = await queries.get()
+                try:
+                    q.reply(wire.event_log_key(RUN), page)
+                    return q.payload
+                finally:
+                    q.close()
+
+            for asker in (robot, joiner):  # denied: no queryable is reached, nothing comes back
+                assert await asker.get(wire.event_log_key(RUN), b"not allowed", timeout=2.0) == []
+            query = msg("event_query", since=0, limit=1)
+            replies, seen = await asyncio.gather(orch.get(wire.event_log_key(RUN), query, timeout=10.0), answer())
+            assert seen == query and len(queries) == 0
+            assert [(r.key, r.payload, r.kind) for r in replies] == [(wire.event_log_key(RUN), page, "put")]
+
+    asyncio.run(go())
