@@ -17,7 +17,7 @@ Conventions, the same in every schema:
 import operator
 import sys
 from collections.abc import Callable
-from typing import Annotated, Any, Literal, NotRequired, TypedDict
+from typing import Annotated, Any, Literal, NotRequired, TypedDict, get_args
 
 from msgspec import Meta
 
@@ -187,6 +187,7 @@ class EventQueryMsg(Common):
 
 
 EVENT_BYTES = 512  # == SCHEMAS["collision" | "lost" | "joined"][0], checked below
+EventKind = Literal["collision", "lost", "joined"]  # == keys.EVENTS, checked below
 
 
 class EventPageMsg(Common):
@@ -198,7 +199,7 @@ class EventPageMsg(Common):
 
     since: Tick
     total: Tick
-    events: Annotated[list[tuple[Literal[EVENTS], Annotated[bytes, Meta(max_length=EVENT_BYTES)]]],
+    events: Annotated[list[tuple[EventKind, Annotated[bytes, Meta(max_length=EVENT_BYTES)]]],
                       Meta(max_length=MAX_PAGE)]
 
 
@@ -219,7 +220,8 @@ SCHEMAS: dict[str, tuple[int, type]] = {
     "event_query": (256, EventQueryMsg),
     "event_page": (1 << 18, EventPageMsg),  # MAX_PAGE events of EVENT_BYTES and their framing
 }
-assert all(SCHEMAS[k][0] == EVENT_BYTES for k in EVENTS) and MAX_PAGE * (EVENT_BYTES + 16) + 256 <= 1 << 18
+assert get_args(EventKind) == EVENTS and all(SCHEMAS[k][0] == EVENT_BYTES for k in EVENTS)
+assert MAX_PAGE * (EVENT_BYTES + 16) + 256 <= SCHEMAS["event_page"][0]  # a full page of full events fits
 KINDS = tuple(SCHEMAS)
 
 
