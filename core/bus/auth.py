@@ -16,6 +16,11 @@ Roles (user names; docs/protocol.md, "Roles"):
   own respawn orders and (realtime, direct poses) the others' poses; asks to join.
 - ``orchestrator``: reads ticks, events, cell states (the live view) and liveliness; its only
   declaration is its own presence token ``alive/orchestrator/0``. It publishes nothing.
+- ``router``: another router of the same run (several hosts, a router each: docs/deploy.md).
+  Everything of the run passes a router-to-router link, both ways. A router that connects to
+  us must log in as ``router`` *and* carry one of the run's router ids (its Zenoh id, made for
+  the run); a router we connect to is known by its id alone: Zenoh 1.10 names no user on a
+  link the router itself opened (checked: a ``usernames`` subject matches nothing there).
 - ``joiner``: may only ask to join (and watch the world's token): an agent that does not
   know its id yet (compose) asks with it, then logs in as ``robot-<id>`` for the id the
   world gave it (agent/__main__.py).
@@ -39,11 +44,11 @@ from typing import Any
 from core import wire
 from core.errors import ForesightError
 
-__all__ = ["JOINER", "ORCHESTRATOR", "WORLD", "AuthError", "Credential", "RunSecrets", "access_control",
+__all__ = ["JOINER", "ORCHESTRATOR", "ROUTER", "WORLD", "AuthError", "Credential", "RunSecrets", "access_control",
            "client_items", "compose_secrets", "grants", "issue", "login_user", "pick", "read_credentials", "robot_id", "robot_user", "router_items", "rules_for",
            "write_private"]
 
-WORLD, ORCHESTRATOR, JOINER = "world", "orchestrator", "joiner"
+WORLD, ORCHESTRATOR, JOINER, ROUTER = "world", "orchestrator", "joiner", "router"
 _ROBOT = re.compile(r"robot-(0|[1-9][0-9]{0,9})")
 _USER = re.compile(r"[A-Za-z0-9_-]{1,64}")
 # a rule's messages, by what the role does with a key (both flows, seen from the router)
@@ -85,8 +90,8 @@ def robot_id(user: str) -> int | None:
 
 
 def _check_user(user: str) -> str:
-    if user not in (WORLD, ORCHESTRATOR, JOINER) and robot_id(user) is None:
-        raise AuthError(f"unknown role {user!r}: world, orchestrator, joiner or robot-<id>")
+    if user not in (WORLD, ORCHESTRATOR, JOINER, ROUTER) and robot_id(user) is None:
+        raise AuthError(f"unknown role {user!r}: world, orchestrator, joiner, router or robot-<id>")
     return user
 
 
@@ -179,6 +184,10 @@ def _wild(key: str, *segments: int) -> str:
     return "/".join(parts)
 
 
+def _run_keys(run: str) -> str:
+    return wire.tick_key(run).rsplit("/", 1)[0] + "/**"  # swarm/<run>/**
+
+
 def grants(run: str, user: str) -> dict[str, list[str]]:
     """What `user` may do in run `run`: action (see _MESSAGES) -> key expressions."""
     _check_user(user)
@@ -196,6 +205,8 @@ def grants(run: str, user: str) -> dict[str, list[str]]:
                 "watch": [wire.alive_sub(run, "*")]}
     if user == JOINER:
         return {"ask": [wire.join_key(run)], "watch": [wire.alive_sub(run, "world")]}
+    if user == ROUTER:  # the run's other routers: everything of the run, both ways (rules_for)
+        return {"relay": [_run_keys(run)]}
     rid = robot_id(user)
     assert rid is not None
     return {"publish": [wire.move_key(run, rid), wire.ready_key(run, rid), _wild(wire.pose_key(run, (0, 0), rid), -3, -2)],
@@ -207,9 +218,14 @@ def grants(run: str, user: str) -> dict[str, list[str]]:
 
 def rules_for(run: str, user: str) -> list[dict[str, Any]]:
     """The access_control rules of one user: one per (action, flow)."""
+    if user == ROUTER:
+        return [{"id": f"{ROUTER}.relay", "permission": "allow", "flows": ["ingress", "egress"],
+                 "messages": sorted({m for flows in _MESSAGES.values() for _, ms in flows for m in ms}
+                                    | {"declare_liveliness_subscriber", "liveliness_query", "delete"}),
+                 "key_exprs": [_run_keys(run)]}]
     out = []
     given = grants(run, user)
-    given["matching"] = [wire.tick_key(run).rsplit("/", 1)[0] + "/**"]  # swarm/<run>/**
+    given["matching"] = [_run_keys(run)]
     for action, keys in given.items():
         for flow, messages in _MESSAGES[action]:
             out.append({"id": f"{user}.{action}.{flow}", "permission": "allow", "flows": [flow],
@@ -217,30 +233,43 @@ def rules_for(run: str, user: str) -> list[dict[str, Any]]:
     return out
 
 
-def access_control(run: str, users: Iterable[str], tls: bool = False) -> dict[str, Any]:
+def access_control(run: str, users: Iterable[str], tls: bool = False, accept_zids: Iterable[str] = (),
+                   connect_zids: Iterable[str] = ()) -> dict[str, Any]:
     """The router's `access_control` section: default deny, each user its own rules. tls:
-    a subject must also present a certificate of its user's name (both, not either)."""
+    a subject must also present a certificate of its user's name (both, not either).
+    accept_zids / connect_zids: the ids of the run's other routers that connect to this one
+    (they log in as ``router``) and that this one connects to (see the module docstring)."""
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
-    for user in sorted(set(users)):
+    accept, connect = sorted(set(accept_zids)), sorted(set(connect_zids))
+    for user in sorted(set(users) | ({ROUTER} if accept or connect else set())):
         mine = rules_for(run, user)
+        if user == ROUTER:
+            ids = ([{"id": "router-in", "usernames": [ROUTER], "zids": accept}] if accept else []) + \
+                  ([{"id": "router-out", "zids": connect}] if connect else [])
+            if not ids:
+                continue  # a router credential, but no router link to use it on
+        else:
+            ids = [{"id": user, "usernames": [user], **({"cert_common_names": [user]} if tls else {})}]
         rules += mine
-        subjects.append({"id": user, "usernames": [user], **({"cert_common_names": [user]} if tls else {})})
-        policies.append({"id": user, "rules": [r["id"] for r in mine], "subjects": [user]})
+        subjects += ids
+        policies.append({"id": user, "rules": [r["id"] for r in mine], "subjects": [x["id"] for x in ids]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
 
-def router_items(run: str, users_file: Path | str, tls: bool = False) -> dict[str, Any]:
-    """A router's auth: the user dictionary (a file path) and the ACL for every user in it."""
+def router_items(run: str, users_file: Path | str, tls: bool = False, accept_zids: Iterable[str] = (),
+                 connect_zids: Iterable[str] = ()) -> dict[str, Any]:
+    """A router's auth: the user dictionary (a file path) and the ACL for every user in it
+    (and for the run's other routers, by id: `access_control`)."""
     users = read_credentials(users_file)
     try:
         wire.check_run_id(run)
     except wire.WireError as e:
         raise AuthError(f"--acl-run: {e}") from None
     return {"transport/auth/usrpwd/dictionary_file": str(Path(users_file).resolve()),
-            "access_control": access_control(run, map(_check_user, users), tls)}
+            "access_control": access_control(run, map(_check_user, users), tls, accept_zids, connect_zids)}
 
 
 def client_items(cred: Credential) -> dict[str, Any]:

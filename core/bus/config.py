@@ -24,7 +24,9 @@ __all__ = ["BusConfig", "BusConfigError", "add_bus_args", "bus_config_from_args"
 
 Mode = Literal["client", "peer", "router"]
 T = TypeVar("T", bound=NodeOptions)
-_ENDPOINT = re.compile(r"(tcp|udp|quic|tls)/[^\s/:]+:\d{1,5}")
+# a network endpoint, or a Unix socket (a node beside its router on one machine: docs/deploy.md)
+_ENDPOINT = re.compile(r"(tcp|udp|quic|tls)/[^\s/:]+:\d{1,5}|unixsock-stream//[^\s#?]{1,100}")
+_ZID = re.compile(r"[0-9a-f]{1,32}")
 
 
 class BusConfigError(ForesightError, ValueError):
@@ -57,6 +59,11 @@ class BusConfig:
     tls_ca: str | None = None
     tls_cert: str | None = None
     tls_key: str | None = None
+    # several routers (one per host): this router's Zenoh id, and the ids of the run's routers
+    # that connect to it and that it connects to (the ACL's `router` role, core/bus/auth.py)
+    zid: str | None = None
+    accept_zids: tuple[str, ...] = ()
+    connect_zids: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.mode not in ("client", "peer", "router"):
@@ -74,6 +81,9 @@ class BusConfig:
             raise BusConfigError("a router's --users needs --acl-run RUN (and the reverse): no auth without its ACL")
         if self.users_file is not None and self.mode != "router":
             raise BusConfigError("--users (a user dictionary) is a router's")
+        for z in (*([self.zid] if self.zid is not None else []), *self.accept_zids, *self.connect_zids):
+            if not _ZID.fullmatch(z) or z.strip("0") == "":
+                raise BusConfigError(f"a Zenoh id is 1-32 lower-case hex digits, not all zero; got {z!r}")
         tls = (self.tls_ca, self.tls_cert, self.tls_key)
         if any(tls) and not all(tls):
             raise BusConfigError("TLS needs all three of --tls-ca, --tls-cert and --tls-key")
@@ -89,14 +99,18 @@ class BusConfig:
         }
         if self.connect:
             out["connect/endpoints"] = list(self.connect)
-            out["connect/timeout_ms"] = self.connect_timeout_ms
+            if self.mode != "router":  # a router's: Zenoh's default, wait for its peers and retry for ever
+                out["connect/timeout_ms"] = self.connect_timeout_ms
         if self.listen:
             out["listen/endpoints"] = list(self.listen)
+        if self.zid is not None:
+            out["id"] = self.zid
         try:
             if self.auth_file is not None:
                 out.update(auth.client_items(auth.pick(self.auth_file, self.auth_user)))
             if self.users_file is not None and self.acl_run is not None:
-                out.update(auth.router_items(self.acl_run, self.users_file, tls=self.tls_ca is not None))
+                out.update(auth.router_items(self.acl_run, self.users_file, tls=self.tls_ca is not None,
+                                             accept_zids=self.accept_zids, connect_zids=self.connect_zids))
         except auth.AuthError as e:
             raise BusConfigError(str(e)) from None
         if self.tls_ca is not None and self.tls_cert is not None and self.tls_key is not None:

@@ -7,6 +7,11 @@ SIGTERM/SIGINT (or its parent dies). Multicast scouting is off; peers connect ex
 may connect, and each may do only what its role may in run RUN (Zenoh's access control,
 default deny). `--tls-ca/--tls-cert/--tls-key`: its tls/ endpoints need a client
 certificate of the same CA (mutual TLS).
+
+Several hosts, a router each (docs/deploy.md): `--connect ENDPOINT` links this router to
+another (Zenoh retries a lost link for ever); `--id` fixes its Zenoh id, and with --users,
+`--accept-zid` / `--connect-zid` name the run's routers that may connect to it (logging in
+with `--auth-file`'s `router` credential) and those it connects to (core/bus/auth.py).
 """
 
 from __future__ import annotations
@@ -35,6 +40,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tls-ca", metavar="FILE")
     ap.add_argument("--tls-cert", metavar="FILE")
     ap.add_argument("--tls-key", metavar="FILE")
+    ap.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="another router of the run")
+    ap.add_argument("--auth-file", metavar="FILE", help="log in to the routers of --connect with this credential")
+    ap.add_argument("--id", metavar="HEX", help="this router's Zenoh id")
+    ap.add_argument("--accept-zid", action="append", default=[], metavar="HEX",
+                    help="with --users: a router of the run that may connect here (as user router)")
+    ap.add_argument("--connect-zid", action="append", default=[], metavar="HEX",
+                    help="with --users: the id of a router of --connect")
     args = ap.parse_args(argv)
     die_with_parent()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
@@ -42,8 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        cfg = BusConfig(mode="router", listen=tuple(args.listen), lease_ms=args.lease_ms, users_file=args.users,
-                        acl_run=args.acl_run, tls_ca=args.tls_ca, tls_cert=args.tls_cert, tls_key=args.tls_key)
+        cfg = BusConfig(mode="router", listen=tuple(args.listen), connect=tuple(args.connect), lease_ms=args.lease_ms,
+                        users_file=args.users, acl_run=args.acl_run, tls_ca=args.tls_ca, tls_cert=args.tls_cert,
+                        tls_key=args.tls_key, auth_file=args.auth_file, auth_user=auth.ROUTER if args.auth_file else None,
+                        zid=args.id, accept_zids=tuple(args.accept_zid), connect_zids=tuple(args.connect_zid))
         session = zenoh.open(cfg.zenoh_config())
     except BusConfigError as e:
         print(f"router: {e}", file=sys.stderr)

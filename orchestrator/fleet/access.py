@@ -41,6 +41,8 @@ class Access:
     def for_run(cls, o: Any, run: str, run_dir: Path, robots: int) -> Access:
         ids = frozenset(range(robots + spare_robots(robots, o.replace_lost)))
         users = [auth.WORLD, auth.ORCHESTRATOR, *map(auth.robot_user, sorted(ids))]
+        if len(getattr(o, "hosts", ())) > 1:  # the routers of several hosts log in to each other
+            users.append(auth.ROUTER)
         secrets = auth.RunSecrets(Path(run_dir).resolve() / SECRETS_DIR).create(users) if o.secured else None
         certs = None
         if o.tls:

@@ -36,6 +36,8 @@ from core.provenance import provenance
 from core.rundir import RunDir
 
 from .access import Access
+from .aggregate import aggregate, head
+from .hosts import Placement
 from .monitor import RunMonitor
 from .supervise import (
     INTERRUPTS,
@@ -91,6 +93,9 @@ class LaunchOptions:
     auth: bool | None = None
     # TLS (mutual) on every link, with a CA and certificates made for the run (core/bus/tls.py)
     tls: bool = False
+    # several hosts (orchestrator/fleet/hosts.py): a router on each, the world on the first,
+    # the agents spread over the others; the launcher runs on the first. () : one router, here.
+    hosts: tuple[Any, ...] = ()
 
     @property
     def secured(self) -> bool:
@@ -120,6 +125,9 @@ class LaunchOptions:
         if self.router is not None and (self.auth or self.tls):
             raise LaunchOptionError("--router: a router the launcher does not start holds none of this run's "
                                     "credentials or certificates; leave out --router, or --tls and --auth")
+        if self.hosts and (self.router is not None or self.tls):
+            raise LaunchOptionError("hosts: the launcher starts a router on every host (no --router), and its "
+                                    "certificates name one host only (no --tls with several hosts yet)")
         if self.router is not None:
             check_router(self.router)
 
@@ -177,7 +185,7 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     rd.write_json(rd.PROVENANCE, provenance(run=run, mode=o.mode))
     # replaced at the end (complete or failed); left "running" only by a launcher that was
     # killed outright (SIGKILL): the run did not finish
-    rd.write_json(rd.SUMMARY, _head(run, run_dir, cfg, o, "running"))
+    rd.write_json(rd.SUMMARY, head(run, run_dir, cfg, o, "running"))
     monitor: _Supervisor | None = None
     view = None
     if o.live is not None:  # before the fleet: it has its start-up costs
@@ -185,43 +193,49 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
 
         view = FleetView(cfg, o.live, run)
     t0 = time.monotonic()
-    failed = _FailedSummary(rd, _head(run, run_dir, cfg, o, "failed"), lambda: monitor)
+    failed = _FailedSummary(rd, head(run, run_dir, cfg, o, "failed"), lambda: monitor)
     access = Access.for_run(o, run, run_dir, cfg.run.robots)
-    with failed, INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet:
-        endpoint = o.router or fleet.start_router(scheme=access.scheme, extra=access.router_args())
-        world = fleet.start("world", "world", node_args(access, endpoint, run_dir, "world", auth.WORLD,
-                                                        o.world_options(run, run_dir)))
+    place = Placement()
+    with failed, INTERRUPTS.installed(), Fleet(run_dir, o.python, o.lease_ms) as fleet, contextlib.closing(place):
+        if o.hosts:
+            place.start(fleet, tuple(o.hosts), access)
+        else:
+            place.single(o.router or fleet.start_router(scheme=access.scheme, extra=access.router_args()))
+        world = fleet.start("world", "world", node_args(access, place.endpoint(place.world), run_dir, "world",
+                                                        auth.WORLD, o.world_options(run, run_dir)), host=place.world)
         # agent-i asks for robot id i, and logs in as robot-i: the fault plan's robot ids
         # name these processes, and the router lets each publish robot i's keys only
-        names = [f"agent-{i}" for i in range(cfg.run.robots)]
-        jobs = [(name, node_args(access, endpoint, run_dir, name, auth.robot_user(i), o.agent_options(run, run_dir, i)))
-                for i, name in enumerate(names)]
-        spawner = None
-        if o.spawn == "fork":
-            spawner = fleet.start_spawner()
-            fleet.fork_agents(spawner, jobs)
-        else:
-            for name, args in jobs:
-                fleet.start(name, "agent", args)
+        spawners: dict[str | None, SpawnerClient] = {}
+        for i in range(cfg.run.robots):
+            _start_agent(fleet, place, access, spawners, o, f"agent-{i}", i, o.agent_options(run, run_dir, i))
         if progress:
-            progress({"event": "started", "run": run, "router": endpoint,
+            progress({"event": "started", "run": run, "router": place.local,
                       "pids": {c.name: c.pid for c in fleet.children}})
-        monitor = _Supervisor(fleet, world, run, run_dir, endpoint, cfg, o, progress, spawner, t0, view, access)
+        monitor = _Supervisor(fleet, world, run, run_dir, place, cfg, o, progress, spawners, t0, view, access)
         asyncio.run(monitor.supervise())
         fleet.end_all()
-        if spawner is not None:
+        for spawner in spawners.values():
             spawner.join(10.0)
-        codes = {c.name: c.popen.returncode for c in fleet.children if c.name != "spawner"}
+        codes = {c.name: c.popen.returncode for c in fleet.children if not c.name.startswith("spawner")}
     if codes["world"] != 0:
         with failed:
             raise LaunchError(f"the world exited with {codes['world']}; see {world.log}")
-    return _aggregate(run, run_dir, cfg, o, endpoint, codes, monitor, time.monotonic() - t0)
+    return aggregate(run, run_dir, cfg, o, place.describe(), codes, monitor, time.monotonic() - t0)
 
 
-def _head(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, status: str) -> dict[str, Any]:
-    return {"run": run, "status": status, "method": cfg.run.method, "robots": cfg.run.robots,
-            "obstacles": cfg.obstacles.count, "steps": cfg.run.steps, "seed": cfg.run.seed, "mode": o.mode,
-            "run_dir": str(run_dir)}
+def _start_agent(fleet: Fleet, place: Placement, access: Access, spawners: dict[str | None, SpawnerClient],
+                 o: LaunchOptions, name: str, rid: int, opts: AgentOptions, like: int | None = None) -> None:
+    """Agent `name` as robot rid, on its host (like: the lost robot it replaces, on whose
+    host it starts), forked from that host's zygote (started on first use) or exec'd."""
+    host = place.agent(rid, like)
+    args = node_args(access, place.endpoint(host), fleet.run_dir, name, auth.robot_user(rid), opts)
+    if o.spawn == "exec":
+        fleet.start(name, "agent", args, host=host)
+        return
+    key = host.name if host is not None else None
+    if key not in spawners:
+        spawners[key] = fleet.start_spawner(host=host, name="spawner" if host is None else f"spawner-{host.name}")
+    fleet.fork_agents(spawners[key], [(name, args)])
 
 
 @dataclass
@@ -248,12 +262,12 @@ class _Supervisor:
     plus what only a launcher does: fault plans on ticks, replacements for lost robots, the
     live view (o.live: every cell state, orchestrator/view/fleet_view.py) and progress."""
 
-    def __init__(self, fleet: Fleet, world: Child, run: str, run_dir: Path, endpoint: str,
-                 cfg: Config, o: LaunchOptions, progress, spawner: SpawnerClient | None = None,
+    def __init__(self, fleet: Fleet, world: Child, run: str, run_dir: Path, place: Placement,
+                 cfg: Config, o: LaunchOptions, progress, spawners: dict[str | None, SpawnerClient] | None = None,
                  t0: float | None = None, view: Any = None, access: Access | None = None) -> None:
         self.fleet, self.world, self.run, self.run_dir = fleet, world, run, run_dir
-        self.endpoint, self.cfg, self.o, self.progress = endpoint, cfg, o, progress
-        self.spawner = spawner
+        self.place, self.cfg, self.o, self.progress = place, cfg, o, progress
+        self.spawners = spawners if spawners is not None else {}
         self.t0 = time.monotonic() if t0 is None else t0
         self.faults = o.faults.runner(self._pids) if o.faults is not None else None
         self.mon = RunMonitor(run, on_tick=self._on_tick, on_event=self._on_event)
@@ -271,7 +285,7 @@ class _Supervisor:
         mon = self.mon
         stop = watch_exit(self.world.popen, lambda: inbox.offer(_WORLD_EXITED))
         try:
-            async with Bus(self.access.bus_config(self.endpoint, auth.ORCHESTRATOR)) as bus:
+            async with Bus(self.access.bus_config(self.place.local, auth.ORCHESTRATOR)) as bus:
                 bus.subscribe(wire.tick_key(self.run), inbox)
                 bus.subscribe(wire.event_sub(self.run), inbox)
                 bus.watch_liveliness(wire.alive_sub(self.run, "*"), inbox)
@@ -324,11 +338,8 @@ class _Supervisor:
             self.replacements += 1
             name = f"agent-r{self.replacements}"
             opts = dataclasses.replace(self.o.agent_options(self.run, self.run_dir, rid), faults=None)
-            job = (name, node_args(self.access, self.endpoint, self.run_dir, name, auth.robot_user(rid), opts))
-            if self.spawner is not None:
-                self.fleet.fork_agents(self.spawner, [job])
-            else:
-                self.fleet.start(job[0], "agent", job[1])
+            _start_agent(self.fleet, self.place, self.access, self.spawners, self.o, name, rid, opts,
+                         like=rec["robot"])
 
     def _pids(self) -> dict[str, Child]:
         return {c.name: c for c in self.fleet.children}
@@ -341,55 +352,3 @@ class _Supervisor:
         self.progress({"event": "tick", "tick": mon.tick or 0, "steps": self.cfg.run.steps,
                        "collisions": len(mon.collisions), "alive": len(mon.robots_alive), "lost": len(mon.lost),
                        "ticks_per_second": round(rate, 1), "final": final})
-
-
-def _aggregate(run: str, run_dir: Path, cfg: Config, o: LaunchOptions, endpoint: str,
-               codes: dict[str, int], monitor: _Supervisor, wall: float) -> dict[str, Any]:
-    rd = RunDir(run_dir)
-    world = rd.read_json(rd.WORLD)
-    agents = rd.read_agents()
-    # robots still in the run at the end: the n started and those that joined, less the lost
-    alive = cfg.run.robots + len(world["joined"]) - len(world["lost"])
-    summary = {
-        **_head(run, run_dir, cfg, o, "complete" if alive > 0 else "failed"),
-        **({} if alive > 0 else {"reason": "every robot was lost", "last_tick": world["ticks"]}),
-        "collisions": world["collisions"], "mean_potential": world["mean_potential"],
-        # what the orchestrator heard on the bus: messages, and distinct (tick, robot)
-        "collisions_heard": monitor.mon.collision_messages, "collisions_heard_distinct": len(monitor.mon.collisions),
-        "agents_lost": len(world["lost"]), "agents_replaced": len(world["joined"]),
-        "lost": world["lost"], "ticks_per_second": world["ticks_per_second"], "ticks": world["ticks"],
-        "startup_seconds": world["startup_seconds"], "wall_seconds": round(wall, 2),
-        "router": endpoint, "auth": o.secured, "tls": o.tls, "exit_codes": codes,
-        "malformed": {"world": world["malformed"], "agents": sum(a["malformed"] for a in agents),
-                      "orchestrator": monitor.mon.malformed},
-        "move_misses": world["move_misses"], "invalid_moves": world.get("invalid_moves", 0),
-        "invalid_moves_by_robot": world.get("invalid_moves_by_robot", {}), "pose_timeouts": sum(a["pose_timeouts"] for a in agents),
-        "fleet_up_seconds": round(monitor.fleet_up, 3) if monitor.fleet_up is not None else None,
-        "tick_p50_ms": world.get("tick_p50_ms"), "tick_p99_ms": world.get("tick_p99_ms"),
-        "max_tick_gap_seconds": world.get("max_tick_gap_seconds"),
-        "deliveries_per_agent_tick": (round(sum(a["deliveries"] for a in agents) / ticks, 2)
-                                      if (ticks := sum(a["ticks"] for a in agents)) else None),
-        "spawn": o.spawn,
-        **(_realtime_figures(agents, world) if o.mode == "realtime" else {}),
-        "faults": monitor.faults.record if monitor.faults is not None else [],
-        **({"live": {"url": getattr(o.live, "url", None), **monitor.view.report()}}
-           if monitor.view is not None else {}),
-        "events": "events.jsonl", "provenance": "provenance.json",
-    }
-    rd.write_json(rd.SUMMARY, summary)
-    return summary
-
-
-def _realtime_figures(agents: list[dict[str, Any]], world: dict[str, Any]) -> dict[str, Any]:
-    """The realtime clock's report: achieved control rate, age of the sensed data."""
-    rates = [a["control_rate_hz"] for a in agents if a.get("control_rate_hz")]
-    ages = sorted(x for a in agents for x in a.get("data_age_sample", []))
-
-    def pct(q: float) -> float | None:
-        return round(1e3 * ages[min(len(ages) - 1, int(q * len(ages)))], 3) if ages else None
-
-    return {"control_rate_hz": {"mean": round(sum(rates) / len(rates), 3) if rates else None,
-                                "min": min(rates) if rates else None},
-            "data_age_ms": {"p50": pct(0.5), "p99": pct(0.99)},
-            "neighbours_expired": sum(a.get("expired", 0) for a in agents),
-            "world_lateness_ms_p99": world.get("world_lateness_ms_p99")}

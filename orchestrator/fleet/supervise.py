@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from core.bus.proc import PARENT_ENV
 from core.bus.spawn import ForkedProcess, SpawnerClient, SpawnerError
@@ -82,7 +83,9 @@ class Fleet:
         self.end_all()
 
     def start(self, name: str, module: str, args: list[str], capture_stdout: bool = False,
-              pipe_stdin: bool = False) -> Child:
+              pipe_stdin: bool = False, host: Any = None) -> Child:
+        """`python -m module args` as child `name`; on `host` (an orchestrator.fleet.hosts.Host:
+        its `command(argv)` says how, e.g. under `ip netns exec`), or here."""
         log = self.log_path(name)
         env = dict(os.environ)
         env[PARENT_ENV] = str(os.getpid())
@@ -90,7 +93,8 @@ class Fleet:
         for k, v in _NODE_ENV.items():
             env.setdefault(k, v)
         with INTERRUPTS.deferred(), open(log, "wb") as fh:  # started => recorded
-            p = subprocess.Popen([self.python, "-m", module, *args],
+            argv = [self.python, "-m", module, *args]
+            p = subprocess.Popen(host.command(argv) if host is not None else argv,
                                  stdin=subprocess.PIPE if pipe_stdin else subprocess.DEVNULL,
                                  stdout=subprocess.PIPE if capture_stdout else fh, stderr=fh,
                                  env=env, start_new_session=True)
@@ -101,9 +105,9 @@ class Fleet:
     def log_path(self, name: str) -> Path:
         return self.run_dir / "logs" / f"{name}.log"
 
-    def start_spawner(self, timeout: float = 120.0) -> SpawnerClient:
-        """The agents' zygote (agent/spawner.py), ready to fork agents."""
-        child = self.start("spawner", "agent.spawner", [], capture_stdout=True, pipe_stdin=True)
+    def start_spawner(self, timeout: float = 120.0, host: Any = None, name: str = "spawner") -> SpawnerClient:
+        """The agents' zygote (agent/spawner.py), ready to fork agents (on `host`: see `start`)."""
+        child = self.start(name, "agent.spawner", [], capture_stdout=True, pipe_stdin=True, host=host)
         try:
             return SpawnerClient(child.popen, timeout)
         except SpawnerError as e:

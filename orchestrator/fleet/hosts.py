@@ -1,0 +1,135 @@
+"""Several hosts: where a launch runs each node, and the router each host gets.
+
+A `Host` is one machine of the fleet, or an emulated one: with `netns`, its processes are
+started under `ip netns exec NETNS` (a network namespace: tests/integration/test_hosts.py).
+With `LaunchOptions.hosts` the launcher starts one router per host, listening on the host's
+address; every other host's router connects to the first one's (a star, the world's host in
+the middle: cutting one agent host's link leaves the others connected). The world runs on
+the first host, agent i on host 1 + i mod (k - 1) (the first host too when k = 1), a
+replacement on the host of the robot it replaces; every node is a client of its own host's
+router. The launcher itself runs beside the world, on the first host, and reaches that
+host's router over a Unix socket (a file: no network address of its own is needed).
+
+With auth on, the routers log in to each other as the `router` role, and each router's ACL
+knows the others by the Zenoh ids made here for the run (core/bus/auth.py). Without hosts,
+`Placement().single(endpoint)` is the one-router launch of before: every `host` below is then None.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import secrets
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from core.bus import auth
+
+from .supervise import Fleet, LaunchError, LaunchOptionError, read_line
+
+__all__ = ["Host", "Placement"]
+
+_NAME = re.compile(r"[a-z0-9][a-z0-9-]{0,31}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Host:
+    """name: what logs and node names call it. address: where its router listens, reachable
+    from the other hosts. netns: run its processes in this network namespace. port: its
+    router's port (each host has its own port space)."""
+
+    name: str
+    address: str
+    netns: str | None = None
+    port: int = 7447
+
+    def __post_init__(self) -> None:
+        if not _NAME.fullmatch(self.name):
+            raise LaunchOptionError(f"host name {self.name!r}: 1-32 of a-z, 0-9 and -")
+        if not self.address or any(c in self.address for c in " /"):
+            raise LaunchOptionError(f"host {self.name}: address {self.address!r} is no host address")
+        if not 0 < self.port < 65536:
+            raise LaunchOptionError(f"host {self.name}: port {self.port} out of range")
+        if self.netns is not None and not _NAME.fullmatch(self.netns):
+            raise LaunchOptionError(f"host {self.name}: netns {self.netns!r}: 1-32 of a-z, 0-9 and -")
+
+    def command(self, argv: list[str]) -> list[str]:
+        """The command line that runs argv on this host (`ip netns exec` execs argv: same pid)."""
+        return ["ip", "netns", "exec", self.netns, *argv] if self.netns else list(argv)
+
+    def endpoint(self, scheme: str = "tcp") -> str:
+        return f"{scheme}/{self.address}:{self.port}"
+
+
+@dataclass
+class Placement:
+    """Which host runs what, and the router endpoint a node on that host connects to."""
+
+    hosts: tuple[Host, ...] = ()
+    endpoints: dict[str | None, str] = field(default_factory=dict)  # host name (None: single) -> its router
+    local: str = ""  # the launcher's own endpoint
+    robots: dict[int, Host | None] = field(default_factory=dict)  # robot id -> its host
+    socket: Path | None = None
+
+    def single(self, endpoint: str) -> Placement:
+        """One router (ours or someone else's) for every node, here."""
+        self.endpoints, self.local = {None: endpoint}, endpoint
+        return self
+
+    @property
+    def world(self) -> Host | None:
+        return self.hosts[0] if self.hosts else None
+
+    def agent(self, rid: int, like: int | None = None) -> Host | None:
+        """Robot rid's host (like: a lost robot it replaces, on whose host it runs)."""
+        if rid not in self.robots:
+            k = len(self.hosts)
+            self.robots[rid] = (self.robots.get(like) if like is not None
+                                else None if k == 0 else self.hosts[0] if k == 1 else self.hosts[1 + rid % (k - 1)])
+        return self.robots[rid]
+
+    def endpoint(self, host: Host | None) -> str:
+        return self.endpoints[host.name if host is not None else None]
+
+    def describe(self) -> str | dict[str, str]:
+        """For the summary: the router endpoint, or host -> its router's."""
+        return self.local if not self.hosts else {h.name: self.endpoints[h.name] for h in self.hosts}
+
+    # -- starting the routers --------------------------------------------------------
+    def start(self, fleet: Fleet, hosts: tuple[Host, ...], access: Any, timeout: float = 60.0) -> Placement:
+        """A router on every host, the first one first (the others connect to it); each
+        named router-<host>. Returns once every one has printed READY."""
+        if len({h.name for h in hosts}) != len(hosts):
+            raise LaunchOptionError("host names must differ")
+        zids = {h.name: secrets.token_hex(8) for h in hosts}
+        hub = hosts[0]
+        sock = Path(tempfile.mkdtemp(prefix="fs-")) / "router.sock"  # short: a Unix socket path is <= 107 bytes
+        place = self
+        self.hosts, self.socket, self.local = hosts, sock, f"unixsock-stream/{sock}"
+        self.endpoints = {h.name: h.endpoint(access.scheme) for h in hosts}
+        for h in hosts:
+            args = ["--listen", h.endpoint(access.scheme), "--id", zids[h.name], "--lease-ms", str(fleet.lease_ms),
+                    *access.router_args()]
+            if h is hub:
+                args += ["--listen", place.local]
+            else:
+                args += ["--connect", hub.endpoint(access.scheme)]
+            if access.secrets is not None:
+                if h is hub:
+                    args += [x for o in hosts if o is not hub for x in ("--accept-zid", zids[o.name])]
+                else:
+                    args += ["--connect-zid", zids[hub.name], "--auth-file", str(access.secrets.file(auth.ROUTER))]
+            child = fleet.start(f"router-{h.name}", "core.bus.router", args, capture_stdout=True, host=h)
+            line = read_line(child.popen, timeout)
+            if not line.startswith("READY"):
+                raise LaunchError(f"the router of host {h.name} did not start; see {child.log}")
+        return place
+
+    def close(self) -> None:
+        """Remove the Unix socket's directory (the router is gone by then)."""
+        if self.socket is not None:
+            with contextlib.suppress(OSError):
+                self.socket.unlink(missing_ok=True)
+                self.socket.parent.rmdir()
