@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -68,6 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         acl = f" acl {args.acl_run} ({len(auth.read_credentials(args.users))} users)" if args.users else ""
         print(f"READY {args.listen[0]} {session.zid()}{acl}", flush=True)
+        # Past the READY line nobody reads our stdout (a pipe that would fill up and block
+        # us): it becomes our log, stderr, and Zenoh's own warnings (lost links, refused
+        # logins) go there too (RUST_LOG sets more).
+        os.dup2(2, 1)
+        zenoh.init_log_from_env_or("warn")
         while not stop.wait(0.5):  # the wait is interrupted by the signal handler's set()
             pass
     finally:

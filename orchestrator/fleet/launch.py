@@ -326,6 +326,8 @@ class _Supervisor:
         self._report()
 
     def _on_event(self, kind: str, rec: dict[str, Any]) -> None:
+        if kind in ("lost", "joined"):  # as it happens: the world may not tick for a while after a loss
+            self._report(event=kind)
         if kind == "collision" and self.view is not None:
             self.view.on_collision(rec)
         elif kind == "lost" and self.o.replace_lost and rec["reason"] != "never joined":
@@ -344,11 +346,11 @@ class _Supervisor:
     def _pids(self) -> dict[str, Child]:
         return {c.name: c for c in self.fleet.children}
 
-    def _report(self, final: bool = False) -> None:
+    def _report(self, final: bool = False, event: str = "tick") -> None:
         if self.progress is None:
             return
         mon = self.mon
         rate = mon.ticks_per_second() or 0.0
-        self.progress({"event": "tick", "tick": mon.tick or 0, "steps": self.cfg.run.steps,
+        self.progress({"event": event, "tick": mon.tick or 0, "steps": self.cfg.run.steps,
                        "collisions": len(mon.collisions), "alive": len(mon.robots_alive), "lost": len(mon.lost),
                        "ticks_per_second": round(rate, 1), "final": final})

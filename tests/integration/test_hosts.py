@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import json
 import os
-import threading
+import signal
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,7 +31,7 @@ from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.sim.batch import simulate
 from tests.integration.test_equivalence import CFG
 from tests.netns import EmulatedHosts, skip_unless_possible
-from tests.procs import wait_gone
+from tests.procs import lines, wait_gone
 
 
 @pytest.fixture
@@ -57,7 +59,6 @@ class Watch:
 
     def __init__(self, steps=()):
         self.started, self.steps, self.done, self.ticks = None, list(steps), [], []
-        self.lock = threading.Lock()
 
     def __call__(self, info):
         if info["event"] == "started":
@@ -105,3 +106,100 @@ def test_lockstep_across_three_hosts_equals_batch(hosts, tmp_path):
     assert set(summary["router"]) == {"h1", "h2", "h3"}
     assert diff == 0.0 and got == expected
     assert summary["agents_lost"] == 0 and set(summary["exit_codes"].values()) == {0}
+
+
+# -- faults across hosts ------------------------------------------------------------------
+SMALL = CFG.replace(run__robots=6, run__steps=300, run__method="naive")
+AT = 20  # the launcher's tick at which each fault happens
+H2 = [0, 2, 4]  # the robots on host 2 (agent i on host 2 + i mod 2)
+DEADLINES = WorldOptions(move_deadline=2.0, pose_deadline=1.0, max_missed=2)
+
+
+def lost_robots(summary) -> list[int]:
+    return sorted(e["robot"] for e in summary["lost"])
+
+
+@pytest.mark.timeout(400)
+def test_a_cut_host_costs_its_robots_their_deadlines_and_is_replaced_when_back(hosts, tmp_path):
+    cut = {}
+
+    def pull(info):
+        hosts.cut(2)
+        cut["tick"] = info["tick"]
+
+    def plug(info):
+        hosts.mend(2)
+        cut["mended"] = info["tick"]
+
+    # cut at tick AT; mended once the launcher has heard every robot of host 2 lost
+    watch = Watch([(lambda i: i["tick"] >= AT, pull), (lambda i: i["lost"] >= len(H2), plug)])
+    try:
+        summary = launch(SMALL, LaunchOptions(out_root=tmp_path, run_id="hosts-cut", hosts=fleet_hosts(hosts),
+                                              replace_lost=True, world=DEADLINES), progress=watch)
+    finally:
+        hosts.mend(2)
+    assert wait_gone(watch.started["pids"].values(), 10) == []
+    run_dir = tmp_path / "hosts-cut"
+    evs = events(run_dir)
+    lost = [e for e in evs if e["event"] == "lost"]
+    joined = [e for e in evs if e["event"] == "joined"]
+    world = json.loads((run_dir / "world.json").read_text())
+    print(f"\ncut at {cut}: lost {[(e['robot'], e['tick'], e['reason']) for e in lost]}, "
+          f"joined {[(e['robot'], e['tick']) for e in joined]}, misses {summary['move_misses']}")
+    assert summary["status"] == "complete" and summary["ticks"] == SMALL.run.steps
+    # host 2's robots, each lost once, by its lease or its deadlines: at most max_missed misses each
+    assert lost_robots(summary) == H2 and len(lost) == len(H2)
+    assert {e["reason"] for e in lost} <= {"liveliness", "deadline"}
+    assert summary["move_misses"] <= DEADLINES.max_missed * len(H2)
+    assert all(cut["tick"] <= e["tick"] <= cut["tick"] + 10 for e in lost), (cut, lost)
+    # host 3's robots never stopped: in every tick's record
+    traj = np.load(run_dir / "trajectory.npz")["robots"]
+    assert not np.isnan(traj[:, [1, 3, 5]]).any()
+    # replacements, new ids, joined on host 2 once its link was back
+    assert sorted(e["robot"] for e in joined) == [6, 7, 8]
+    assert all(e["tick"] >= max(x["tick"] for x in lost) for e in joined)
+    assert summary["agents_replaced"] == 3 and world["joined"] and summary["agents_lost"] == 3
+    assert all(summary["exit_codes"][f"agent-r{k}"] == 0 for k in (1, 2, 3)), summary["exit_codes"]
+    assert all(summary["exit_codes"][f"agent-{i}"] == 0 for i in (1, 3, 5))
+
+
+@pytest.mark.timeout(400)
+def test_a_restarted_host_router_is_survived_and_each_loss_counted_once(hosts, tmp_path):
+    restarted = {}
+
+    def restart(info):
+        pid = watch.started["pids"]["router-h2"]
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[:-1]
+        os.kill(pid, signal.SIGKILL)
+        assert wait_gone([pid], 10) == []
+        with open(tmp_path / "router-h2-again.log", "wb") as log:  # the same command, on the same host
+            p = subprocess.Popen(["ip", "netns", "exec", hosts.names[1], *map(os.fsdecode, argv)], text=True,
+                                 stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL, start_new_session=True)
+        restarted.update(tick=info["tick"], popen=p, ready=next(lines(p.stdout, 60), ""))
+
+    watch = Watch([(lambda i: i["tick"] >= AT, restart)])
+    try:
+        summary = launch(SMALL, LaunchOptions(out_root=tmp_path, run_id="hosts-router", hosts=fleet_hosts(hosts),
+                                              replace_lost=True, world=DEADLINES), progress=watch)
+    finally:
+        p = restarted.get("popen")
+        if p is not None:  # the test's own process: ended by the test, by PID
+            p.terminate()
+            p.wait(15)
+            p.stdout.close()
+    assert restarted["ready"].startswith("READY"), restarted
+    assert wait_gone(watch.started["pids"].values(), 10) == []
+    run_dir = tmp_path / "hosts-router"
+    evs = events(run_dir)
+    lost = [e for e in evs if e["event"] == "lost"]
+    joined = [e for e in evs if e["event"] == "joined"]
+    print(f"\nrouter of host 2 restarted at tick {restarted['tick']}: lost "
+          f"{[(e['robot'], e['tick'], e['reason']) for e in lost]}, misses {summary['move_misses']}")
+    assert summary["status"] == "complete" and summary["ticks"] == SMALL.run.steps
+    robots = [e["robot"] for e in lost]
+    assert len(robots) == len(set(robots)) == summary["agents_lost"]  # each loss once
+    assert set(robots) <= set(H2)  # only host 2's robots can have been lost
+    # each replaced once, on host 2 again, through the new router: the fleet is whole again
+    assert len(joined) == len(robots) == summary["agents_replaced"]
+    traj = np.load(run_dir / "trajectory.npz")["robots"]
+    assert not np.isnan(traj[:, [1, 3, 5]]).any()
