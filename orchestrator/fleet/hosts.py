@@ -26,10 +26,13 @@ from pathlib import Path
 from typing import Any
 
 from core.bus import auth
+from core.bus.spawn import SpawnerClient
+from core.nodeopts import options_to_data
+from core.rundir import RunDir
 
 from .supervise import Fleet, LaunchError, LaunchOptionError, read_line
 
-__all__ = ["Host", "Placement"]
+__all__ = ["Host", "Placement", "node_args", "start_agent"]
 
 _NAME = re.compile(r"[a-z0-9][a-z0-9-]{0,31}")
 
@@ -133,3 +136,27 @@ class Placement:
             with contextlib.suppress(OSError):
                 self.socket.unlink(missing_ok=True)
                 self.socket.parent.rmdir()
+
+
+# -- starting nodes ------------------------------------------------------------------
+def node_args(access: Any, endpoint: str, run_dir: Path, name: str, user: str, opts: Any) -> list[str]:
+    """The command line of node `name` (logging in as `user`): its bus flags and its
+    options, as data in a file. Secrets travel as file paths only."""
+    rd = RunDir(run_dir)
+    return [*access.bus_config(endpoint, user).to_args(), "--options-json",
+            str(rd.write_json(rd.options_file(name), options_to_data(opts)))]
+
+
+def start_agent(fleet: Fleet, place: Placement, access: Any, spawners: dict[str | None, SpawnerClient],
+                 o: Any, name: str, rid: int, opts: Any, like: int | None = None) -> None:
+    """Agent `name` as robot rid, on its host (like: the lost robot it replaces, on whose
+    host it starts), forked from that host's zygote (started on first use) or exec'd."""
+    host = place.agent(rid, like)
+    args = node_args(access, place.endpoint(host), fleet.run_dir, name, auth.robot_user(rid), opts)
+    if o.spawn == "exec":
+        fleet.start(name, "agent", args, host=host)
+        return
+    key = host.name if host is not None else None
+    if key not in spawners:
+        spawners[key] = fleet.start_spawner(host=host, name="spawner" if host is None else f"spawner-{host.name}")
+    fleet.fork_agents(spawners[key], [(name, args)])

@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import json
 import logging
 import math
 import secrets
@@ -30,14 +31,14 @@ from typing import Any
 from core import wire
 from core.bus import Bus, BusConfig, Inbox, auth
 from core.bus.spawn import SpawnerClient
-from core.nodeopts import AgentOptions, WorldOptions, options_to_data
+from core.nodeopts import AgentOptions, WorldOptions
 from core.params import Config
 from core.provenance import provenance
 from core.rundir import RunDir
 
 from .access import Access
 from .aggregate import aggregate, head
-from .hosts import Placement
+from .hosts import Placement, node_args, start_agent
 from .monitor import RunMonitor
 from .supervise import (
     INTERRUPTS,
@@ -78,6 +79,10 @@ class LaunchOptions:
     # with replace_lost: how long the world waits for it to join (the world's refill_timeout)
     refill_timeout: float = 60.0
     agent_grace: float = 30.0  # after the world ends, agents get this long to exit
+    # the world's liveliness token gone this long (s) while its process lives (stopped, hung,
+    # or cut off from us): the run is ended, "failed" with the reason and the last tick seen.
+    # Longer than a router restart takes (Zenoh clients retry their router every 1-4 s).
+    world_grace: float = 15.0
     timeout: float | None = None
     python: str = sys.executable
     # "fork": agents are forked from one warm zygote (python -m agent.spawner): start-up
@@ -113,7 +118,7 @@ class LaunchOptions:
         were checked when they were made.)"""
         if self.spawn not in ("fork", "exec"):
             raise LaunchOptionError(f"spawn must be 'fork' or 'exec', got {self.spawn!r}")
-        positive = {"agent grace": self.agent_grace, "lease (ms)": self.lease_ms,
+        positive = {"agent grace": self.agent_grace, "world grace": self.world_grace, "lease (ms)": self.lease_ms,
                     "refill timeout": self.refill_timeout}
         if self.timeout is not None:
             positive["timeout"] = self.timeout
@@ -140,14 +145,6 @@ class LaunchOptions:
         faults = self.faults.agent_json(want_id) if self.faults is not None and want_id is not None else None
         return dataclasses.replace(self.agent, run=run, want_id=want_id, stats_dir=run_dir / "agents",
                                    faults=faults)
-
-
-def node_args(access: Access, endpoint: str, run_dir: Path, name: str, user: str, opts: Any) -> list[str]:
-    """The command line of node `name` (logging in as `user`): its bus flags and its
-    options, as data in a file. Secrets travel as file paths only."""
-    rd = RunDir(run_dir)
-    return [*access.bus_config(endpoint, user).to_args(), "--options-json",
-            str(rd.write_json(rd.options_file(name), options_to_data(opts)))]
 
 
 def check_router(endpoint: str, timeout: float = 3.0) -> None:
@@ -207,7 +204,7 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
         # name these processes, and the router lets each publish robot i's keys only
         spawners: dict[str | None, SpawnerClient] = {}
         for i in range(cfg.run.robots):
-            _start_agent(fleet, place, access, spawners, o, f"agent-{i}", i, o.agent_options(run, run_dir, i))
+            start_agent(fleet, place, access, spawners, o, f"agent-{i}", i, o.agent_options(run, run_dir, i))
         if progress:
             progress({"event": "started", "run": run, "router": place.local,
                       "pids": {c.name: c.pid for c in fleet.children}})
@@ -221,21 +218,6 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
         with failed:
             raise LaunchError(f"the world exited with {codes['world']}; see {world.log}")
     return aggregate(run, run_dir, cfg, o, place.describe(), codes, monitor, time.monotonic() - t0)
-
-
-def _start_agent(fleet: Fleet, place: Placement, access: Access, spawners: dict[str | None, SpawnerClient],
-                 o: LaunchOptions, name: str, rid: int, opts: AgentOptions, like: int | None = None) -> None:
-    """Agent `name` as robot rid, on its host (like: the lost robot it replaces, on whose
-    host it starts), forked from that host's zygote (started on first use) or exec'd."""
-    host = place.agent(rid, like)
-    args = node_args(access, place.endpoint(host), fleet.run_dir, name, auth.robot_user(rid), opts)
-    if o.spawn == "exec":
-        fleet.start(name, "agent", args, host=host)
-        return
-    key = host.name if host is not None else None
-    if key not in spawners:
-        spawners[key] = fleet.start_spawner(host=host, name="spawner" if host is None else f"spawner-{host.name}")
-    fleet.fork_agents(spawners[key], [(name, args)])
 
 
 @dataclass
@@ -270,7 +252,8 @@ class _Supervisor:
         self.spawners = spawners if spawners is not None else {}
         self.t0 = time.monotonic() if t0 is None else t0
         self.faults = o.faults.runner(self._pids) if o.faults is not None else None
-        self.mon = RunMonitor(run, on_tick=self._on_tick, on_event=self._on_event)
+        self.mon = RunMonitor(run, on_tick=self._on_tick, on_event=self._on_event, on_liveliness=self._on_liveliness)
+        self.world_gone = False  # its token went: we may have missed what it said meanwhile
         self.replacements = 0
         self.view = view  # an orchestrator.view.fleet_view.FleetView, or None
         self.access = access or Access(o)
@@ -293,7 +276,7 @@ class _Supervisor:
                 if self.view is not None:
                     self.view.attach(bus)
                 async with asyncio.timeout(self.o.timeout):
-                    while (item := await inbox.get()) is not _WORLD_EXITED:
+                    while (item := await self._next(inbox)) is not _WORLD_EXITED:
                         mon.handle(item)
                         if self.view is not None and not len(inbox):  # caught up: show the newest tick
                             self.view.flush()
@@ -315,6 +298,21 @@ class _Supervisor:
         finally:
             stop()
         self._report(final=True)
+
+    async def _next(self, inbox: Inbox) -> Any:
+        """The next item; LaunchError once the world's token has been gone for world_grace."""
+        while True:
+            gone = self.mon.world_gone_at
+            if gone is None:
+                return await inbox.get()
+            left = gone + self.o.world_grace - time.monotonic()
+            if left <= 0:
+                raise LaunchError(f"the world's liveliness token was gone for {self.o.world_grace:g} s while its "
+                                  f"process lived (stopped, hung, or cut off from the router); ended at tick "
+                                  f"{self.mon.tick}")
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(left):
+                    return await inbox.get()
 
     def _on_tick(self, msg: dict[str, Any]) -> None:
         if msg["end"]:
@@ -340,8 +338,36 @@ class _Supervisor:
             self.replacements += 1
             name = f"agent-r{self.replacements}"
             opts = dataclasses.replace(self.o.agent_options(self.run, self.run_dir, rid), faults=None)
-            _start_agent(self.fleet, self.place, self.access, self.spawners, self.o, name, rid, opts,
+            start_agent(self.fleet, self.place, self.access, self.spawners, self.o, name, rid, opts,
                          like=rec["robot"])
+
+    def _on_liveliness(self, role: str, ident: str, alive: bool) -> None:
+        if role != "world":
+            return
+        if not alive:
+            self.world_gone = True
+        elif self.world_gone:
+            self.world_gone = False
+            self._catch_up()
+
+    def _catch_up(self) -> None:
+        """The world's token is back (a router restarted, a link came back): the losses it
+        published meanwhile reached nobody, but its events.jsonl (flushed per event, beside
+        us) has them. Each one not heard yet is taken now, once (replaced, with --replace-lost)."""
+        path = RunDir(self.run_dir).path / "events.jsonl"
+        try:
+            text = path.read_text()
+        except OSError:
+            return
+        for line in text.splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue  # the line being written
+            if rec.get("event") == "lost" and rec.get("robot") not in self.mon.lost:
+                log.warning("robot %s was lost while the world was out of reach: taken from %s", rec["robot"], path)
+                self.mon.lost[rec["robot"]] = rec
+                self._on_event("lost", rec)
 
     def _pids(self) -> dict[str, Child]:
         return {c.name: c for c in self.fleet.children}
