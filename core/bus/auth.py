@@ -304,14 +304,16 @@ class RunSecrets:
 
 def compose_secrets(directory: Path | str, robots: int, uid: int | None = None) -> dict[str, Path]:
     """A compose fleet's secret files (compose.yaml's `secrets:`): `users` (the router's
-    dictionary), `world`, `orchestrator`, and `agents`: a pool of the joiner and robot-0 ..
+    dictionary), `world`, `orchestrator`, `router` (router to router, several hosts), and `agents`: a pool of the joiner and robot-0 ..
     robot-(robots-1), shared by every agent replica (compose gives every replica of a service
     the same secrets). uid: make them that user's (the image's), for compose to mount."""
     if robots < 1:
         raise AuthError(f"--robots must be >= 1, got {robots}")
     pool = [JOINER, *map(robot_user, range(robots))]
-    creds = {c.user: c for c in issue([WORLD, ORCHESTRATOR, *pool])}
-    files = {"users": list(creds), "world": [WORLD], "orchestrator": [ORCHESTRATOR], "agents": pool}
+    creds = {c.user: c for c in issue([WORLD, ORCHESTRATOR, ROUTER, *pool])}
+    # router: what the routers of several hosts log in to each other with (docs/deploy.md)
+    files = {"users": list(creds), "world": [WORLD], "orchestrator": [ORCHESTRATOR], "router": [ROUTER],
+             "agents": pool}
     out = {}
     for name, users in files.items():
         path = write_private(Path(directory) / name, "".join(creds[u].line() + "\n" for u in users))

@@ -20,6 +20,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -203,3 +204,62 @@ def test_a_restarted_host_router_is_survived_and_each_loss_counted_once(hosts, t
     assert len(joined) == len(robots) == summary["agents_replaced"]
     traj = np.load(run_dir / "trajectory.npz")["robots"]
     assert not np.isnan(traj[:, [1, 3, 5]]).any()
+
+
+# -- docs/deploy.md, as written: processes started by hand on each host, no launcher -------------
+def test_the_deploy_recipe_runs_a_fleet_over_three_hosts(hosts, tmp_path):
+    """The commands of docs/deploy.md ("Without compose"), each host's under its namespace:
+    credentials from `foresight secrets` (the agents hold the joiner's pool and learn their
+    ids from the world across the router link), the hub's router with the edges' ids, each
+    edge's router connected to it, attach and the world on the hub, two agents per edge."""
+    from core.bus.auth import compose_secrets
+    from tests.integration.test_compose_topology import Procs
+
+    run, n, steps = "deploy", 4, 60
+    sec = {k: str(v) for k, v in compose_secrets(tmp_path / "secrets", n).items()}
+    runs = tmp_path / "runs"
+    conf = tmp_path / "run.json"
+    conf.write_text(json.dumps({"run": {"robots": n, "method": "naive", "steps": steps, "seed": 3, "runs": 1},
+                                "obstacles": {"count": 2}}))
+    ids = {1: "a1", 2: "b2", 3: "c3"}
+    local = "tcp/127.0.0.1:7447"
+    router = ["core.bus.router", "--listen", "tcp/0.0.0.0:7447", "--users", sec["users"], "--acl-run", run]
+    cmds = {"router-h1": (1, [*router, "--id", ids[1], "--accept-zid", ids[2], "--accept-zid", ids[3]])}
+    for i in (2, 3):
+        cmds[f"router-h{i}"] = (i, [*router, "--id", ids[i], "--connect", f"tcp/{hosts.address(1)}:7447",
+                                    "--connect-zid", ids[1], "--auth-file", sec["router"]])
+    node = ["--run", run, "--mode", "client", "--connect", local]
+    cmds["attach"] = (1, ["orchestrator", "attach", *node, "--out", str(runs), "--config-json", str(conf),
+                          "--world-dir", str(runs / run / "world"), "--auth-file", sec["orchestrator"]])
+    cmds["world"] = (1, ["world", *node, "--config-json", str(conf), "--out", str(runs / run / "world"),
+                         "--auth-file", sec["world"]])
+    agents = {f"agent-{k}": 2 + k % 2 for k in range(n)}
+    for name, i in agents.items():
+        cmds[name] = (i, ["agent", *node, "--stats-dir", str(runs / run / "agents"), "--auth-file", sec["agents"]])
+    procs = Procs(tmp_path / "logs")
+
+    def start(name, pipe=False):
+        i, argv = cmds[name]
+        return procs.start(name, ["ip", "netns", "exec", hosts.names[i - 1], sys.executable, "-m", *argv], pipe)
+
+    try:
+        for name in ("router-h1", "router-h2", "router-h3"):
+            start(name, pipe=True)
+            assert procs.first_line(name, 60).startswith("READY"), procs.tail(name)
+        start("attach", pipe=True)
+        assert procs.first_line("attach", 90).startswith(f"ATTACHED {run}"), procs.tail("attach")
+        start("world")
+        for name in agents:
+            start(name)
+        codes = procs.wait(["world"], 300)
+        assert codes["world"] == 0, procs.tail("world")
+        codes = procs.wait(["attach", *agents], 120)
+        assert set(codes.values()) == {0}, (codes, "\n".join(procs.tail(a) for a in codes))
+    finally:
+        left = procs.end_all()
+    assert left == []
+    summary = json.loads((runs / run / "summary.json").read_text())
+    world = json.loads((runs / run / "world" / "world.json").read_text())
+    assert summary["status"] == "complete" and summary["ticks"] == world["ticks"] == steps
+    assert summary["agent_ids"] == list(range(n)) and world["lost"] == []
+    assert summary["world_record"]["agrees"] is True
