@@ -211,3 +211,28 @@ def test_credentials_are_compose_secrets_and_never_arguments():
     ignore = [ln.strip() for ln in (REPO / ".dockerignore").read_text().splitlines()]
     assert "*" in ignore and not any("secrets" in ln for ln in ignore if ln.startswith("!")), "not in the image"
     assert "/secrets/" in (REPO / ".gitignore").read_text().splitlines(), "generated secrets are never committed"
+
+
+def test_the_several_machines_overrides_make_a_hub_router_and_an_edge_router():
+    """deploy/compose.{hub,edge}.yaml over compose.yaml (docs/deploy.md): the routers get the
+    flags docs/deploy.md runs them with (tests/integration/test_hosts.py runs those), a network
+    with a route out, and the edge's agents no longer wait for a world of their own."""
+    ids = dict(run="r7", router_id="b2", hub="192.0.2.10", hub_id="a1", edge_id_1="b2", edge_id_2="c3")
+    hub = model_with(REPO / "deploy" / "compose.hub.yaml", **{**ids, "router_id": "a1"})
+    edge = model_with(REPO / "deploy" / "compose.edge.yaml", **ids)
+    r = hub["services"]["router"]
+    assert r["command"][r["command"].index("--id") + 1] == "a1"
+    assert [r["command"][i + 1] for i, a in enumerate(r["command"]) if a == "--accept-zid"] == ["b2", "c3"]
+    assert {p["target"] for p in r["ports"]} == {7447} and set(r["networks"]) == {"swarm", "hosts"}
+    e = edge["services"]["router"]["command"]
+    flags = {e[i]: e[i + 1] for i in range(len(e) - 1) if e[i].startswith("--")}
+    assert flags["--connect"] == "tcp/192.0.2.10:7447" and flags["--connect-zid"] == "a1"
+    assert flags["--auth-file"] == "/run/secrets/router" and flags["--id"] == "b2" and flags["--acl-run"] == "r7"
+    assert set(edge["services"]["agent"]["depends_on"]) == {"router"}
+    assert not edge["networks"]["hosts"].get("internal") and hub["networks"]["swarm"]["internal"]
+
+
+def model_with(override: Path, **foresight: str) -> dict:
+    out = run_compose("-f", str(override), "config", "--format", "json", **foresight)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
