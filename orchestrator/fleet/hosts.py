@@ -109,14 +109,13 @@ class Placement:
         zids = {h.name: secrets.token_hex(8) for h in hosts}
         hub = hosts[0]
         sock = Path(tempfile.mkdtemp(prefix="fs-")) / "router.sock"  # short: a Unix socket path is <= 107 bytes
-        place = self
         self.hosts, self.socket, self.local = hosts, sock, f"unixsock-stream/{sock}"
         self.endpoints = {h.name: h.endpoint(access.scheme) for h in hosts}
         for h in hosts:
             args = ["--listen", h.endpoint(access.scheme), "--id", zids[h.name], "--lease-ms", str(fleet.lease_ms),
                     *access.router_args()]
             if h is hub:
-                args += ["--listen", place.local]
+                args += ["--listen", self.local]
             else:
                 args += ["--connect", hub.endpoint(access.scheme)]
             if access.secrets is not None:
@@ -128,7 +127,7 @@ class Placement:
             line = read_line(child.popen, timeout)
             if not line.startswith("READY"):
                 raise LaunchError(f"the router of host {h.name} did not start; see {child.log}")
-        return place
+        return self
 
     def close(self) -> None:
         """Remove the Unix socket's directory (the router is gone by then)."""
@@ -148,7 +147,7 @@ def node_args(access: Any, endpoint: str, run_dir: Path, name: str, user: str, o
 
 
 def start_agent(fleet: Fleet, place: Placement, access: Any, spawners: dict[str | None, SpawnerClient],
-                 o: Any, name: str, rid: int, opts: Any, like: int | None = None) -> None:
+                o: Any, name: str, rid: int, opts: Any, like: int | None = None) -> None:
     """Agent `name` as robot rid, on its host (like: the lost robot it replaces, on whose
     host it starts), forked from that host's zygote (started on first use) or exec'd."""
     host = place.agent(rid, like)
