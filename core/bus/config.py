@@ -26,7 +26,7 @@ Mode = Literal["client", "peer", "router"]
 T = TypeVar("T", bound=NodeOptions)
 # a network endpoint, or a Unix socket (a node beside its router on one machine: docs/deploy.md)
 _ENDPOINT = re.compile(r"(tcp|udp|quic|tls)/[^\s/:]+:\d{1,5}|unixsock-stream//[^\s#?]{1,100}")
-_ZID = re.compile(r"[0-9a-f]{1,32}")
+_ZID = re.compile(r"[1-9a-f][0-9a-f]{0,31}")  # Zenoh refuses a leading 0
 
 
 class BusConfigError(ForesightError, ValueError):
@@ -82,8 +82,8 @@ class BusConfig:
         if self.users_file is not None and self.mode != "router":
             raise BusConfigError("--users (a user dictionary) is a router's")
         for z in (*([self.zid] if self.zid is not None else []), *self.accept_zids, *self.connect_zids):
-            if not _ZID.fullmatch(z) or z.strip("0") == "":
-                raise BusConfigError(f"a Zenoh id is 1-32 lower-case hex digits, not all zero; got {z!r}")
+            if not _ZID.fullmatch(z):
+                raise BusConfigError(f"a Zenoh id is 1-32 lower-case hex digits, the first not 0; got {z!r}")
         tls = (self.tls_ca, self.tls_cert, self.tls_key)
         if any(tls) and not all(tls):
             raise BusConfigError("TLS needs all three of --tls-ca, --tls-cert and --tls-key")

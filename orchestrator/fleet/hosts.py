@@ -106,7 +106,7 @@ class Placement:
         named router-<host>. Returns once every one has printed READY."""
         if len({h.name for h in hosts}) != len(hosts):
             raise LaunchOptionError("host names must differ")
-        zids = {h.name: secrets.token_hex(8) for h in hosts}
+        zids = {h.name: f"{secrets.randbits(63) | 1 << 63:x}" for h in hosts}  # 16 hex digits, no leading 0
         hub = hosts[0]
         sock = Path(tempfile.mkdtemp(prefix="fs-")) / "router.sock"  # short: a Unix socket path is <= 107 bytes
         self.hosts, self.socket, self.local = hosts, sock, f"unixsock-stream/{sock}"
