@@ -18,6 +18,7 @@ import pytest
 
 from core import wire
 from core.bus import Bus, BusConfig, BusError, Inbox, auth
+from core.bus.config import BusConfigError
 from orchestrator.fleet.supervise import Fleet
 from tests.procs import wait_gone
 
@@ -272,6 +273,23 @@ def test_rules_are_per_role_and_written_from_the_wire():
     for bad in ("robot-03", "admin", "robot-"):
         with pytest.raises(auth.AuthError):
             auth.rules_for(RUN, bad)
+
+
+def test_the_routers_of_several_hosts_pass_the_run_and_are_known_by_login_and_id():
+    """Pure: a router that connects to us needs the `router` login and a run router's id; one
+    we connect to, its id (Zenoh 1.10 names no user on a link we opened: docs/protocol.md 13)."""
+    (rule,) = auth.rules_for(RUN, auth.ROUTER)
+    assert rule["key_exprs"] == [f"swarm/{RUN}/**"] and set(rule["flows"]) == {"ingress", "egress"}
+    assert {"put", "query", "reply", "declare_subscriber", "liveliness_token"} <= set(rule["messages"])
+    acl = auth.access_control(RUN, ["world", "router"], accept_zids=["b2", "c3"], connect_zids=["a1"])
+    subjects = {s["id"]: s for s in acl["subjects"]}
+    assert subjects["router-in"] == {"id": "router-in", "usernames": ["router"], "zids": ["b2", "c3"]}
+    assert subjects["router-out"] == {"id": "router-out", "zids": ["a1"]}
+    # a router credential and no router link: no subject at all, nobody gains the role
+    assert "router" not in {p["id"] for p in auth.access_control(RUN, ["world", "router"])["policies"]}
+    for bad in ("0a", "A1", "xyz", ""):
+        with pytest.raises(BusConfigError):
+            BusConfig(mode="router", listen=("tcp/127.0.0.1:7447",), zid=bad)
 
 
 def test_credential_files_are_private_and_never_shown(tmp_path):
