@@ -19,7 +19,7 @@ writes `<out>/<run>/`:
 Events are also stored, as they come, in `events.sqlite` (orchestrator/fleet/events.py,
 keyed by each event's natural id), and what attach missed while it was not there (killed,
 started again: `foresight attach` on the same `--out` carries on the same record) it reads
-from the world's event log (`swarm/<run>/events/log`, docs/protocol.md section 14): it
+from the world's event log (`swarm/<run>/events/log`, docs/protocol.md section 15): it
 subscribes first, then reads the log from where it had got to, on starting, whenever the
 world's token appears (the world came up, or a router restart made it blink) and on the
 end tick. Nothing is missing and nothing is stored twice.

@@ -8,7 +8,7 @@ stored, and one started again on the same file (`foresight attach` again) carrie
 same record: what it hears twice is stored once.
 
 It also keeps how far the world's event log has been read (`log_position`, docs/protocol.md
-section 14), written after the events it covers: a store killed in between only reads some
+section 15), written after the events it covers: a store killed in between only reads some
 of the log again, and stores none of it twice.
 """
 

@@ -9,7 +9,7 @@ most once a tick, is lost once and joins once, since ids are never reused) and t
 owner about the rest through three hooks. With an EventStore, every new event is
 committed to it as it comes, and a monitor started on the same store carries on the same
 record (what it hears again counts as a duplicate). Pages of the world's event log
-(`log_page`, docs/protocol.md section 14) go through the same checks and the same
+(`log_page`, docs/protocol.md section 15) go through the same checks and the same
 natural ids: an event both heard and read from the log is stored once.
 """
 
