@@ -1,5 +1,5 @@
 """An orchestrator killed with SIGKILL in the middle of a run, and started again, keeps the
-same record: nothing missing, nothing twice (issue 9, point 4; docs/protocol.md section 14).
+same record: nothing missing, nothing twice (issue 9, point 4; docs/protocol.md section 15).
 
 The compose topology as host processes (tests/integration/test_compose_topology.py: the
 command lines of compose.yaml, every node a separate process and a Zenoh client of one

@@ -1,4 +1,4 @@
-"""attach's reading of the world's event log (docs/protocol.md section 14), against a world
+"""attach's reading of the world's event log (docs/protocol.md section 15), against a world
 log served in-process: paging to the end, the position kept in events.sqlite across a
 restart, a position from another log, no answer, and a hostile answer."""
 
