@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["boundary_force_kernel", "fit_kernel", "predicted_kernel", "repulsion_kernel", "trace_force_kernel"]
+__all__ = ["boundary_force_kernel", "boundary_potential_kernel", "fit_kernel", "predicted_kernel", "repulsion_kernel", "trace_force_kernel"]
 
 _TINY = 1e-12
 
@@ -218,6 +218,26 @@ def boundary_force_kernel(p, starts, dirs, normals, lengths, w_b, h, rng, gx, gw
         out[i, 1] = w_b * fy
 
 
+@numba.njit(cache=True)
+def boundary_potential_kernel(p, starts, dirs, normals, lengths, rng, val):
+    """h = 1: val[i, e] = asinh(w1 / d) - asinh(w0 / d) for edge e's interval [w0, w1] (cut to
+    the disk of radius rng around p_i if rng >= 0), 0 where empty; the arithmetic of
+    geometry.boundary_potential's numpy form, element by element. p (N, 2) -> val (N, E)."""
+    for i in range(p.shape[0]):
+        for e in range(starts.shape[0]):
+            rx = p[i, 0] - starts[e, 0]
+            ry = p[i, 1] - starts[e, 1]
+            x = rx * dirs[e, 0] + ry * dirs[e, 1]
+            d = max(rx * normals[e, 0] + ry * normals[e, 1], 1e-9)
+            w0 = -x
+            w1 = lengths[e] - x
+            if rng >= 0.0:
+                c = math.sqrt(max(rng * rng - d * d, 0.0))
+                w0 = max(w0, -c)
+                w1 = min(w1, c)
+            val[i, e] = math.asinh(w1 / d) - math.asinh(w0 / d) if w1 > w0 else 0.0
+
+
 def spread(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """np.broadcast_to, skipped when the shape already fits (it costs ~10 us a call, and a
     lone agent's controller broadcasts a dozen tiny arrays per step)."""
@@ -249,51 +269,25 @@ def warm_up() -> None:
 
 
 @numba.njit(cache=True)
-def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rng, rr, ro, rr_s, ro_s):
-    """Per run: rr = sum_{i<j} w_r / r_ij^h, ro = sum_{i,o} w_o / r_io^h over all pairs;
-    rr_s, ro_s the same over pairs closer than `rng` only. robots (R,n,2), obstacles (R,m,2)."""
+def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rr, ro):
+    """Per run: rr = sum_{i<j} w_r / r_ij^h, ro = sum_{i,o} w_o / r_io^h over all pairs,
+    robots (R,n,2), obstacles (R,m,2). Every pair: quadratic in n, which is why it is
+    optional (`metrics.potential_terms(full=...)`); the sensed parts use cell lists."""
     for b in range(robots.shape[0]):
         s = 0.0
-        s_near = 0.0
         n = robots.shape[1]
         for i in range(n):
             for j in range(i + 1, n):
                 dx = robots[b, i, 0] - robots[b, j, 0]
                 dy = robots[b, i, 1] - robots[b, j, 1]
                 r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
-                v = 1.0 / r if h == 1.0 else r ** (-h)
-                s += v
-                if r <= rng:
-                    s_near += v
+                s += 1.0 / r if h == 1.0 else r ** (-h)
         rr[b] = w_r * s
-        rr_s[b] = w_r * s_near
         s = 0.0
-        s_near = 0.0
         for i in range(n):
             for j in range(obstacles.shape[1]):
                 dx = robots[b, i, 0] - obstacles[b, j, 0]
                 dy = robots[b, i, 1] - obstacles[b, j, 1]
                 r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
-                v = 1.0 / r if h == 1.0 else r ** (-h)
-                s += v
-                if r <= rng:
-                    s_near += v
+                s += 1.0 / r if h == 1.0 else r ** (-h)
         ro[b] = w_o * s
-        ro_s[b] = w_o * s_near
-
-
-@numba.njit(cache=True)
-def sense_kernel(pos, obs, rng2, nbr_mask, sensed):
-    """Who senses whom, for a batch: pos (R,n,2), obs (R,m,2) -> nbr_mask (R,n,n) (self
-    excluded), sensed (R,n,m); within range means squared distance <= rng2."""
-    for b in range(pos.shape[0]):
-        n = pos.shape[1]
-        for i in range(n):
-            for j in range(n):
-                dx = pos[b, i, 0] - pos[b, j, 0]
-                dy = pos[b, i, 1] - pos[b, j, 1]
-                nbr_mask[b, i, j] = (i != j) and (dx * dx + dy * dy <= rng2)
-            for j in range(obs.shape[1]):
-                dx = pos[b, i, 0] - obs[b, j, 0]
-                dy = pos[b, i, 1] - obs[b, j, 1]
-                sensed[b, i, j] = dx * dx + dy * dy <= rng2

@@ -21,6 +21,7 @@ __all__ = [
     "ArenaParams",
     "Config",
     "ConfigError",
+    "DensityParams",
     "ObstacleParams",
     "PotentialParams",
     "PredictionParams",
@@ -161,6 +162,9 @@ class RunParams:
     runs: int = 20  # R
     seed: int = 0
     metric_every: int = 5  # potential V sampled every this many steps
+    # also sample the full-range V (every pair of robots: quadratic in n); V_sensed, over
+    # the sensed pairs only, is always sampled and costs time linear in n
+    full_potential: bool = True
 
     def __post_init__(self) -> None:
         _check(self.method in METHODS, "run.method", f"must be one of {METHODS}, got {self.method!r}")
@@ -172,6 +176,30 @@ class RunParams:
 
 
 @dataclass(frozen=True, kw_only=True)
+class DensityParams:
+    """Constant density (issue 11): with `robots` > 0 the arena and the obstacle count
+    follow run.robots, so that robots and obstacles per area stay those of `robots` robots
+    in an arena of circumradius `radius` with `obstacles` obstacles (the paper: 80, 18, 3):
+    arena.radius = radius sqrt(n / robots), obstacles.count = round(obstacles n / robots)
+    (halves up). Both are then derived, and setting them as well is an error."""
+
+    robots: int = 0  # the reference swarm size; 0: off (arena.radius, obstacles.count as given)
+    radius: float = 18.0
+    obstacles: int = 3
+
+    def __post_init__(self) -> None:
+        _check(self.robots >= 0, "density.robots", "must be >= 0 (0: off)")
+        _check(self.radius > 0, "density.radius", "must be > 0")
+        _check(self.obstacles >= 0, "density.obstacles", "must be >= 0")
+
+    def arena_radius(self, n: int) -> float:
+        return self.radius * math.sqrt(n / self.robots)
+
+    def obstacle_count(self, n: int) -> int:
+        return math.floor(self.obstacles * n / self.robots + 0.5)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Config:
     arena: ArenaParams = field(default_factory=ArenaParams)
     robot: RobotParams = field(default_factory=RobotParams)
@@ -180,6 +208,15 @@ class Config:
     obstacles: ObstacleParams = field(default_factory=ObstacleParams)
     spawn: SpawnParams = field(default_factory=SpawnParams)
     run: RunParams = field(default_factory=RunParams)
+    density: DensityParams = field(default_factory=DensityParams)
+
+    def __post_init__(self) -> None:
+        d, n = self.density, self.run.robots
+        if d.robots:  # derived, so every copy (and every process given to_dict()) agrees
+            if self.arena.radius != d.arena_radius(n):
+                object.__setattr__(self, "arena", dataclasses.replace(self.arena, radius=d.arena_radius(n)))
+            if self.obstacles.count != d.obstacle_count(n):
+                object.__setattr__(self, "obstacles", dataclasses.replace(self.obstacles, count=d.obstacle_count(n)))
 
     @property
     def obstacle_speed(self) -> float:
@@ -244,7 +281,15 @@ def config_from_mapping(data: dict[str, Any], source: str = "<mapping>",
             kwargs[sname] = dataclasses.replace(current, **vals)
         except ConfigError as e:
             raise ConfigError(f"{e} (in {source})") from None
-    return dataclasses.replace(base, **kwargs)
+    cfg = dataclasses.replace(base, **kwargs)
+    if cfg.density.robots:
+        for sname, key, alt in (("arena", "radius", "density.radius"), ("obstacles", "count", "density.obstacles")):
+            given = data.get(sname, {}).get(key)
+            if given is not None and given != getattr(getattr(cfg, sname), key):
+                raise ConfigError(f"{sname}.{key} in {source}: derived from [density] when density.robots > 0 "
+                                  f"({getattr(getattr(cfg, sname), key):g} for {cfg.run.robots} robots); "
+                                  f"set {alt} instead, or density.robots = 0")
+    return cfg
 
 
 def apply_overrides(cfg: Config, dotted: dict[str, Any], source: str = "overrides") -> Config:

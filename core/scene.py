@@ -84,16 +84,21 @@ class StepState:
 
 
 def predict_traces(pos: np.ndarray, obs_pos: np.ndarray, obs_time: np.ndarray, obs_count: np.ndarray,
-                   now: float, params: PredictionParams) -> Predictions:
+                   now: float, params: PredictionParams, obs_ids: np.ndarray | None = None) -> Predictions:
     """The sensed pairs' traces as `core.control.predictive_velocity` fits them.
 
     pos (R, n, 2); obs_pos (R, n, m, H, 2), obs_time (R, n, m, H), obs_count (R, n, m): the
-    records the controller gets (`ObstacleMemory.records`); now: the step.
+    records the controller gets (`ObstacleMemory.records`); now: the step. With obs_ids
+    (R, n, m), the third axis holds slots (`SparseMemory.records`) and obs_ids their
+    obstacles, sorted by id within each robot.
     """
     idx = np.nonzero(obs_count >= 1)  # the controller's obs_mask
     c0, c1, c2 = fit_trace(obs_pos[idx], obs_time[idx], obs_count[idx], np.full(idx[0].size, float(now)))
     tau, rho = trace_scaling(pos[idx[:-1]], c0, c1, params)  # as the controller derives them
-    return Predictions(np.stack(idx, axis=-1).astype(np.int64), c0, c1, c2, tau, rho)
+    pairs = np.stack(idx, axis=-1).astype(np.int64)
+    if obs_ids is not None:
+        pairs[:, 2] = obs_ids[idx]
+    return Predictions(pairs, c0, c1, c2, tau, rho)
 
 
 def sample_traces(pred: Predictions, params: PredictionParams, points: int = 16) -> tuple[np.ndarray, np.ndarray]:

@@ -123,17 +123,15 @@ class RealtimeWorld:
                 s.lose(rid, "silent")
                 self.heard.pop(rid, None)
         before, after = sim.step_obstacles()
-        hits = []
-        for rid in sorted(self.moves):
-            if rid not in sim.pos:
-                continue
-            a = self.judged.get(rid, sim.pos[rid])
-            b = self.moves[rid]
-            sim.pos[rid] = b
-            hit = sim.judge(rid, a, b, before, after)
-            if hit is not None:
-                hits.append(hit)
-                self.life[rid] = self.life.get(rid, 1) + 1
+        rids = [rid for rid in sorted(self.moves) if rid in sim.pos]
+        a = np.array([self.judged.get(rid, sim.pos[rid]) for rid in rids], dtype=float).reshape(-1, 2)
+        b = np.array([self.moves[rid] for rid in rids], dtype=float).reshape(-1, 2)
+        for rid, p in zip(rids, b, strict=True):
+            sim.pos[rid] = p
+        hits = sim.judge(rids, a, b, before, after)  # all at once: one cell-list pass
+        for h in hits:
+            self.life[h.robot] = self.life.get(h.robot, 1) + 1
+        for rid in rids:
             self.judged[rid] = sim.pos[rid].copy()
         for h in hits:
             self.pose_time[h.robot] = now  # the new life starts here, now

@@ -5,8 +5,8 @@ drive it from the wire.
 It reproduces orchestrator/sim/batch.py's `simulate` for run 0 of a base seed: the same three
 random streams (re-derived here, the world never imports the orchestrator), the obstacles
 stepped online with one `rng.random((m, DRAWS_PER_STEP))` per step, `initial_robots` for
-ids 0..n-1, the swept test with the batch's array shapes, and `respawn_point` drawn in
-ascending robot id for the robots hit in one step.
+ids 0..n-1, the batch's swept judge (`core.grid.swept_hits`, cell lists: linear in the
+robots), and `respawn_point` drawn in ascending robot id for the robots hit in one step.
 """
 
 from __future__ import annotations
@@ -16,11 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.geometry import make_arena
-from core.metrics import potential_terms, swept_min_distance
+from core.grid import swept_hits
+from core.metrics import potential_terms
 from core.obstacles import DRAWS_PER_STEP, init_obstacles, step_obstacles
 from core.params import Config
 from core.seeds import STREAMS, run_rngs
-from core.spawn import initial_robots, respawn_point
+from core.spawn import corner_clearance, initial_robots, respawn_point
 
 __all__ = ["Collision", "WorldSim"]
 
@@ -112,14 +113,13 @@ class WorldSim:
             self.obstacles, _ = step_obstacles(self.obstacles, u, self.cfg.obstacles,
                                                self.cfg.obstacle_speed, self.arena)
             nxt = self.obstacles.pos
-            # The batch simulator's shapes with R = 1, so the arithmetic is the same.
-            dmin = swept_min_distance(cur[None, :, None, :], new[None, :, None, :],
-                                      obs[None, None, :, :], nxt[None, None, :, :])[0]
-            hit = dmin < self.cfg.robot.collision_radius  # (n, m)
-            for k in np.nonzero(hit.any(axis=-1))[0]:
-                p = respawn_point(self.rng["respawn"], self.arena, nxt, self.cfg.spawn)
+            # The batch simulator's judge with R = 1 (cell lists: linear in the robots).
+            found = swept_hits(cur[None], new[None], obs[None], nxt[None], self.cfg.robot.collision_radius)
+            clear = corner_clearance(self.arena, nxt, self.cfg.spawn) if len(found) else None
+            for _, k, j in found.tolist():
+                p = respawn_point(self.rng["respawn"], self.arena, nxt, self.cfg.spawn, clear)
                 new[k] = p
-                hits.append(Collision(self.t + 1, ids[k], int(np.argmin(dmin[k])), (float(p[0]), float(p[1]))))
+                hits.append(Collision(self.t + 1, ids[k], j, (float(p[0]), float(p[1]))))
         self.pos = {i: new[k].copy() for k, i in enumerate(ids)}
         self.t += 1
         if self.t % self.cfg.run.metric_every == 0:
@@ -140,17 +140,23 @@ class WorldSim:
             self._record_potential()
         return before, self.obstacles.pos
 
-    def judge(self, rid: int, a: np.ndarray, b: np.ndarray, before: np.ndarray, after: np.ndarray) -> Collision | None:
-        """Did robot rid, going a -> b while the obstacles went before -> after, come within
-        the collision radius? Then it respawns: the Collision carries its new position."""
-        if not self.m:
-            return None
-        dmin = swept_min_distance(a[None, :], b[None, :], before, after)  # (m,)
-        if not (dmin < self.cfg.robot.collision_radius).any():
-            return None
-        p = respawn_point(self.rng["respawn"], self.arena, after, self.cfg.spawn)
-        self.pos[rid] = np.array(p, dtype=float)
-        return Collision(self.t, rid, int(np.argmin(dmin)), (float(p[0]), float(p[1])))
+    def judge(self, rids: list[int], a: np.ndarray, b: np.ndarray, before: np.ndarray,
+              after: np.ndarray) -> list[Collision]:
+        """Which of the robots rids, going a -> b ((k, 2) each) while the obstacles went
+        before -> after, came within the collision radius? They respawn, in the order of
+        rids (the respawn stream is drawn in that order), and each Collision carries the
+        new position. One cell-list pass for all of them (linear in the robots)."""
+        if not self.m or not len(rids):
+            return []
+        found = swept_hits(np.asarray(a, dtype=float).reshape(1, -1, 2), np.asarray(b, dtype=float).reshape(1, -1, 2),
+                           before[None], after[None], self.cfg.robot.collision_radius)
+        clear = corner_clearance(self.arena, after, self.cfg.spawn) if len(found) else None
+        out = []
+        for _, k, j in found.tolist():
+            p = respawn_point(self.rng["respawn"], self.arena, after, self.cfg.spawn, clear)
+            self.pos[rids[k]] = np.array(p, dtype=float)
+            out.append(Collision(self.t, rids[k], j, (float(p[0]), float(p[1]))))
+        return out
 
     def _record_potential(self) -> None:
         if not self.pos:
@@ -158,7 +164,7 @@ class WorldSim:
         ids = sorted(self.pos)
         rob = np.array([self.pos[i] for i in ids])[None]
         terms = potential_terms(rob, self.obstacles.pos[None], self.arena, self.cfg.potential,
-                                self.cfg.robot.sensing_range)
+                                self.cfg.robot.sensing_range, full=self.cfg.run.full_potential)
         self.potential.append((self.t, float(terms["V"][0])))
 
     def positions(self, size: int | None = None) -> np.ndarray:

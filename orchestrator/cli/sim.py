@@ -1,4 +1,4 @@
-"""The paper's science on the command line: sim, experiment, calibrate, bench sim."""
+"""The paper's science on the command line: sim, experiment, calibrate, bench sim, bench scale."""
 
 from __future__ import annotations
 
@@ -54,6 +54,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from orchestrator.sim.batch import simulate
 
     cfg = load_args_config(args)
+    if args.density:
+        cfg = at_constant_density(cfg, args.obstacles)
     over: dict[str, Any] = {"run__method": args.method or cfg.run.method}
     for key, val in (("run__robots", args.robots), ("obstacles__count", args.obstacles),
                      ("run__steps", args.steps), ("run__runs", args.runs), ("run__seed", args.seed)):
@@ -77,11 +79,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
         close()
     summary = {
         "method": cfg.run.method, "robots": cfg.run.robots, "obstacles": cfg.obstacles.count,
-        "steps": cfg.run.steps, "runs": cfg.run.runs, "seed": cfg.run.seed,
+        "arena_radius": cfg.arena.radius, "steps": cfg.run.steps, "runs": cfg.run.runs, "seed": cfg.run.seed,
         "collisions_per_run": res.collisions.tolist(),
         "collisions_mean": float(res.collisions.mean()),
-        "potential_V_mean": float(res.potential["V"].mean()),
+        "potential_V_mean": float(res.potential["V"].mean()),  # NaN with run.full_potential = false
         "potential_V_final": float(res.potential["V"][:, -1].mean()),
+        "potential_V_sensed_mean": float(res.potential["V_sensed"].mean()),
         "seconds": round(res.seconds, 2),
         "ms_per_run_step": round(1e3 * res.seconds / (cfg.run.runs * cfg.run.steps), 4),
     }
@@ -92,14 +95,29 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
         return 0
     print(f"method {summary['method']}  n={summary['robots']} m={summary['obstacles']} "
-          f"T={summary['steps']} runs={summary['runs']} seed={summary['seed']}")
+          f"T={summary['steps']} runs={summary['runs']} seed={summary['seed']}"
+          + (f"  (constant density: arena radius {cfg.arena.radius:g})" if cfg.density.robots else ""))
     print(f"collisions per run: {summary['collisions_per_run']}  (mean {summary['collisions_mean']:.2f})")
-    print(f"potential V: time mean {summary['potential_V_mean']:.1f}, final {summary['potential_V_final']:.1f}")
+    if cfg.run.full_potential:
+        print(f"potential V: time mean {summary['potential_V_mean']:.1f}, final {summary['potential_V_final']:.1f}")
+    print(f"sensed potential V_sensed: time mean {summary['potential_V_sensed_mean']:.1f}")
     print(f"{summary['seconds']} s, {summary['ms_per_run_step']} ms per run-step")
     if args.record:
         print(f"recording: {summary['recording']} ({summary['recording_mb']} MB); "
               f"draw it with: foresight render {summary['recording']} --out run.mp4")
     return 0
+
+
+def at_constant_density(cfg: Any, obstacles: int | None) -> Any:
+    """`--density`: the configured setup ([density] if set, else arena.radius and
+    obstacles.count at run.robots) becomes the density that -n scales from."""
+    if obstacles is not None:
+        raise ConfigError("--density derives the obstacle count from the number of robots: drop -m "
+                          "(or set density.obstacles, the count at density.robots robots)")
+    if cfg.density.robots:
+        return cfg
+    return cfg.replace(density__robots=cfg.run.robots, density__radius=cfg.arena.radius,
+                       density__obstacles=cfg.obstacles.count)
 
 
 def _workers(args: argparse.Namespace) -> int:
@@ -116,6 +134,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
     if args.name == "sensitivity":
         return _cmd_sensitivity(args)
+    if args.name == "scale":
+        return _cmd_scale(args)
     exp = EXPERIMENTS[args.name]
     runs = args.runs or (exp.quick_runs if args.quick else exp.runs)
     steps = args.steps or (exp.quick_steps if args.quick else exp.steps)
@@ -150,6 +170,51 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scale(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from core.provenance import provenance
+    from orchestrator.sim.scale_experiment import (
+        SCALE,
+        SCALE_QUICK,
+        rates,
+        run_scale,
+        scale_base,
+        write_scale_report,
+    )
+    from orchestrator.sim.scale_experiment import markdown_table as scale_table
+
+    proto = SCALE_QUICK if args.quick else SCALE
+    if args.steps:
+        proto = dataclasses.replace(proto, steps=args.steps)
+    if args.runs:
+        proto = dataclasses.replace(proto, big_runs=args.runs)
+    workers = _workers(args)
+    cfg = load_args_config(args)
+    out = args.out or Path("results") / ("scale-quick" if args.quick else "scale")
+    base = scale_base(cfg)
+    say(f"collisions at constant density ({base.density.robots} robots in radius {base.density.radius:g} with "
+        f"{base.density.obstacles} obstacles): n = {', '.join(map(str, proto.sizes))}, runs "
+        f"{', '.join(str(proto.runs(n)) for n in proto.sizes)}, T={proto.steps}, seed {args.seed}, "
+        f"{workers} worker(s) -> {out}")
+    prov = provenance(workers=workers)  # before the work: records the code that ran
+    update, close = progress_bar("scale", not args.no_progress)
+    try:
+        res = run_scale(proto, cfg, args.seed, workers, progress=update)
+    finally:
+        close()
+    files = write_scale_report(res, out, prov)
+    print(scale_table(rates(res)))
+    print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
+def cmd_bench_scale(args: argparse.Namespace) -> int:
+    from orchestrator.sim.scale import bench_scale
+
+    return bench_scale(args)
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from orchestrator.sim.calibrate import calibrate
 
@@ -173,7 +238,7 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub: Any, bench: Any) -> None:
-    """Register sim, experiment, calibrate (on `sub`) and bench sim (on `bench`)."""
+    """Register sim, experiment, calibrate (on `sub`) and bench sim, bench scale (on `bench`)."""
     p = sub.add_parser("sim", help="run one configuration in the batch simulator and print its summary")
     p.add_argument("--method", choices=METHODS)
     p.add_argument("--robots", "-n", type=int)
@@ -182,14 +247,19 @@ def add_commands(sub: Any, bench: Any) -> None:
     p.add_argument("--runs", "-R", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    p.add_argument("--density", action="store_true",
+                   help="constant density: the arena radius and the obstacle count follow -n, at the density of "
+                        "the configured setup (the paper's: 80 robots, radius 18, 3 obstacles); [density] in "
+                        "--config / --set says the same")
     p.add_argument("--no-progress", action="store_true")
     _add_view_args(p)
     add_config_args(p)
     p.set_defaults(func=cmd_sim)
 
-    p = sub.add_parser("experiment", help="reproduce one of the paper's experiments (Figs. 5-8)")
-    p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8", "sensitivity"])
-    p.add_argument("--runs", "-R", type=int, help="runs per variant (default: the paper's)")
+    p = sub.add_parser("experiment", help="reproduce one of the paper's experiments (Figs. 5-8); scale: "
+                                          "collisions against n at constant density")
+    p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8", "sensitivity", "scale"])
+    p.add_argument("--runs", "-R", type=int, help="runs per variant (default: the paper's; scale: at the largest n)")
     p.add_argument("--steps", "-T", type=int, help="steps per run (default: the paper's)")
     p.add_argument("--seed", type=int, default=2012)
     p.add_argument("--workers", "-j", type=int, help="worker processes (default: 2)")
@@ -218,3 +288,10 @@ def add_commands(sub: Any, bench: Any) -> None:
     p.add_argument("--workers", "-j", type=int, default=2)
     p.add_argument("--out", type=Path, help="write the results as JSON here")
     p.set_defaults(func=cmd_bench_sim)
+
+    from orchestrator.sim.scale import add_arguments as scale_arguments
+
+    p = bench.add_parser("scale", help="µs per robot-step and peak memory against n at constant density; "
+                                       "--world: the world process alone per tick")
+    scale_arguments(p)
+    p.set_defaults(func=cmd_bench_scale)

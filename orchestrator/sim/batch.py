@@ -18,15 +18,15 @@ import numpy as np
 
 from core.control import displacement, velocity
 from core.geometry import make_arena
-from core.kernels import sense_kernel
-from core.memory import ObstacleMemory
-from core.metrics import potential_terms, swept_min_distance
+from core.grid import gather, near, pad, swept_hits
+from core.memory import SparseMemory
+from core.metrics import potential_terms
 from core.obstacles import batch_trajectories
 from core.params import Config
 from core.perception import Perception
 from core.scene import StepState, predict_traces
 from core.seeds import run_rngs
-from core.spawn import initial_robots, respawn_point
+from core.spawn import corner_clearance, initial_robots, respawn_point
 
 __all__ = ["BatchResult", "simulate"]
 
@@ -79,19 +79,18 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     traj = batch_trajectories(list(rng_obs), m, T, cfg.obstacles, cfg.obstacle_speed, arena)
     pos = np.stack([initial_robots(g, n, arena, traj[i, 0], cfg.spawn) for i, g in enumerate(rng_rob)])
 
-    memory = ObstacleMemory.empty((R, n), m, cfg.prediction) if method == "pred" else None
-    sensing2 = cfg.robot.sensing_range**2
-    nbr_mask = np.empty((R, n, n), dtype=bool)
-    sensed = np.empty((R, n, m), dtype=bool)
+    # Who senses whom comes from cell lists (core.grid), so a step costs time linear in n at
+    # constant density; neighbours and obstacles are in index order, as the agents have them.
+    memory = SparseMemory((R, n), cfg.prediction) if method == "pred" else None
+    rng_sense = cfg.robot.sensing_range
     collisions = np.zeros(R, dtype=np.int64)
     events: list[tuple[int, int, int, int]] = []
     metric_steps = np.arange(0, T + 1, rp.metric_every)
     pot = {k: np.empty((R, len(metric_steps))) for k in ("V", "V_eq5", "V_sensed", "rr", "ro", "rb")}
     rc = cfg.robot.collision_radius
-    empty_obs = np.zeros((R, n, m, 1, 2))
 
     def record_potential(k: int, p: np.ndarray, o: np.ndarray) -> None:
-        terms = potential_terms(p, o, arena, cfg.potential, cfg.robot.sensing_range)
+        terms = potential_terms(p, o, arena, cfg.potential, cfg.robot.sensing_range, full=rp.full_potential)
         for name in pot:
             pot[name][:, k] = terms[name]
 
@@ -106,38 +105,40 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             observer(k, StepState.build(k, run_ids, p, o, hits, v, preds))
             hits.clear()
     for t in range(T):
-        obs = traj[:, t]  # (R, m, 2)
-        sense_kernel(pos, np.ascontiguousarray(obs), sensing2, nbr_mask, sensed)
-        nbr_pos = pos[:, None, :, :]  # every robot of a run sees the same candidates
+        obs = np.ascontiguousarray(traj[:, t])  # (R, m, 2)
+        nbr_ids = pad(*near(pos, pos, rng_sense, exclude_self=True), (R, n))  # (R, n, K), -1: none
+        nbr_pos = gather(nbr_ids, pos)
+        sensed = near(pos, obs, rng_sense)  # CSR over (run, robot): the obstacles in range
         if memory is not None:
-            memory.update(sensed, np.broadcast_to(obs[:, None], (R, n, m, 2)), float(t), cfg.prediction)
-            opos, otime, ocount = memory.records(float(t), cfg.prediction, sensed)
+            memory.update(*sensed, obs, float(t))
+            opos, otime, ocount, oids = memory.records(float(t))
             if observer is not None:  # the traces this step's controller fits, before it moves
-                observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, float(t), cfg.prediction))
+                observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, float(t), cfg.prediction, oids))
         else:
-            opos = np.broadcast_to(obs[:, None, :, None, :], (R, n, m, 1, 2)) if m else empty_obs
-            otime = np.full((R, n, m, 1), float(t))
-            ocount = sensed.astype(np.int64)
+            oids = pad(*sensed, (R, n))
+            opos = gather(oids, obs)[..., None, :]
+            otime = np.full((*oids.shape, 1), float(t))
+            ocount = (oids >= 0).astype(np.int64)
             if observer is not None:
                 observe(t, pos, obs)
-        perc = Perception(pos, np.asarray(float(t)), nbr_pos, nbr_mask, opos, otime, ocount)
+        perc = Perception(pos, np.asarray(float(t)), nbr_pos, nbr_ids >= 0, opos, otime, ocount)
         new = arena.project_inside(pos + displacement(velocity(perc, cfg, method), cfg, method))
 
         if m:
-            dmin = swept_min_distance(pos[:, :, None, :], new[:, :, None, :],
-                                      obs[:, None, :, :], traj[:, t + 1][:, None, :, :])
-            hit = dmin < rc  # (R, n, m)
-            hit_robot = hit.any(axis=-1)
-            if hit_robot.any():
-                for r, i in zip(*np.nonzero(hit_robot), strict=True):
-                    j = int(np.argmin(dmin[r, i]))
-                    events.append((int(run_ids[r]), t + 1, int(i), j))
-                    if observer is not None:
-                        hits.append((int(r), int(i), j))
-                    collisions[r] += 1
-                    new[r, i] = respawn_point(rng_resp[r], arena, traj[r, t + 1], cfg.spawn)
-                if memory is not None:
-                    memory.reset(hit_robot)
+            hit = swept_hits(pos, new, obs, traj[:, t + 1], rc)  # (H, 3): run index, robot, obstacle
+            clear: dict[int, np.ndarray] = {}  # per run: the corners' clearance, shared by its respawns
+            for r, i, j in hit.tolist():
+                events.append((int(run_ids[r]), t + 1, i, j))
+                if observer is not None:
+                    hits.append((r, i, j))
+                collisions[r] += 1
+                if r not in clear:
+                    clear[r] = corner_clearance(arena, traj[r, t + 1], cfg.spawn)
+                new[r, i] = respawn_point(rng_resp[r], arena, traj[r, t + 1], cfg.spawn, clear[r])
+            if memory is not None and len(hit):
+                respawned = np.zeros((R, n), dtype=bool)
+                respawned[hit[:, 0], hit[:, 1]] = True
+                memory.reset(respawned)
         pos = new
         if (t + 1) % rp.metric_every == 0:
             record_potential((t + 1) // rp.metric_every, pos, traj[:, t + 1])

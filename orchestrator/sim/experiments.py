@@ -34,8 +34,10 @@ class Variant:
     overrides: tuple[tuple[str, Any], ...] = ()  # dotted config keys
     x: float | None = None  # the swept value in Figs. 6-8
     family: str = ""  # "voro" | "naive" | "poly" | "exp"
+    runs: int | None = None  # this variant's own number of runs (default: the experiment's)
 
     def config(self, base: Config, runs: int, steps: int, seed: int) -> Config:
+        runs = self.runs or runs
         cfg = base.replace(run__method=self.method, run__runs=runs, run__steps=steps, run__seed=seed)
         return cfg.replace(**{k.replace(".", "__"): v for k, v in self.overrides})
 
@@ -139,26 +141,28 @@ def run_variants(variants: list[Variant] | tuple[Variant, ...], base: Config, ru
     if len(set(labels)) != len(labels):
         raise ValueError(f"variant labels must be unique: {labels}")
     configs = {v.label: v.config(base, runs, steps, seed) for v in variants}
-    total = sum(runs * c.run.steps for c in configs.values())
+    total = sum(c.run.runs * c.run.steps for c in configs.values())
     done = 0
     parts: dict[str, list[BatchResult]] = {v.label: [] for v in variants}
     if workers <= 1:
         for v in variants:
-            def tick(k: int, _r=runs) -> None:
+            def tick(k: int, _r=configs[v.label].run.runs) -> None:
                 nonlocal done
                 done += k * _r
                 if progress:
                     progress(done, total)
-            parts[v.label].append(simulate(configs[v.label], list(range(runs)), progress=tick))
+            parts[v.label].append(simulate(configs[v.label], list(range(configs[v.label].run.runs)), progress=tick))
     else:
         ctx = mp.get_context("spawn")  # never fork a process that may hold threads or sessions
         with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             q = manager.Queue()
             futures = {}
             # longest jobs first: Voronoi and the largest swarms
-            order = sorted(variants, key=lambda v: -(configs[v.label].run.robots * (2 if v.method == "voro" else 1)))
+            # (the work of a job: robots x runs, Voronoi about twice the others')
+            order = sorted(variants, key=lambda v: -(configs[v.label].run.robots * configs[v.label].run.runs
+                                                     * (2 if v.method == "voro" else 1)))
             for v in order:
-                for chunk in _chunks(runs, len(variants), workers):
+                for chunk in _chunks(configs[v.label].run.runs, len(variants), workers):
                     futures[pool.submit(_job, configs[v.label], chunk, q)] = v.label
             remaining = set(futures)
             while remaining:

@@ -82,3 +82,38 @@ def test_shipped_paper_config_equals_the_defaults():
 
     data = tomllib.loads(path.read_text())
     assert {k: set(v) for k, v in data.items()} == {k: set(v) for k, v in Config().to_dict().items()}
+
+
+def test_constant_density_derives_the_arena_and_the_obstacles():
+    c = Config().replace(density__robots=80)
+    assert (c.arena.radius, c.obstacles.count) == (18.0, 3)  # the paper's setup is its own density
+    for n, radius, m in ((20, 9.0, 1), (320, 36.0, 12), (1280, 72.0, 48), (5120, 144.0, 192)):
+        big = c.replace(run__robots=n)
+        assert (big.arena.radius, big.obstacles.count) == (radius, m)
+        from core.geometry import make_arena
+
+        area = make_arena(big.arena).area
+        assert n / area == pytest.approx(80 / make_arena(c.arena).area)
+    # a copy through the wire format derives the same numbers and compares equal
+    from core.params import config_from_mapping
+
+    big = c.replace(run__robots=320)
+    assert config_from_mapping(big.to_dict()) == big
+    assert Config().replace(run__robots=320).arena.radius == 18.0  # off by default
+
+
+def test_constant_density_conflicts_and_bad_values_are_errors(tmp_path):
+    c = Config().replace(density__robots=80, run__robots=320)
+    with pytest.raises(ConfigError, match=r"obstacles\.count.*derived from \[density\].*12 for 320 robots"):
+        c.replace(obstacles__count=5)
+    with pytest.raises(ConfigError, match=r"arena\.radius in .*cfg\.toml.*density\.radius"):
+        load_config(_write(tmp_path, "[density]\nrobots = 80\n[run]\nrobots = 320\n[arena]\nradius = 18.0\n"))
+    assert c.replace(arena__radius=36.0).arena.radius == 36.0  # saying the derived value is fine
+    with pytest.raises(ConfigError, match=r"density\.robots.*>= 0"):
+        Config().replace(density__robots=-1)
+    with pytest.raises(ConfigError, match=r"density\.radius"):
+        Config().replace(density__robots=80, density__radius=0.0)
+    with pytest.raises(ConfigError, match=r"unknown key density\.area"):
+        Config().replace(density__area=3.0)
+    bigger = Config().replace(density__robots=40, density__radius=10.0, density__obstacles=1, run__robots=160)
+    assert (bigger.arena.radius, bigger.obstacles.count) == (20.0, 4)

@@ -109,3 +109,28 @@ def test_impossible_launch_options_are_refused_before_anything_starts(tmp_path):
         out = _run("launch", "-n", "2", "-m", "1", "-T", "5", "--out", str(tmp_path), *args, timeout=60)
         _one_line_error(out, needle)
     assert not any(tmp_path.iterdir())
+
+
+def test_sim_at_constant_density():
+    out = _run("sim", "--method", "naive", "--density", "-n", "320", "-T", "5", "-R", "1", "--json", "--no-progress",
+               "--set", "run.full_potential=false")
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    assert (s["robots"], s["obstacles"], s["arena_radius"]) == (320, 12, 36.0)
+    assert s["potential_V_mean"] != s["potential_V_mean"] and s["potential_V_sensed_mean"] > 0  # NaN: not sampled
+    out = _run("sim", "--density", "-n", "320", "-m", "4", "-T", "5", "--no-progress")
+    assert out.returncode == 2 and "--density" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_bench_scale_and_the_scale_experiment(tmp_path):
+    out = _run("bench", "scale", "--sizes", "80", "160", "--methods", "naive", "--steps", "5", "--runs", "1",
+               "--out", str(tmp_path / "bench.json"))
+    assert out.returncode == 0, out.stderr
+    assert "| naive | 160 | 6 | 25.5 | no |" in out.stdout and "naive n=160" in out.stderr
+    assert [r["n"] for r in json.loads((tmp_path / "bench.json").read_text())["rows"]] == [80, 160]
+    out = _run("experiment", "scale", "--quick", "--steps", "10", "-j", "1", "--out", str(tmp_path / "x"),
+               "--no-progress")
+    assert out.returncode == 0, out.stderr
+    assert "| 5120 | 192 | 144.0 | 1 × 10 |" in out.stdout
+    for name in ("table.md", "table.csv", "collisions.csv", "events.csv", "provenance.json", "scale.png"):
+        assert (tmp_path / "x" / name).stat().st_size > 0, name

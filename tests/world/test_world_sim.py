@@ -88,3 +88,34 @@ def test_a_robot_that_does_not_move_stays_and_others_go_on():
     w.advance({0: before[0] + 0.1})
     np.testing.assert_array_equal(w.pos[1], before[1])
     assert w.t == 1
+
+
+def test_realtime_judge_of_many_robots_is_the_per_robot_judge():
+    """`WorldSim.judge` takes every robot of a period at once (cell lists); each robot's
+    verdict, nearest obstacle and respawn order are those of the all-pairs swept test."""
+    from core.metrics import swept_min_distance
+    from core.spawn import respawn_point
+
+    cfg = CFG.replace(run__robots=60, obstacles__count=12, robot__collision_radius=2.0)
+    w = WorldSim(cfg)
+    for _ in range(60):
+        w.activate(w.join()[0])
+    w.start()
+    g = np.random.default_rng(4)
+    rids = sorted(w.pos)[::2]  # not every robot moves in a period
+    a = np.array([w.pos[r] for r in rids])
+    b = w.arena.project_inside(a + g.uniform(-0.44, 0.44, a.shape))
+    resp = np.random.default_rng(np.random.SeedSequence(0))
+    w.rng["respawn"] = np.random.default_rng(np.random.SeedSequence(0))
+    before, after = w.step_obstacles()
+    hits = w.judge(rids, a, b, before, after)
+    want = []
+    for k, rid in enumerate(rids):
+        dmin = swept_min_distance(a[k][None], b[k][None], before, after)
+        if (dmin < cfg.robot.collision_radius).any():
+            p = respawn_point(resp, w.arena, after, cfg.spawn)
+            want.append((rid, int(np.argmin(dmin)), tuple(p)))
+    assert want, "the configuration must make collisions happen"
+    assert [(h.robot, h.obstacle, h.respawn) for h in hits] == want
+    for rid, _, p in want:
+        np.testing.assert_array_equal(w.pos[rid], p)

@@ -1,0 +1,180 @@
+"""`foresight bench scale`: the batch simulator's cost per robot-step at constant density.
+
+For each method and each swarm size n (default 80, 320, 1280, 5120, 10240) the arena's
+radius is 18 sqrt(n / 80) and there are m = round(3 n / 80) obstacles, so every robot
+sees on average what it sees in the paper's setup (80 robots, radius 18, 3 obstacles).
+Each (method, n) runs in its own child process (`python -m orchestrator.sim.scale
+--child ...`): it loads the compiled kernels with a tiny run first, then times one
+`simulate` of R runs x T steps. Reported: wall seconds of that call, microseconds per
+robot-step (wall / (R n T), and the same from the child's CPU time, steadier on a shared
+machine), and the child's peak resident memory (VmHWM of the child itself, the peak
+resident set that getrusage's ru_maxrss also reports, which includes the interpreter,
+numpy and numba: in brackets its RSS just before the timed call). The full-range potential (every pair of robots) is sampled only with
+`--full-potential`. Progress goes to stderr, the table to stdout.
+
+`--world` measures the world process instead (world/bench.py, in its own process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from core.params import METHODS, Config
+
+__all__ = ["DEFAULT_SIZES", "add_arguments", "bench_scale", "density_overrides", "markdown"]
+
+DEFAULT_SIZES = (80, 320, 1280, 5120, 10240)
+
+
+def density_overrides(n: int) -> dict[str, Any]:
+    """The paper's density (80 robots, radius 18, 3 obstacles) for n robots, spelled out
+    (what `[density] robots = 80` derives; the all-pairs code of the "before" rows had no
+    density option)."""
+    return {"run__robots": n, "arena__radius": 18.0 * math.sqrt(n / 80),
+            "obstacles__count": math.floor(3 * n / 80 + 0.5)}
+
+
+def scale_config(method: str, n: int, steps: int, runs: int, seed: int, full_potential: bool) -> Config:
+    return Config().replace(density__robots=80, run__robots=n, run__method=method, run__steps=steps, run__runs=runs,
+                            run__seed=seed, run__full_potential=full_potential)
+
+
+def _status_kib(field: str) -> int:
+    """VmRSS (now) or VmHWM (the peak so far) of this process, KiB; ru_maxrss where there
+    is no /proc (it is the same peak, but the kernel updates it lazily)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(f"{field}:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def _child(method: str, n: int, steps: int, runs: int, seed: int, full_potential: bool) -> dict[str, Any]:
+    from orchestrator.sim.batch import simulate
+
+    cfg = scale_config(method, n, steps, runs, seed, full_potential)
+    simulate(cfg.replace(run__steps=3, run__runs=1, run__robots=80))  # load the kernels
+    base = _status_kib("VmRSS")
+    load = os.getloadavg()
+    t0, c0 = time.perf_counter(), _cpu()
+    res = simulate(cfg)
+    wall, cpu = time.perf_counter() - t0, _cpu() - c0
+    peak = _status_kib("VmHWM")
+    return {"method": method, "n": n, "m": cfg.obstacles.count, "radius": cfg.arena.radius, "runs": runs,
+            "steps": steps, "full_potential": full_potential, "wall_s": wall, "cpu_s": cpu,
+            "us_per_robot_step": 1e6 * wall / (runs * n * steps), "cpu_us_per_robot_step": 1e6 * cpu / (runs * n * steps),
+            "peak_rss_mib": peak / 1024, "base_rss_mib": base / 1024,
+            "collisions": int(res.collisions.sum()), "loadavg": load}
+
+
+def run_one(method: str, n: int, steps: int, runs: int, seed: int, timeout: float,
+            full_potential: bool = False) -> dict[str, Any]:
+    cmd = [sys.executable, "-m", "orchestrator.sim.scale", "--child", method, str(n), str(steps), str(runs), str(seed),
+           str(int(full_potential))]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+    if out.returncode != 0:
+        raise RuntimeError(f"{method} n={n}: child exited {out.returncode}: {out.stderr.strip()[-2000:]}")
+    row: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
+    return row
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    head = ("| method | n | m | radius | full-range V | wall s | µs per robot-step | CPU µs per robot-step | "
+            "peak RSS MiB (before the run) | collisions | load (1 min) |")
+    lines = [head, "|---" * 11 + "|"]
+    for r in rows:
+        fp = r.get("full_potential", True)  # the all-pairs code always sampled it
+        cpu = r.get("cpu_us_per_robot_step")
+        lines.append(f"| {r['method']} | {r['n']} | {r['m']} | {r['radius']:.1f} | {'yes' if fp else 'no'} | "
+                     f"{r['wall_s']:.2f} | {r['us_per_robot_step']:.2f} | {'' if cpu is None else f'{cpu:.2f}'} | "
+                     f"{r['peak_rss_mib']:.0f} ({r['base_rss_mib']:.0f}) | {r['collisions']} | {r['loadavg'][0]:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES), help="swarm sizes n")
+    p.add_argument("--methods", nargs="+", choices=METHODS, default=["naive", "pred", "voro"])
+    p.add_argument("--steps", "-T", type=int, default=200)
+    p.add_argument("--runs", "-R", type=int, default=2)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--timeout", type=float, default=3600.0, help="seconds per (method, n) child")
+    p.add_argument("--full-potential", action="store_true",
+                   help="also sample the full-range potential V (every pair of robots: quadratic in n)")
+    p.add_argument("--world", action="store_true",
+                   help="instead: the world process's own cost per tick for N robots (python -m world.bench)")
+    p.add_argument("--robots", type=int, nargs="+", default=[100, 250, 500, 1000], help="N for --world")
+    p.add_argument("--ticks", type=int, default=200, help="ticks per N for --world")
+    p.add_argument("--out", type=Path, help="write the rows and the machine as JSON here")
+
+
+def bench_world(args: argparse.Namespace) -> int:
+    """The world alone, in its own process (the orchestrator never imports the world)."""
+    cmd = [sys.executable, "-m", "world.bench", "--robots", *map(str, args.robots), "--ticks", str(args.ticks)]
+    if not args.full_potential:
+        cmd.append("--no-full-potential")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        cmd += ["--out", str(args.out.with_suffix(".rows.json"))]
+    subprocess.run(cmd, timeout=args.timeout, check=True)  # the table goes to our stdout
+    if args.out:
+        from core.provenance import provenance
+
+        rows = json.loads(args.out.with_suffix(".rows.json").read_text())
+        args.out.write_text(json.dumps({"world_rows": rows, **provenance()}, indent=1, default=str))
+        args.out.with_suffix(".rows.json").unlink()
+    return 0
+
+
+def bench_scale(args: argparse.Namespace) -> int:
+    if args.world:
+        return bench_world(args)
+    rows = []
+    t0 = time.perf_counter()
+    print(f"full-range potential {'sampled' if args.full_potential else 'not sampled (run.full_potential = false)'}",
+          file=sys.stderr, flush=True)
+    for method in args.methods:
+        for n in args.sizes:
+            print(f"[{time.perf_counter() - t0:6.0f} s] {method} n={n} ...", file=sys.stderr, flush=True)
+            row = run_one(method, n, args.steps, args.runs, args.seed, args.timeout, args.full_potential)
+            print(f"    {row['wall_s']:.2f} s, {row['us_per_robot_step']:.2f} µs per robot-step, "
+                  f"peak {row['peak_rss_mib']:.0f} MiB", file=sys.stderr, flush=True)
+            rows.append(row)
+    print(markdown(rows), end="")
+    print(f"load average (1, 5, 15 min) at the end: {os.getloadavg()}")
+    if args.out:
+        from core.provenance import provenance
+
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"rows": rows, **provenance()}, indent=1, default=str))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--child"]:
+        method, n, steps, runs, seed, full = argv[1], *map(int, argv[2:7])
+        print(json.dumps(_child(method, n, steps, runs, seed, bool(full))))
+        return 0
+    ap = argparse.ArgumentParser(prog="python -m orchestrator.sim.scale", description=__doc__.splitlines()[0])
+    add_arguments(ap)
+    return bench_scale(ap.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
