@@ -11,7 +11,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .kernels import as_flat, boundary_force_kernel, boundary_potential_kernel
+from .kernels import as_flat, boundary_force_kernel
 from .params import ArenaParams
 
 __all__ = [
@@ -159,11 +159,6 @@ def boundary_potential(p: np.ndarray, arena: Arena, w_b: float, h: float = 1.0,
                        sensing_range: float | None = None) -> np.ndarray:
     """V_{i;3} of Eq. (3): integral of w_b / |p - s|^h over the boundary. (..., 2) -> (...)."""
     p = np.asarray(p, dtype=float)
-    if h == 1.0:  # compiled, without the (..., E) temporaries; the same numbers
-        val = np.empty((math.prod(p.shape[:-1]), len(arena.starts)))
-        boundary_potential_kernel(as_flat(p, 1), arena.starts, arena.dirs, arena.normals, arena.lengths,
-                                  -1.0 if sensing_range is None else float(sensing_range), val)
-        return w_b * np.sum(val.reshape(*p.shape[:-1], -1), axis=-1)
     x, d = _edge_frames(p, arena)
     w0, w1, valid = _clip_interval(x, d, arena, sensing_range)
     if h == 1.0:

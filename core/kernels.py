@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["boundary_force_kernel", "boundary_potential_kernel", "fit_kernel", "predicted_kernel", "repulsion_kernel", "trace_force_kernel"]
+__all__ = ["boundary_force_kernel", "fit_kernel", "predicted_kernel", "repulsion_kernel", "trace_force_kernel"]
 
 _TINY = 1e-12
 
@@ -216,26 +216,6 @@ def boundary_force_kernel(p, starts, dirs, normals, lengths, w_b, h, rng, gx, gw
             fy += along * dirs[e, 1] + normal * normals[e, 1]
         out[i, 0] = w_b * fx
         out[i, 1] = w_b * fy
-
-
-@numba.njit(cache=True)
-def boundary_potential_kernel(p, starts, dirs, normals, lengths, rng, val):
-    """h = 1: val[i, e] = asinh(w1 / d) - asinh(w0 / d) for edge e's interval [w0, w1] (cut to
-    the disk of radius rng around p_i if rng >= 0), 0 where empty; the arithmetic of
-    geometry.boundary_potential's numpy form, element by element. p (N, 2) -> val (N, E)."""
-    for i in range(p.shape[0]):
-        for e in range(starts.shape[0]):
-            rx = p[i, 0] - starts[e, 0]
-            ry = p[i, 1] - starts[e, 1]
-            x = rx * dirs[e, 0] + ry * dirs[e, 1]
-            d = max(rx * normals[e, 0] + ry * normals[e, 1], 1e-9)
-            w0 = -x
-            w1 = lengths[e] - x
-            if rng >= 0.0:
-                c = math.sqrt(max(rng * rng - d * d, 0.0))
-                w0 = max(w0, -c)
-                w1 = min(w1, c)
-            val[i, e] = math.asinh(w1 / d) - math.asinh(w0 / d) if w1 > w0 else 0.0
 
 
 def spread(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
