@@ -144,24 +144,29 @@ def bench_world(args: argparse.Namespace) -> int:
 def bench_scale(args: argparse.Namespace) -> int:
     if args.world:
         return bench_world(args)
-    rows = []
+    from core.provenance import provenance
+
+    prov = provenance()  # before the work: the code that ran
+    rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     print(f"full-range potential {'sampled' if args.full_potential else 'not sampled (run.full_potential = false)'}",
           file=sys.stderr, flush=True)
     for method in args.methods:
         for n in args.sizes:
             print(f"[{time.perf_counter() - t0:6.0f} s] {method} n={n} ...", file=sys.stderr, flush=True)
-            row = run_one(method, n, args.steps, args.runs, args.seed, args.timeout, args.full_potential)
+            try:
+                row = run_one(method, n, args.steps, args.runs, args.seed, args.timeout, args.full_potential)
+            except (RuntimeError, subprocess.TimeoutExpired) as e:  # say so, keep the other sizes
+                print(f"    failed: {e}", file=sys.stderr, flush=True)
+                continue
             print(f"    {row['wall_s']:.2f} s, {row['us_per_robot_step']:.2f} µs per robot-step, "
                   f"peak {row['peak_rss_mib']:.0f} MiB", file=sys.stderr, flush=True)
             rows.append(row)
+            if args.out:  # after every size: a long run that is stopped keeps what it measured
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(json.dumps({"rows": rows, **prov}, indent=1, default=str))
     print(markdown(rows), end="")
     print(f"load average (1, 5, 15 min) at the end: {os.getloadavg()}")
-    if args.out:
-        from core.provenance import provenance
-
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"rows": rows, **provenance()}, indent=1, default=str))
     return 0
 
 
