@@ -55,8 +55,11 @@ def test_world_results_are_bit_identical_to_the_all_pairs_code(name):
     _compare(name, world_digests(name))
 
 
-ORACLE_CASES = ["naive-n80", "pred-n80", "voro-n80", "naive-n320-stress", "pred-n320-stress", "voro-n320-stress",
-                "pred-spacing2-n80", "naive-h1.5-n80", "pred-n20"]
+# Every method and path at n = 80 (the Fig. 5 size), one many-respawn n = 320 case (the
+# all-pairs oracle is quadratic: the other n = 320 cases are left to the digests above).
+# The whole of Fig. 5 step by step: python -m tests.orchestrator.lockstep (minutes).
+ORACLE_CASES = ["naive-n80", "pred-n80", "voro-n80", "pred-exp-n80", "pred-spacing2-n80", "naive-h1.5-n80",
+                "voro-saturate-n80", "pred-n20", "naive-n320-stress"]
 
 
 @pytest.mark.parametrize("name", ORACLE_CASES)
