@@ -248,53 +248,26 @@ def warm_up() -> None:
                           8.0, gx, gw, np.zeros((1, 2)))
 
 
-@numba.njit(cache=True, inline="always")
-def _pair_term(dx, dy, h):
-    """(r, 1 / r^h) for one pair at offset (dx, dy); r floored at 1e-9 (coincident points)."""
-    r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
-    return r, (1.0 / r if h == 1.0 else r ** (-h))
-
-
 @numba.njit(cache=True)
-def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rng, rr, ro, rr_s, ro_s):
-    """Per run: rr = sum_{i<j} w_r / r_ij^h, ro = sum_{i,o} w_o / r_io^h over all pairs;
-    rr_s, ro_s the same over pairs closer than `rng` only. robots (R,n,2), obstacles (R,m,2)."""
+def pair_potential_kernel(robots, obstacles, w_r, w_o, h, rr, ro):
+    """Per run: rr = sum_{i<j} w_r / r_ij^h, ro = sum_{i,o} w_o / r_io^h over all pairs,
+    robots (R,n,2), obstacles (R,m,2). Every pair: quadratic in n, which is why it is
+    optional (`metrics.potential_terms(full=...)`); the sensed parts use cell lists."""
     for b in range(robots.shape[0]):
         s = 0.0
-        s_near = 0.0
         n = robots.shape[1]
         for i in range(n):
             for j in range(i + 1, n):
-                r, v = _pair_term(robots[b, i, 0] - robots[b, j, 0], robots[b, i, 1] - robots[b, j, 1], h)
-                s += v
-                if r <= rng:
-                    s_near += v
+                dx = robots[b, i, 0] - robots[b, j, 0]
+                dy = robots[b, i, 1] - robots[b, j, 1]
+                r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+                s += 1.0 / r if h == 1.0 else r ** (-h)
         rr[b] = w_r * s
-        rr_s[b] = w_r * s_near
         s = 0.0
-        s_near = 0.0
         for i in range(n):
             for j in range(obstacles.shape[1]):
-                r, v = _pair_term(robots[b, i, 0] - obstacles[b, j, 0], robots[b, i, 1] - obstacles[b, j, 1], h)
-                s += v
-                if r <= rng:
-                    s_near += v
+                dx = robots[b, i, 0] - obstacles[b, j, 0]
+                dy = robots[b, i, 1] - obstacles[b, j, 1]
+                r = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+                s += 1.0 / r if h == 1.0 else r ** (-h)
         ro[b] = w_o * s
-        ro_s[b] = w_o * s_near
-
-
-@numba.njit(cache=True)
-def sense_kernel(pos, obs, rng2, nbr_mask, sensed):
-    """Who senses whom, for a batch: pos (R,n,2), obs (R,m,2) -> nbr_mask (R,n,n) (self
-    excluded), sensed (R,n,m); within range means squared distance <= rng2."""
-    for b in range(pos.shape[0]):
-        n = pos.shape[1]
-        for i in range(n):
-            for j in range(n):
-                dx = pos[b, i, 0] - pos[b, j, 0]
-                dy = pos[b, i, 1] - pos[b, j, 1]
-                nbr_mask[b, i, j] = (i != j) and (dx * dx + dy * dy <= rng2)
-            for j in range(obs.shape[1]):
-                dx = pos[b, i, 0] - obs[b, j, 0]
-                dy = pos[b, i, 1] - obs[b, j, 1]
-                sensed[b, i, j] = dx * dx + dy * dy <= rng2

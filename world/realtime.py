@@ -125,10 +125,10 @@ class RealtimeWorld:
         before, after = sim.step_obstacles()
         rids = [rid for rid in sorted(self.moves) if rid in sim.pos]
         a = np.array([self.judged.get(rid, sim.pos[rid]) for rid in rids], dtype=float).reshape(-1, 2)
-        for rid in rids:
-            sim.pos[rid] = self.moves[rid]
-        hits = sim.judge(rids, a, np.array([sim.pos[rid] for rid in rids], dtype=float).reshape(-1, 2),
-                         before, after)  # all at once: at N = 320 one call per robot was 20 ms a period
+        b = np.array([self.moves[rid] for rid in rids], dtype=float).reshape(-1, 2)
+        for rid, p in zip(rids, b, strict=True):
+            sim.pos[rid] = p
+        hits = sim.judge(rids, a, b, before, after)  # all at once: one cell-list pass
         for h in hits:
             self.life[h.robot] = self.life.get(h.robot, 1) + 1
         for rid in rids:

@@ -11,7 +11,7 @@ import numpy as np
 
 from .experiments import ExperimentResult, Variant
 
-__all__ = ["potential_ratio", "summarize", "write_report"]
+__all__ = ["potential_ratio", "summarize", "write_events", "write_report"]
 
 # The paper's Fig. 5 numbers, shown side by side (never used by any computation).
 PAPER_FIG5 = {
@@ -80,6 +80,16 @@ def markdown_table(rows: list[dict[str, Any]], paper: dict | None = None) -> str
     return "\n".join(lines) + "\n"
 
 
+def write_events(res: ExperimentResult, path: Path) -> None:
+    """events.csv: every collision of every run of every variant (label, run, step, robot, obstacle)."""
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["label", "run", "step", "robot", "obstacle"])
+        for v in res.variants:
+            for e in res.results[v.label].events:
+                w.writerow([v.label, *map(int, e)])
+
+
 def write_report(res: ExperimentResult, out: Path, name: str, provenance: dict[str, Any]) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     rows = summarize(res)
@@ -100,12 +110,7 @@ def write_report(res: ExperimentResult, out: Path, name: str, provenance: dict[s
             r = res.results[v.label]
             for rid, c in zip(r.run_ids, r.collisions):
                 w.writerow([v.label, int(rid), int(c)])
-    with files["events"].open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["label", "run", "step", "robot", "obstacle"])
-        for v in res.variants:
-            for e in res.results[v.label].events:
-                w.writerow([v.label, *map(int, e)])
+    write_events(res, files["events"])
     arrays = {}
     for i, v in enumerate(res.variants):
         r = res.results[v.label]
