@@ -4,6 +4,7 @@
   obstacles at their current positions.
 - pred (the paper): Eq. (14) with the obstacle term from the predicted trace, Eq. (15).
 - voro (Cortes et al. 2004): towards the centroid of the r-limited Voronoi cell, Eq. (2).
+- safe (not in the paper): pred's field plus an evasive layer, see core.safety.
 
 A step is two-phase: the caller computes every robot's velocity from one snapshot, then
 moves all robots with `displacement`.
@@ -20,13 +21,16 @@ from .kernels import as_flat, repulsion_kernel, spread
 from .params import Config
 from .perception import Perception
 from .prediction import predicted_force
+from .safety import layer
 from .voronoi import voronoi_cells
 
 __all__ = [
+    "bound_velocity",
     "displacement",
     "naive_velocity",
     "point_repulsion",
     "predictive_velocity",
+    "safe_velocity",
     "velocity",
     "voronoi_velocity",
 ]
@@ -92,11 +96,28 @@ def voronoi_velocity(perc: Perception, cfg: Config) -> np.ndarray:
     return centroid - perc.pos
 
 
+def safe_velocity(perc: Perception, cfg: Config) -> np.ndarray:
+    """pred's field with the evasive layer over the robot's own predicted traces (core.safety)."""
+    v = predictive_velocity(perc, cfg)
+    return layer(perc, cfg, v, displacement(v, cfg, "pred"))
+
+
+def bound_velocity(perc: Perception, cfg: Config, future: np.ndarray) -> np.ndarray:
+    """The same layer fed the obstacles' true positions `future` (..., M, H+1, 2) at t = 0..H
+    (only the batch simulator knows them); only the sensed ones count."""
+    v = predictive_velocity(perc, cfg)
+    return layer(perc, cfg, v, displacement(v, cfg, "pred"), future)
+
+
 _LAWS = {"naive": naive_velocity, "pred": predictive_velocity, "voro": voronoi_velocity}
 
 
 def velocity(perc: Perception, cfg: Config, method: str | None = None) -> np.ndarray:
     method = method or cfg.run.method
+    if method == "safe":
+        return safe_velocity(perc, cfg)
+    if method == "bound":
+        raise ValueError('method "bound" needs the true future: core.safety.bound_velocity (batch only)')
     try:
         law = _LAWS[method]
     except KeyError:

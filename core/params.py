@@ -17,25 +17,34 @@ from typing import Any, Literal, get_args
 from core.errors import ForesightError
 
 __all__ = [
+    "BATCH_ONLY_METHODS",
+    "FLEET_METHODS",
     "METHODS",
     "ArenaParams",
     "Config",
     "ConfigError",
+    "DelayParams",
     "ObstacleParams",
     "PotentialParams",
     "PredictionParams",
     "RobotParams",
     "RunParams",
+    "SafetyParams",
     "SpawnParams",
     "load_config",
     "parse_set_items",
     "read_toml",
 ]
 
-Method = Literal["voro", "naive", "pred"]
+# "safe": the paper's field plus the evasive layer over the predicted traces (core.safety);
+# "bound": the same layer fed the obstacles' true future (batch simulator only).
+Method = Literal["voro", "naive", "pred", "safe", "bound"]
 METHODS: tuple[str, ...] = get_args(Method)
+BATCH_ONLY_METHODS: tuple[str, ...] = ("bound",)
+FLEET_METHODS: tuple[str, ...] = tuple(m for m in METHODS if m not in BATCH_ONLY_METHODS)
 Scaling = Literal["poly", "exp"]
 SpeedMode = Literal["constant", "saturate"]
+Trace = Literal["parabola", "circle"]
 
 
 class ConfigError(ForesightError, ValueError):
@@ -118,6 +127,49 @@ class PredictionParams:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SafetyParams:
+    """The evasive layer of methods "safe" and "bound" (core.safety; not in the paper).
+
+    Each step the robot tries `headings` directions at its constant speed (the field's own
+    first, then ever farther from it) and keeps the first whose straight path keeps the
+    predicted clearance from every sensed obstacle >= `margin` over the next `horizon`
+    steps; if none does, the one with the largest minimum clearance.
+    """
+
+    horizon: int = 5  # steps of predicted trace checked
+    margin: float = 0.8  # clearance required, length units (collision radius is 0.40)
+    headings: int = 32  # sampled directions, evenly spaced, the field's direction first
+    records: int = 3  # at most this many records per trace: 1 static, 2 constant velocity, 3 the curve
+    trace: Trace = "circle"  # with 3 records: "parabola" (Sec. III) or "circle" (see core.safety)
+    envelope: bool = False  # circle trace: also the model's straight and tightest turns from now
+    reflect: bool = True  # mirror predicted positions that leave the arena back in (walls reflect)
+
+    def __post_init__(self) -> None:
+        _check(self.horizon >= 1, "safety.horizon", "must be >= 1")
+        _check(self.margin >= 0, "safety.margin", "must be >= 0")
+        _check(self.headings >= 1, "safety.headings", "must be >= 1")
+        _check(1 <= self.records <= 3, "safety.records", "must be 1, 2 or 3")
+        _check(self.trace in get_args(Trace), "safety.trace",
+               f"must be one of {get_args(Trace)}, got {self.trace!r}")
+        _check(not (self.envelope and self.trace != "circle"), "safety.envelope", 'needs trace = "circle"')
+
+
+@dataclass(frozen=True, kw_only=True)
+class DelayParams:
+    """Sensing delay in the batch simulator (not in the paper; the fleet runs only steps = 0):
+    every robot senses the other robots and the obstacles as they were `steps` steps ago
+    (its own position is current). With `compensate`, the predicted traces are evaluated at
+    the present instead of at the sample time, and each neighbour's pose is moved forward
+    by its last sensed displacement (capped at one step length) times the age."""
+
+    steps: int = 0
+    compensate: bool = False
+
+    def __post_init__(self) -> None:
+        _check(self.steps >= 0, "delay.steps", "must be >= 0")
+
+
+@dataclass(frozen=True, kw_only=True)
 class ObstacleParams:
     """Obstacles go straight, start random circular episodes, reflect off the boundary."""
 
@@ -179,6 +231,8 @@ class Config:
     prediction: PredictionParams = field(default_factory=PredictionParams)
     obstacles: ObstacleParams = field(default_factory=ObstacleParams)
     spawn: SpawnParams = field(default_factory=SpawnParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
+    delay: DelayParams = field(default_factory=DelayParams)
     run: RunParams = field(default_factory=RunParams)
 
     @property

@@ -116,6 +116,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
     if args.name == "sensitivity":
         return _cmd_sensitivity(args)
+    if args.name == "beyond":
+        return _cmd_beyond(args)
     exp = EXPERIMENTS[args.name]
     runs = args.runs or (exp.quick_runs if args.quick else exp.runs)
     steps = args.steps or (exp.quick_steps if args.quick else exp.steps)
@@ -134,6 +136,36 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     files = write_report(res, out, exp.name, prov)
     print(markdown_table(summarize(res)))
     print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
+def _cmd_beyond(args: argparse.Namespace) -> int:
+    from core.provenance import provenance
+    from orchestrator.sim.beyond import PARTS, markdown, part_rows, run_part, write_part
+
+    names = args.parts.split(",") if args.parts else ["speed", "fig5", "delay", "ablation"]
+    unknown = [p for p in names if p not in PARTS]
+    if unknown:
+        raise ConfigError(f"--parts: unknown {unknown}; known: {sorted(PARTS)}")
+    workers = _workers(args)
+    cfg = load_args_config(args)
+    out = args.out or Path("results") / ("beyond-quick" if args.quick else "beyond")
+    for name in names:
+        part = PARTS[name]
+        runs = args.runs or (part.quick_runs if args.quick else part.runs)
+        steps = args.steps or (part.quick_steps if args.quick else part.steps)
+        say(f"beyond/{name}: {part.title}: {len(part.variants)} variants x R={runs} x T={steps}, "
+            f"seed {args.seed}, {workers} worker(s) -> {out / name}")
+        prov = provenance(workers=workers)  # before the work: records the code that ran
+        update, close = progress_bar(f"beyond/{name}", not args.no_progress)
+        try:
+            res = run_part(part, cfg, runs, steps, args.seed, workers, progress=update)
+        finally:
+            close()
+        files = write_part(res, part, out / name, prov)
+        ref = "default" if name == "ablation" else "poly"
+        print(markdown(part_rows(res, ref), name, ref))
+        print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
     return 0
 
 
@@ -188,7 +220,9 @@ def add_commands(sub: Any, bench: Any) -> None:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("experiment", help="reproduce one of the paper's experiments (Figs. 5-8)")
-    p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8", "sensitivity"])
+    p.add_argument("name", choices=["fig5", "fig6", "fig7", "fig8", "sensitivity", "beyond"])
+    p.add_argument("--parts", help="beyond only: comma-separated parts (speed, fig5, delay, ablation; "
+                                   "default: all)")
     p.add_argument("--runs", "-R", type=int, help="runs per variant (default: the paper's)")
     p.add_argument("--steps", "-T", type=int, help="steps per run (default: the paper's)")
     p.add_argument("--seed", type=int, default=2012)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.control import displacement, velocity
+from core.control import bound_velocity, displacement, velocity
 from core.geometry import make_arena
 from core.kernels import sense_kernel
 from core.memory import ObstacleMemory
@@ -28,7 +28,11 @@ from core.scene import StepState, predict_traces
 from core.seeds import run_rngs
 from core.spawn import initial_robots, respawn_point
 
+from .delay import DelayedSensing
+
 __all__ = ["BatchResult", "simulate"]
+
+_WITH_MEMORY = ("pred", "safe", "bound")
 
 
 @dataclass
@@ -79,7 +83,7 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     traj = batch_trajectories(list(rng_obs), m, T, cfg.obstacles, cfg.obstacle_speed, arena)
     pos = np.stack([initial_robots(g, n, arena, traj[i, 0], cfg.spawn) for i, g in enumerate(rng_rob)])
 
-    memory = ObstacleMemory.empty((R, n), m, cfg.prediction) if method == "pred" else None
+    memory = ObstacleMemory.empty((R, n), m, cfg.prediction) if method in _WITH_MEMORY else None
     sensing2 = cfg.robot.sensing_range**2
     nbr_mask = np.empty((R, n, n), dtype=bool)
     sensed = np.empty((R, n, m), dtype=bool)
@@ -105,23 +109,36 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             v = pot["V"][:, k // rp.metric_every] if k % rp.metric_every == 0 else None
             observer(k, StepState.build(k, run_ids, p, o, hits, v, preds))
             hits.clear()
+    late = DelayedSensing(cfg, pos) if cfg.delay.steps > 0 else None
     for t in range(T):
         obs = traj[:, t]  # (R, m, 2)
-        sense_kernel(pos, np.ascontiguousarray(obs), sensing2, nbr_mask, sensed)
-        nbr_pos = pos[:, None, :, :]  # every robot of a run sees the same candidates
+        now = float(t)
+        if late is None:
+            sense_kernel(pos, np.ascontiguousarray(obs), sensing2, nbr_mask, sensed)
+            nbr_pos = pos[:, None, :, :]  # every robot of a run sees the same candidates
+            obs_s, sample_t, fresh = obs, now, True
+        else:  # what each robot senses is d steps old (orchestrator/sim/delay.py)
+            nbr_pos, nbr_mask, obs_s, sensed, now = late.sense(t, pos, traj)
+            sample_t, fresh = float(late.sample_time(t)), t == 0 or t >= cfg.delay.steps
         if memory is not None:
-            memory.update(sensed, np.broadcast_to(obs[:, None], (R, n, m, 2)), float(t), cfg.prediction)
-            opos, otime, ocount = memory.records(float(t), cfg.prediction, sensed)
+            if fresh:  # a new sample (while t < d, the robots still hold the one of step 0)
+                memory.update(sensed, np.broadcast_to(obs_s[:, None], (R, n, m, 2)), sample_t, cfg.prediction)
+            opos, otime, ocount = memory.records(sample_t, cfg.prediction, sensed)
             if observer is not None:  # the traces this step's controller fits, before it moves
-                observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, float(t), cfg.prediction))
+                observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, now, cfg.prediction))
         else:
-            opos = np.broadcast_to(obs[:, None, :, None, :], (R, n, m, 1, 2)) if m else empty_obs
-            otime = np.full((R, n, m, 1), float(t))
+            opos = np.broadcast_to(obs_s[:, None, :, None, :], (R, n, m, 1, 2)) if m else empty_obs
+            otime = np.full((R, n, m, 1), sample_t)
             ocount = sensed.astype(np.int64)
             if observer is not None:
                 observe(t, pos, obs)
-        perc = Perception(pos, np.asarray(float(t)), nbr_pos, nbr_mask, opos, otime, ocount)
-        new = arena.project_inside(pos + displacement(velocity(perc, cfg, method), cfg, method))
+        perc = Perception(pos, np.asarray(now), nbr_pos, nbr_mask, opos, otime, ocount)
+        if method == "bound":  # the layer fed the true future of what is sensed now
+            ahead = traj[:, np.minimum(np.arange(t, t + cfg.safety.horizon + 1), T)]  # (R, H+1, m, 2)
+            v = bound_velocity(perc, cfg, ahead.transpose(0, 2, 1, 3)[:, None])
+        else:
+            v = velocity(perc, cfg, method)
+        new = arena.project_inside(pos + displacement(v, cfg, method))
 
         if m:
             dmin = swept_min_distance(pos[:, :, None, :], new[:, :, None, :],
@@ -139,6 +156,8 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
                 if memory is not None:
                     memory.reset(hit_robot)
         pos = new
+        if late is not None:
+            late.push(pos)
         if (t + 1) % rp.metric_every == 0:
             record_potential((t + 1) // rp.metric_every, pos, traj[:, t + 1])
         if trajectory_hook:

@@ -1,0 +1,156 @@
+"""An evasive layer over the predicted traces (not in the paper): methods "safe" and "bound".
+
+The paper's field (Eq. 14-15) keeps its job, coverage. Each step the robot also checks the
+straight path it is about to take against every sensed obstacle's trace over the next
+`horizon` steps: the clearance of a direction is the least swept distance (robot and
+obstacle both moving linearly within each step, as collisions are judged) between the
+robot going at its constant speed along it and the obstacle following its trace. The
+field's own direction is tried first; if its clearance is below `margin`, sampled headings
+ever farther from it are tried, and the first that keeps the margin wins; if none does,
+the one with the largest clearance (max-min).
+
+- "safe": the trace is the robot's own estimate from its records (core.traces): static
+  with one record, constant velocity with two, the parabola or the model's circle with
+  three (`SafetyParams.records`, `.trace`). Decentralized: only what this robot senses.
+- "bound": the same layer fed the obstacles' true future positions (only the batch
+  simulator knows them), for the obstacles sensed now: what perfect prediction would give.
+
+Shapes: any leading shape (...) of robots, as for the other laws; t in steps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .geometry import make_arena
+from .kernels import spread
+from .params import Config, SafetyParams
+from .perception import Perception
+from .traces import predicted_future
+
+__all__ = ["evade", "heading_offsets", "layer"]
+
+_TINY = 1e-12
+
+
+def heading_offsets(headings: int) -> np.ndarray:
+    """(K,) angles from the field's direction, in the order they are tried: 0, then
+    +1, -1, +2, -2, ... times 2 pi / K (the opposite direction once, last)."""
+    j = np.arange(headings)
+    a = 2.0 * np.pi * j / headings
+    a = np.where(a > np.pi + 1e-12, a - 2.0 * np.pi, a)
+    order = sorted(range(headings), key=lambda k: (round(abs(float(a[k])), 12), float(a[k]) < 0))
+    return np.ascontiguousarray(a[order])
+
+
+@numba.njit(cache=True, inline="always")
+def _clearance(px, py, dx, dy, fut, g, mask, i, stop):
+    """Least swept distance of the path p + k d (k = 0..H) from the masked obstacles'
+    future fut[g, j, 0..H]; returns early once it is below `stop`."""
+    m = fut.shape[1]
+    h = fut.shape[2] - 1
+    best = math.inf
+    for j in range(m):
+        if not mask[i, j]:
+            continue
+        for k in range(h):
+            # relative position robot - obstacle at the start of step k, and its change
+            rx = px + k * dx - fut[g, j, k, 0]
+            ry = py + k * dy - fut[g, j, k, 1]
+            ex = dx - (fut[g, j, k + 1, 0] - fut[g, j, k, 0])
+            ey = dy - (fut[g, j, k + 1, 1] - fut[g, j, k, 1])
+            ee = ex * ex + ey * ey
+            s = 0.0
+            if ee > 0.0:
+                s = -(rx * ex + ry * ey) / ee
+                s = min(max(s, 0.0), 1.0)
+            cx = rx + s * ex
+            cy = ry + s * ey
+            c = math.sqrt(cx * cx + cy * cy)
+            if c < best:
+                best = c
+                if best < stop:
+                    return best
+    return best
+
+
+@numba.njit(cache=True)
+def evade_kernel(p, d_field, fut, gi, mask, step, margin, offsets, out, keep, clear):
+    """Per row i: p (N,2) robot, d_field (N,2) the field's move this step, fut (G,M,H+1,2)
+    obstacle positions at t = 0..H with row i using fut[gi[i]], mask (N,M) sensed.
+    Writes out (N,2) the chosen move, keep (N,) whether it is the field's own, clear (N,)
+    its predicted clearance (inf: nothing sensed)."""
+    n = p.shape[0]
+    for i in range(n):
+        g = gi[i]
+        px = p[i, 0]
+        py = p[i, 1]
+        fx = d_field[i, 0]
+        fy = d_field[i, 1]
+        c0 = _clearance(px, py, fx, fy, fut, g, mask, i, -1.0)
+        out[i, 0] = fx
+        out[i, 1] = fy
+        keep[i] = True
+        clear[i] = c0
+        if c0 >= margin:
+            continue
+        keep[i] = False
+        theta = math.atan2(fy, fx) if fx * fx + fy * fy > _TINY else 0.0
+        best = c0
+        for k in range(1, offsets.shape[0]):
+            a = theta + offsets[k]
+            dx = step * math.cos(a)
+            dy = step * math.sin(a)
+            c = _clearance(px, py, dx, dy, fut, g, mask, i, min(margin, best))
+            if c >= margin or c > best:
+                best = c
+                out[i, 0] = dx
+                out[i, 1] = dy
+                clear[i] = c
+                if c >= margin:
+                    break
+
+
+def evade(p: np.ndarray, d_field: np.ndarray, fut: np.ndarray, mask: np.ndarray, step: float,
+          params: SafetyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The layer on a batch. p, d_field: (..., 2); fut: (..., M, H+1, 2) obstacle positions
+    at t = 0..H (leading dims may be 1 to share one future, e.g. a run's true one);
+    mask: (..., M). Returns the move (..., 2), keep (...) (the field's move was kept) and
+    the predicted clearance (...)."""
+    lead = p.shape[:-1]
+    m, h1 = fut.shape[-3], fut.shape[-2]
+    n = math.prod(lead)
+    f_lead = fut.shape[:-3]
+    fut_rows = np.ascontiguousarray(fut.reshape(-1, m, h1, 2), dtype=np.float64)
+    gi = spread(np.arange(math.prod(f_lead), dtype=np.int64).reshape(f_lead), lead).ravel()
+    out = np.empty((n, 2))
+    keep = np.empty(n, dtype=np.bool_)
+    clear = np.empty(n)
+    evade_kernel(np.ascontiguousarray(p.reshape(n, 2), dtype=np.float64),
+                 np.ascontiguousarray(d_field.reshape(n, 2), dtype=np.float64), fut_rows,
+                 np.ascontiguousarray(gi), np.ascontiguousarray(spread(mask, (*lead, m)).reshape(n, m)),
+                 float(step), float(params.margin), heading_offsets(params.headings), out, keep, clear)
+    return out.reshape(*lead, 2), keep.reshape(lead), clear.reshape(lead)
+
+
+def layer(perc: Perception, cfg: Config, v: np.ndarray, d: np.ndarray, fut: np.ndarray | None = None
+          ) -> np.ndarray:
+    """The field's velocity v (..., 2) (its move this step: d) with the evasive layer over
+    the obstacles' futures fut (..., M, H+1, 2) or (..., M, Q, H+1, 2) (several per
+    obstacle: all must clear); fut None: the robot's own prediction (core.traces).
+    Where the field's own move keeps the margin, v itself is returned."""
+    if perc.obs_pos.shape[-3] == 0 or not perc.obs_mask.any():
+        return v
+    if fut is None:
+        fut = predicted_future(perc, cfg.safety, cfg.obstacles.turn_radius_min, make_arena(cfg.arena))
+    mask = perc.obs_mask
+    if fut.ndim == mask.ndim + 3:  # several futures per obstacle (the envelope)
+        q = fut.shape[-3]
+        fut = fut.reshape(*fut.shape[:-4], fut.shape[-4] * q, *fut.shape[-2:])
+        mask = np.repeat(mask, q, axis=-1)
+    move, keep, _ = evade(perc.pos, d, fut, mask, cfg.robot.step, cfg.safety)
+    # the field's velocity itself where it was kept: then "safe" moves exactly as "pred"
+    return np.where(keep[..., None], v, move)

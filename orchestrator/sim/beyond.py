@@ -1,0 +1,181 @@
+"""`foresight experiment beyond`: the evasive layer (methods "safe", "bound") and sensing
+delay, measured with the paper's protocols (not in the paper; docs/beyond.md).
+
+Parts, each a list of variants run with common random numbers (one base seed):
+- speed: the Fig. 8 protocol (n=80, m=3, T=1000, R=50, seed 2012; obstacle speed 1.5x,
+  3x, 4.5x) for Naiv, the paper's method (poly eta=0.8), "safe" and "bound". Naiv and the
+  paper's method are the very runs of Fig. 8 (same labels, same seeds).
+- fig5: the Fig. 5 settings (n=80, m=3, T=5000, R=20) for the paper's method and "safe".
+- ablation: "safe" at 3x and 4.5x with one knob changed at a time (records, trace,
+  horizon, margin, headings, envelope).
+- delay: every robot senses the world d steps late (d = 0, 1, 2, 4) at R=20, for Naiv,
+  the paper's method and the paper's method with delay compensation.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core.params import Config
+
+from .experiments import ExperimentResult, Variant, run_variants
+
+__all__ = ["PARTS", "Part", "markdown", "part_rows", "run_part", "write_part"]
+
+_POLY = (("prediction.scaling", "poly"), ("prediction.eta", 0.8))
+SPEEDS = (1.5, 3.0, 4.5)
+DELAYS = (0, 1, 2, 4)
+
+
+@dataclass(frozen=True)
+class Part:
+    name: str
+    title: str
+    variants: tuple[Variant, ...]
+    runs: int
+    steps: int
+    quick_runs: int
+    quick_steps: int
+
+
+def _speed_variants() -> tuple[Variant, ...]:
+    out = []
+    for v in SPEEDS:
+        sp = (("obstacles.speed_ratio", v),)
+        out += [Variant(f"Naiv speed={v:g}", "naive", sp, v, "naive"),
+                Variant(f"poly eta=0.8 speed={v:g}", "pred", (*_POLY, *sp), v, "poly"),
+                Variant(f"safe speed={v:g}", "safe", (*_POLY, *sp), v, "safe"),
+                Variant(f"bound speed={v:g}", "bound", (*_POLY, *sp), v, "bound")]
+    return tuple(out)
+
+
+ABLATIONS: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = (
+    ("default", ()),
+    ("records=1", (("safety.records", 1),)), ("records=2", (("safety.records", 2),)),
+    ("trace=parabola", (("safety.trace", "parabola"),)), ("reflect=off", (("safety.reflect", False),)),
+    ("horizon=3", (("safety.horizon", 3),)), ("horizon=8", (("safety.horizon", 8),)),
+    ("margin=0.5", (("safety.margin", 0.5),)), ("margin=1.2", (("safety.margin", 1.2),)),
+    ("headings=16", (("safety.headings", 16),)), ("headings=64", (("safety.headings", 64),)),
+    ("envelope=on", (("safety.envelope", True),)),
+)
+
+
+def _ablation_variants() -> tuple[Variant, ...]:
+    out = []
+    for v in (3.0, 4.5):
+        for name, over in ABLATIONS:
+            out.append(Variant(f"safe {name} speed={v:g}", "safe",
+                               (*_POLY, ("obstacles.speed_ratio", v), *over), v, name))
+    return tuple(out)
+
+
+def _delay_variants() -> tuple[Variant, ...]:
+    out = []
+    for d in DELAYS:
+        dl = (("delay.steps", d),)
+        out += [Variant(f"Naiv d={d}", "naive", dl, d, "naive"),
+                Variant(f"poly eta=0.8 d={d}", "pred", (*_POLY, *dl), d, "poly"),
+                Variant(f"poly eta=0.8 +comp d={d}", "pred", (*_POLY, *dl, ("delay.compensate", True)), d,
+                        "poly+comp")]
+    return tuple(out)
+
+
+PARTS: dict[str, Part] = {
+    "speed": Part("speed", "Collisions against obstacle speed (Fig. 8 protocol)", _speed_variants(),
+                  runs=50, steps=1000, quick_runs=4, quick_steps=300),
+    "fig5": Part("fig5", "Fig. 5 settings: n=80, m=3, speed 1.5x",
+                 (Variant("poly eta=0.8", "pred", _POLY, None, "poly"),
+                  Variant("safe", "safe", _POLY, None, "safe")),
+                 runs=20, steps=5000, quick_runs=2, quick_steps=500),
+    "ablation": Part("ablation", "The layer's knobs, one at a time", _ablation_variants(),
+                     runs=20, steps=1000, quick_runs=2, quick_steps=200),
+    "delay": Part("delay", "Collisions against sensing delay (speed 1.5x, Fig. 5 settings)", _delay_variants(),
+                  runs=20, steps=5000, quick_runs=2, quick_steps=300),
+}
+
+
+def run_part(part: Part, base: Config, runs: int, steps: int, seed: int, workers: int,
+             progress: Callable[[int, int], None] | None = None) -> ExperimentResult:
+    return run_variants(part.variants, base, runs, steps, seed, workers, progress=progress)
+
+
+def _reference(res: ExperimentResult, v: Variant, family: str) -> Variant | None:
+    return next((u for u in res.variants if u.family == family and u.x == v.x), None)
+
+
+def part_rows(res: ExperimentResult, reference: str = "poly") -> list[dict[str, Any]]:
+    """One row per variant: collisions per run (mean, std, total), the time-mean potential V,
+    and against the reference family at the same x (the paper's method by default): the
+    collision reduction factor and the ratio of the run-averaged potentials (time mean)."""
+    rows = []
+    for v in res.variants:
+        r = res.results[v.label]
+        c = r.collisions.astype(float)
+        row: dict[str, Any] = {
+            "label": v.label, "method": v.method, "family": v.family, "x": v.x, "runs": len(c),
+            "steps": res.configs[v.label].run.steps, "collisions_total": int(c.sum()),
+            "collisions_mean": float(c.mean()), "collisions_std": float(c.std(ddof=1)) if len(c) > 1 else 0.0,
+            "V_mean": float(r.potential["V"].mean()),
+        }
+        ref = _reference(res, v, reference)
+        if ref is not None and ref.label != v.label:
+            rc = res.results[ref.label]
+            ratio = r.potential["V"].mean(axis=0) / rc.potential["V"].mean(axis=0)
+            row["V_ratio_vs_ref"] = float(np.mean(ratio))
+            tot = float(rc.collisions.sum())
+            row["fewer_collisions_x"] = tot / float(c.sum()) if c.sum() > 0 else float("inf")
+        rows.append(row)
+    return rows
+
+
+def markdown(rows: list[dict[str, Any]], xname: str, ref_name: str) -> str:
+    head = [xname, "variant", "runs", "steps", "collisions mean ± std", "total", "V (time mean)",
+            f"V ratio vs {ref_name}", f"× fewer collisions than {ref_name}"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        fx = r.get("fewer_collisions_x")
+        lines.append("| " + " | ".join([
+            "" if r["x"] is None else f"{r['x']:g}", r["label"], str(r["runs"]), str(r["steps"]),
+            f"{r['collisions_mean']:.3f} ± {r['collisions_std']:.3f}", str(r["collisions_total"]),
+            f"{r['V_mean']:.2f}", f"{r['V_ratio_vs_ref']:.4f}" if "V_ratio_vs_ref" in r else "",
+            "" if fx is None else ("no collisions" if fx == float("inf") else f"{fx:.1f}")]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_part(res: ExperimentResult, part: Part, out: Path, provenance: dict[str, Any]) -> dict[str, Path]:
+    """table.md, table.csv, collisions.csv (per run), provenance.json and the part's figure."""
+    out.mkdir(parents=True, exist_ok=True)
+    ref = "default" if part.name == "ablation" else "poly"
+    rows = part_rows(res, ref)
+    xname = {"speed": "speed", "delay": "d", "ablation": "speed"}.get(part.name, "")
+    files = {"table_md": out / "table.md", "table_csv": out / "table.csv", "runs_csv": out / "collisions.csv",
+             "provenance": out / "provenance.json"}
+    ref_name = "default" if ref == "default" else "paper's method"
+    files["table_md"].write_text(f"# {part.title}\n\n" + markdown(rows, xname, ref_name))
+    with files["table_csv"].open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
+        w.writeheader()
+        w.writerows(rows)
+    with files["runs_csv"].open("w", newline="") as f:
+        w2 = csv.writer(f)
+        w2.writerow(["label", "run", "collisions"])
+        for v in res.variants:
+            r = res.results[v.label]
+            for rid, c in zip(r.run_ids, r.collisions, strict=True):
+                w2.writerow([v.label, int(rid), int(c)])
+    prov = dict(provenance, experiment=f"beyond/{part.name}", seconds=res.seconds,
+                configs={label: c.to_dict() for label, c in res.configs.items()})
+    files["provenance"].write_text(json.dumps(prov, indent=2, default=str))
+    from .figures_beyond import plot_part  # matplotlib only when a report is written
+
+    fig = plot_part(res, rows, part.name, out)
+    if fig is not None:
+        files["figure"] = fig
+    return files

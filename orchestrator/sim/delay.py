@@ -1,0 +1,60 @@
+"""Sensing delay for the batch simulator (config [delay]; not in the paper).
+
+Every robot senses the others and the obstacles as they were d steps ago; its own position
+is current. The delayed sample time is max(t - d, 0). Without compensation the robot acts
+on the old sample as if it were the present (the controller's "now" is the sample time);
+with it, the traces are evaluated at the present (now = t) and each neighbour's pose is
+moved forward by its last sensed displacement (capped at one step length) times the age.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from core.kernels import sense_kernel
+from core.params import Config
+
+__all__ = ["DelayedSensing"]
+
+
+class DelayedSensing:
+    """The robots' pose history (the last d + 2 steps) and what a robot senses late."""
+
+    def __init__(self, cfg: Config, pos: np.ndarray) -> None:
+        self.d = cfg.delay.steps
+        self.compensate = cfg.delay.compensate
+        self.step = cfg.robot.step
+        self.rng2 = cfg.robot.sensing_range**2
+        self.hist: deque[np.ndarray] = deque([pos.copy()], maxlen=self.d + 2)  # newest last
+
+    def push(self, pos: np.ndarray) -> None:
+        self.hist.append(pos.copy())
+
+    def sample_time(self, t: int) -> int:
+        return max(t - self.d, 0)
+
+    def sense(self, t: int, pos: np.ndarray, traj: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """At step t: neighbour poses (R, n, n, 2) as used, their mask (R, n, n), the
+        obstacles sensed at the sample time (R, m, 2), sensed (R, n, m), and the
+        controller's "now"."""
+        ts = self.sample_time(t)
+        k = len(self.hist) - 1 - (t - ts)  # index of the pose sample at ts
+        nbr = self.hist[k]
+        if self.compensate and t > ts:
+            prev = self.hist[k - 1] if k >= 1 else nbr
+            v = nbr - prev
+            n = np.linalg.norm(v, axis=-1, keepdims=True)
+            v = np.where(n > self.step, v * (self.step / np.where(n > 0, n, 1.0)), v)  # a respawn: capped
+            nbr = nbr + (t - ts) * v
+        obs = np.ascontiguousarray(traj[:, ts])
+        R, n_rob, m = pos.shape[0], pos.shape[1], obs.shape[1]
+        sensed = np.empty((R, n_rob, m), dtype=bool)
+        sense_kernel(pos, obs, self.rng2, np.empty((R, n_rob, n_rob), dtype=bool), sensed)
+        diff = pos[:, :, None, :] - nbr[:, None, :, :]
+        mask = np.sum(diff * diff, axis=-1) <= self.rng2
+        mask[:, np.arange(n_rob), np.arange(n_rob)] = False
+        nbr_b = np.broadcast_to(nbr[:, None], (R, n_rob, n_rob, 2))
+        return nbr_b, mask, obs, sensed, float(t if self.compensate else ts)
