@@ -137,7 +137,8 @@ class SafetyParams:
     """
 
     horizon: int = 5  # steps of predicted trace checked
-    margin: float = 0.8  # clearance required, length units (collision radius is 0.40)
+    margin: float = 1.2  # clearance required, length units (collision radius is 0.40)
+    margin_growth: float = 0.15  # the margin grows by this much per step of the horizon
     headings: int = 32  # sampled directions, evenly spaced, the field's direction first
     records: int = 3  # at most this many records per trace: 1 static, 2 constant velocity, 3 the curve
     trace: Trace = "circle"  # with 3 records: "parabola" (Sec. III) or "circle" (see core.safety)
@@ -147,6 +148,7 @@ class SafetyParams:
     def __post_init__(self) -> None:
         _check(self.horizon >= 1, "safety.horizon", "must be >= 1")
         _check(self.margin >= 0, "safety.margin", "must be >= 0")
+        _check(self.margin_growth >= 0, "safety.margin_growth", "must be >= 0")
         _check(self.headings >= 1, "safety.headings", "must be >= 1")
         _check(1 <= self.records <= 3, "safety.records", "must be 1, 2 or 3")
         _check(self.trace in get_args(Trace), "safety.trace",

@@ -47,9 +47,10 @@ def heading_offsets(headings: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, inline="always")
-def _clearance(px, py, dx, dy, fut, g, mask, i, stop):
+def _clearance(px, py, dx, dy, fut, g, mask, i, stop, growth):
     """Least swept distance of the path p + k d (k = 0..H) from the masked obstacles'
-    future fut[g, j, 0..H]; returns early once it is below `stop`."""
+    future fut[g, j, 0..H], less growth * k in step k (the prediction's error grows with
+    time); returns early once it is below `stop`."""
     m = fut.shape[1]
     h = fut.shape[2] - 1
     best = math.inf
@@ -69,7 +70,7 @@ def _clearance(px, py, dx, dy, fut, g, mask, i, stop):
                 s = min(max(s, 0.0), 1.0)
             cx = rx + s * ex
             cy = ry + s * ey
-            c = math.sqrt(cx * cx + cy * cy)
+            c = math.sqrt(cx * cx + cy * cy) - growth * k
             if c < best:
                 best = c
                 if best < stop:
@@ -78,7 +79,7 @@ def _clearance(px, py, dx, dy, fut, g, mask, i, stop):
 
 
 @numba.njit(cache=True)
-def evade_kernel(p, d_field, fut, gi, mask, step, margin, offsets, out, keep, clear):
+def evade_kernel(p, d_field, fut, gi, mask, step, margin, growth, offsets, out, keep, clear):
     """Per row i: p (N,2) robot, d_field (N,2) the field's move this step, fut (G,M,H+1,2)
     obstacle positions at t = 0..H with row i using fut[gi[i]], mask (N,M) sensed.
     Writes out (N,2) the chosen move, keep (N,) whether it is the field's own, clear (N,)
@@ -90,7 +91,7 @@ def evade_kernel(p, d_field, fut, gi, mask, step, margin, offsets, out, keep, cl
         py = p[i, 1]
         fx = d_field[i, 0]
         fy = d_field[i, 1]
-        c0 = _clearance(px, py, fx, fy, fut, g, mask, i, -1.0)
+        c0 = _clearance(px, py, fx, fy, fut, g, mask, i, -math.inf, growth)
         out[i, 0] = fx
         out[i, 1] = fy
         keep[i] = True
@@ -104,7 +105,7 @@ def evade_kernel(p, d_field, fut, gi, mask, step, margin, offsets, out, keep, cl
             a = theta + offsets[k]
             dx = step * math.cos(a)
             dy = step * math.sin(a)
-            c = _clearance(px, py, dx, dy, fut, g, mask, i, min(margin, best))
+            c = _clearance(px, py, dx, dy, fut, g, mask, i, min(margin, best), growth)
             if c >= margin or c > best:
                 best = c
                 out[i, 0] = dx
@@ -132,7 +133,7 @@ def evade(p: np.ndarray, d_field: np.ndarray, fut: np.ndarray, mask: np.ndarray,
     evade_kernel(np.ascontiguousarray(p.reshape(n, 2), dtype=np.float64),
                  np.ascontiguousarray(d_field.reshape(n, 2), dtype=np.float64), fut_rows,
                  np.ascontiguousarray(gi), np.ascontiguousarray(spread(mask, (*lead, m)).reshape(n, m)),
-                 float(step), float(params.margin), heading_offsets(params.headings), out, keep, clear)
+                 float(step), float(params.margin), float(params.margin_growth), heading_offsets(params.headings), out, keep, clear)
     return out.reshape(*lead, 2), keep.reshape(lead), clear.reshape(lead)
 
 

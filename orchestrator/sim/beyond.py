@@ -61,7 +61,8 @@ ABLATIONS: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = (
     ("records=1", (("safety.records", 1),)), ("records=2", (("safety.records", 2),)),
     ("trace=parabola", (("safety.trace", "parabola"),)), ("reflect=off", (("safety.reflect", False),)),
     ("horizon=3", (("safety.horizon", 3),)), ("horizon=8", (("safety.horizon", 8),)),
-    ("margin=0.5", (("safety.margin", 0.5),)), ("margin=1.2", (("safety.margin", 1.2),)),
+    ("margin=0.8", (("safety.margin", 0.8),)), ("margin=1.6", (("safety.margin", 1.6),)),
+    ("growth=0", (("safety.margin_growth", 0.0),)), ("growth=0.3", (("safety.margin_growth", 0.3),)),
     ("headings=16", (("safety.headings", 16),)), ("headings=64", (("safety.headings", 64),)),
     ("envelope=on", (("safety.envelope", True),)),
 )
