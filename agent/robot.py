@@ -18,7 +18,7 @@ import numpy as np
 from core.control import displacement, velocity
 from core.geometry import make_arena
 from core.memory import ObstacleMemory
-from core.params import Config
+from core.params import BATCH_ONLY_METHODS, Config, ConfigError
 from core.perception import Perception
 
 __all__ = ["Robot", "warm_up"]
@@ -35,7 +35,10 @@ class Robot:
         self.arena = make_arena(cfg.arena)
         self.pos = np.array(pos, dtype=float).reshape(2)
         self.sensing2 = cfg.robot.sensing_range**2
-        self.memory = ObstacleMemory.empty((), self.m, cfg.prediction) if self.method == "pred" else None
+        if self.method in BATCH_ONLY_METHODS or cfg.delay.steps:
+            raise ConfigError(f"run.method {self.method!r} / delay.steps {cfg.delay.steps}: batch simulator only")
+        with_memory = self.method in ("pred", "safe")
+        self.memory = ObstacleMemory.empty((), self.m, cfg.prediction) if with_memory else None
         self.lives = 1
         self.last_pos = self.pos  # position at the last decided tick (before its move)
         self.last_sensed: list[int] = []  # ids of the robots within range at that tick

@@ -38,11 +38,11 @@ _GRACE = 5.0
 def _warm() -> None:
     """Import everything an agent imports and load every controller's kernels."""
     import agent.__main__  # noqa: F401  (numpy, numba, zenoh, the agent)
-    from core.params import METHODS, Config
+    from core.params import FLEET_METHODS, Config
 
     from .robot import warm_up
 
-    for method in METHODS:
+    for method in FLEET_METHODS:
         warm_up(Config().replace(run__method=method))
     gc.collect()
     gc.freeze()  # the children's collector never touches (and so never copies) these pages

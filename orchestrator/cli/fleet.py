@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from core.nodeopts import WorldOptions, add_option_args, given_options
-from core.params import METHODS, config_from_mapping
+from core.params import FLEET_METHODS, config_from_mapping
 
 from .common import add_config_args, add_live_args, load_args_config, say, serve_live
 
@@ -29,7 +29,7 @@ _WORLD_FLAGS = ("clock", "rate", "poses", "move_deadline", "pose_deadline", "cel
 def add_launch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", "-n", type=int)
     p.add_argument("--obstacles", "-m", type=int)
-    p.add_argument("--method", choices=METHODS)
+    p.add_argument("--method", choices=FLEET_METHODS)
     p.add_argument("--steps", "-T", type=int)
     # the world's options a person sets here: their flags, helps and defaults are core.nodeopts'
     add_option_args(p, WorldOptions, only=_WORLD_FLAGS, flags={"clock": "--mode"})
@@ -161,7 +161,7 @@ def cmd_bench_fleet(args: argparse.Namespace) -> int:
 
 def add_bench_fleet_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", "-n", type=int, nargs="+", help="fleet sizes (default: 10 40 80)")
-    p.add_argument("--method", default="pred", choices=list(METHODS))
+    p.add_argument("--method", default="pred", choices=list(FLEET_METHODS))
     p.add_argument("--obstacles", "-m", type=int, default=3)
     p.add_argument("--steps", type=int, help="fleet ticks per size (default: 300 / 200 / 100 by size)")
     p.add_argument("--barrier-ticks", type=int, help="ticks of each barrier per size (default: 600 / 400 / 200)")

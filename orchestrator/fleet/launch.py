@@ -31,7 +31,7 @@ from core import wire
 from core.bus import Bus, BusConfig, Inbox, auth
 from core.bus.spawn import SpawnerClient
 from core.nodeopts import AgentOptions, WorldOptions, options_to_data
-from core.params import Config
+from core.params import BATCH_ONLY_METHODS, Config, ConfigError
 from core.provenance import provenance
 from core.rundir import RunDir
 
@@ -169,6 +169,9 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     """
     o = opts or LaunchOptions()
     o.check()
+    if cfg.run.method in BATCH_ONLY_METHODS or cfg.delay.steps:
+        raise ConfigError(f"run.method {cfg.run.method!r} / delay.steps {cfg.delay.steps}: the batch simulator "
+                          "only (the fleet's delay is real)")
     run = wire.check_run_id(o.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}"
                                          f"-n{cfg.run.robots}-{secrets.token_hex(2)}")
     rd = RunDir(Path(o.out_root) / run).create()

@@ -1,7 +1,7 @@
 """THE acceptance test: a lockstep distributed run (router + world + 20 agent processes over
 real Zenoh, with the launch default: credentials per node and the router's access control)
-equals the batch simulator: n = 20, m = 2, 300 ticks, each method; every robot position at
-every tick bit for bit and the same collision events.
+equals the batch simulator: n = 20, m = 2, 300 ticks, each fleet method (the paper's three
+and "safe"); every robot position at every tick bit for bit and the same collision events.
 """
 
 import json
@@ -22,7 +22,7 @@ CFG = Config().replace(run__runs=1, run__robots=20, obstacles__count=2, run__ste
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("method", ["naive", "pred", "voro"])
+@pytest.mark.parametrize("method", ["naive", "pred", "voro", "safe"])
 def test_distributed_lockstep_equals_batch(method, tmp_path):
     cfg = CFG.replace(run__method=method)
     traj = []
