@@ -19,7 +19,9 @@ from .experiments import EXPERIMENTS, run_variants
 __all__ = ["bench_sim"]
 
 BENCH_VARIANTS = (("voro", {}), ("naive", {}), ("pred", {"prediction__scaling": "poly", "prediction__eta": 0.8}),
-                  ("pred", {"prediction__scaling": "exp", "prediction__alpha": 0.6}))
+                  ("pred", {"prediction__scaling": "exp", "prediction__alpha": 0.6}),
+                  ("safe", {"prediction__scaling": "poly", "prediction__eta": 0.8}),
+                  ("bound", {"prediction__scaling": "poly", "prediction__eta": 0.8}))
 
 
 def bench_sim(*, runs: int = 20, steps: int = 300, full: bool = False, workers: int = 2,
@@ -38,7 +40,7 @@ def bench_sim(*, runs: int = 20, steps: int = 300, full: bool = False, workers: 
             simulate(cfg)
             dt = time.perf_counter() - t0
             best = dt if best is None else min(best, dt)
-        label = method if not over else f"{method} ({over.get('prediction__scaling')})"
+        label = method if not over or method != "pred" else f"{method} ({over.get('prediction__scaling')})"
         ms = 1e3 * best / (runs * steps)
         rows.append({"variant": label, "runs": runs, "steps": steps, "ms_per_run_step": ms})
         say(f"{label:<14} {ms:7.3f} ms per run-step  (n=80, m=3, R={runs} batched, best of 3)")

@@ -6,10 +6,11 @@ Parts, each a list of variants run with common random numbers (one base seed):
   3x, 4.5x) for Naiv, the paper's method (poly eta=0.8), "safe" and "bound". Naiv and the
   paper's method are the very runs of Fig. 8 (same labels, same seeds).
 - fig5: the Fig. 5 settings (n=80, m=3, T=5000, R=20) for the paper's method and "safe".
-- ablation: "safe" at 3x and 4.5x with one knob changed at a time (records, trace,
-  horizon, margin, headings, envelope).
-- delay: every robot senses the world d steps late (d = 0, 1, 2, 4) at R=20, for Naiv,
-  the paper's method and the paper's method with delay compensation.
+- ablation: "safe" at 3x and 4.5x (T=1000, R=10) with one knob changed at a time
+  (records, trace, reflection, horizon, margin and its growth, headings, envelope).
+- delay: every robot senses the world d steps late (d = 0, 1, 2, 4) at speed 3x (T=1000,
+  R=20; at 1.5x the paper's method collides too rarely to compare), for Naiv, the paper's
+  method and the paper's method with delay compensation.
 """
 
 from __future__ import annotations
@@ -80,7 +81,7 @@ def _ablation_variants() -> tuple[Variant, ...]:
 def _delay_variants() -> tuple[Variant, ...]:
     out = []
     for d in DELAYS:
-        dl = (("delay.steps", d),)
+        dl = (("delay.steps", d), ("obstacles.speed_ratio", 3.0))
         out += [Variant(f"Naiv d={d}", "naive", dl, d, "naive"),
                 Variant(f"poly eta=0.8 d={d}", "pred", (*_POLY, *dl), d, "poly"),
                 Variant(f"poly eta=0.8 +comp d={d}", "pred", (*_POLY, *dl, ("delay.compensate", True)), d,
@@ -96,9 +97,9 @@ PARTS: dict[str, Part] = {
                   Variant("safe", "safe", _POLY, None, "safe")),
                  runs=20, steps=5000, quick_runs=2, quick_steps=500),
     "ablation": Part("ablation", "The layer's knobs, one at a time", _ablation_variants(),
-                     runs=20, steps=1000, quick_runs=2, quick_steps=200),
-    "delay": Part("delay", "Collisions against sensing delay (speed 1.5x, Fig. 5 settings)", _delay_variants(),
-                  runs=20, steps=5000, quick_runs=2, quick_steps=300),
+                     runs=10, steps=1000, quick_runs=2, quick_steps=200),
+    "delay": Part("delay", "Collisions against sensing delay (n=80, m=3, speed 3x)", _delay_variants(),
+                  runs=20, steps=1000, quick_runs=2, quick_steps=300),
 }
 
 

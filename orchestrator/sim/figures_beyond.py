@@ -78,7 +78,7 @@ def _delay(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> Non
     _lines(ax, rows, 0.0)
     ax.set_xlabel("sensing delay d (steps)")
     ax.set_ylabel(f"collisions per run of {steps} steps")
-    ax.set_title(f"n=80, m=3, speed 1.5x, R={runs}, common random numbers", fontsize=9)
+    ax.set_title(f"n=80, m=3, speed 3x, R={runs}, common random numbers", fontsize=9)
     ax.set_xticks(sorted({r["x"] for r in rows}))
     ax.legend(fontsize=7)
     fig.tight_layout()
