@@ -6,7 +6,7 @@ Parts, each a list of variants run with common random numbers (one base seed):
   3x, 4.5x) for Naiv, the paper's method (poly eta=0.8), "safe" and "bound". Naiv and the
   paper's method are the very runs of Fig. 8 (same labels, same seeds).
 - fig5: the Fig. 5 settings (n=80, m=3, T=5000, R=20) for the paper's method and "safe".
-- ablation: "safe" at 3x and 4.5x (T=1000, R=10) with one knob changed at a time
+- ablation: "safe" at 4.5x (T=1000, R=10, runs 0-9 of the speed part) with one knob changed at a time
   (records, trace, reflection, horizon, margin and its growth, headings, envelope).
 - delay: every robot senses the world d steps late (d = 0, 1, 2, 4) at speed 3x (T=1000,
   R=20; at 1.5x the paper's method collides too rarely to compare), for Naiv, the paper's
@@ -71,7 +71,7 @@ ABLATIONS: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = (
 
 def _ablation_variants() -> tuple[Variant, ...]:
     out = []
-    for v in (3.0, 4.5):
+    for v in (4.5,):  # where the goal is hardest (3x: see the speed part)
         for name, over in ABLATIONS:
             out.append(Variant(f"safe {name} speed={v:g}", "safe",
                                (*_POLY, ("obstacles.speed_ratio", v), *over), v, name))
@@ -86,6 +86,9 @@ def _delay_variants() -> tuple[Variant, ...]:
                 Variant(f"poly eta=0.8 d={d}", "pred", (*_POLY, *dl), d, "poly"),
                 Variant(f"poly eta=0.8 +comp d={d}", "pred", (*_POLY, *dl, ("delay.compensate", True)), d,
                         "poly+comp")]
+        if d in (0, DELAYS[-1]):  # the layer too, at both ends only (it costs ~4x the field)
+            out.append(Variant(f"safe +comp d={d}", "safe", (*_POLY, *dl, ("delay.compensate", True)), d,
+                               "safe+comp"))
     return tuple(out)
 
 
