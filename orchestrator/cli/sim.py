@@ -150,13 +150,13 @@ def _cmd_beyond(args: argparse.Namespace) -> int:
     workers = _workers(args)
     cfg = load_args_config(args)
     out = args.out or Path("results") / ("beyond-quick" if args.quick else "beyond")
+    prov = provenance(workers=workers)  # before any work: the code that ran is the code imported now
     for name in names:
         part = PARTS[name]
         runs = args.runs or (part.quick_runs if args.quick else part.runs)
         steps = args.steps or (part.quick_steps if args.quick else part.steps)
         say(f"beyond/{name}: {part.title}: {len(part.variants)} variants x R={runs} x T={steps}, "
             f"seed {args.seed}, {workers} worker(s) -> {out / name}")
-        prov = provenance(workers=workers)  # before the work: records the code that ran
         update, close = progress_bar(f"beyond/{name}", not args.no_progress)
         try:
             res = run_part(part, cfg, runs, steps, args.seed, workers, progress=update)
