@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,33 +27,10 @@ from core.scene import StepState, predict_traces
 from core.seeds import run_rngs
 from core.spawn import corner_clearance, initial_robots, respawn_point
 
+from .dense import DENSE_METHODS, simulate_dense
+from .result import BatchResult
+
 __all__ = ["BatchResult", "simulate"]
-
-
-@dataclass
-class BatchResult:
-    method: str
-    run_ids: np.ndarray  # (R,) run indices within the base seed
-    collisions: np.ndarray  # (R,) collisions per run
-    events: np.ndarray  # (E, 4) int: run index, step, robot, obstacle
-    metric_steps: np.ndarray  # (S,) steps at which V was sampled
-    potential: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (R, S)
-    final_positions: np.ndarray | None = None  # (R, n, 2)
-    seconds: float = 0.0
-
-    @staticmethod
-    def concat(parts: list[BatchResult]) -> BatchResult:
-        p0 = parts[0]
-        return BatchResult(
-            method=p0.method,
-            run_ids=np.concatenate([p.run_ids for p in parts]),
-            collisions=np.concatenate([p.collisions for p in parts]),
-            events=np.concatenate([p.events for p in parts]),
-            metric_steps=p0.metric_steps,
-            potential={k: np.concatenate([p.potential[k] for p in parts]) for k in p0.potential},
-            final_positions=np.concatenate([p.final_positions for p in parts]),
-            seconds=sum(p.seconds for p in parts),
-        )
 
 
 def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
@@ -69,6 +45,8 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     in order), with the predicted traces for method "pred"; they are computed only when an
     observer is given, and observing never changes the result.
     """
+    if cfg.run.method in DENSE_METHODS or cfg.delay.steps:  # docs/beyond.md's research runs
+        return simulate_dense(cfg, run_ids, progress, trajectory_hook, observer)
     t_start = time.perf_counter()
     rp, method = cfg.run, cfg.run.method
     run_ids = np.arange(rp.runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)
