@@ -60,5 +60,7 @@ def bench_sim(*, runs: int = 20, steps: int = 300, full: bool = False, workers: 
         say(f"full Fig. 5 protocol wall time: {wall:.1f} s ({wall / 60:.2f} min) with {workers} workers")
     if out:
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps({**result, **prov}, indent=2, default=str))
+        # the provenance's own "machine" (platform, cpu) and the bench's (its load) in one record
+        machine = {**prov.get("machine", {}), **result["machine"]}
+        out.write_text(json.dumps({**result, **prov, "machine": machine}, indent=2, default=str))
     return result
