@@ -20,7 +20,7 @@ from core.geometry import make_arena
 from core.memory import ObstacleMemory
 from core.metrics import potential_terms, swept_min_distance
 from core.obstacles import batch_trajectories
-from core.params import Config
+from core.params import Config, ConfigError
 from core.perception import Perception
 from core.scene import StepState, predict_traces
 from core.seeds import run_rngs
@@ -29,10 +29,11 @@ from core.spawn import initial_robots, respawn_point
 from .delay import DelayedSensing, sense_kernel
 from .result import BatchResult
 
-__all__ = ["DENSE_METHODS", "simulate_dense"]
+__all__ = ["DENSE_METHODS", "MAX_DENSE_ROBOTS", "simulate_dense"]
 
 _WITH_MEMORY = ("pred", "safe", "bound")
 DENSE_METHODS = ("safe", "bound")  # and any method with delay.steps > 0
+MAX_DENSE_ROBOTS = 2000  # an (R, n, n, 2) float pair array is 16 MB a run at 1,000 robots, 1.6 GB at 10,000
 
 
 def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
@@ -48,6 +49,9 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     in order), with the predicted traces for method "pred"; they are computed only when an
     observer is given, and observing never changes the result.
     """
+    if cfg.run.robots > MAX_DENSE_ROBOTS:
+        raise ConfigError(f"run.robots = {cfg.run.robots}: method {cfg.run.method!r} and sensing delay run on the "
+                          f"all-pairs step (quadratic in n), at most {MAX_DENSE_ROBOTS} robots")
     t_start = time.perf_counter()
     rp, method = cfg.run, cfg.run.method
     run_ids = np.arange(rp.runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)

@@ -30,6 +30,8 @@ from typing import Any
 
 from core.params import METHODS, Config
 
+from .dense import DENSE_METHODS
+
 __all__ = ["DEFAULT_SIZES", "add_arguments", "bench_scale", "density_overrides", "markdown"]
 
 DEFAULT_SIZES = (80, 320, 1280, 5120, 10240)
@@ -109,7 +111,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES), help="swarm sizes n")
-    p.add_argument("--methods", nargs="+", choices=METHODS, default=["naive", "pred", "voro"])
+    p.add_argument("--methods", nargs="+", choices=[m for m in METHODS if m not in DENSE_METHODS],
+                   default=["naive", "pred", "voro"],
+                   help="the cell-list methods (safe and bound run on the all-pairs step: docs/beyond.md)")
     p.add_argument("--steps", "-T", type=int, default=200)
     p.add_argument("--runs", "-R", type=int, default=2)
     p.add_argument("--seed", type=int, default=1)

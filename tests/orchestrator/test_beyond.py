@@ -8,6 +8,7 @@ from core.params import Config, ConfigError
 from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.sim.batch import simulate
 from orchestrator.sim.delay import DelayedSensing
+from orchestrator.sim.dense import MAX_DENSE_ROBOTS
 
 SMALL = Config().replace(run__runs=2, run__robots=12, run__steps=60, run__seed=5, obstacles__count=2,
                          obstacles__speed_ratio=3.0)
@@ -80,3 +81,9 @@ def test_experiment_beyond_writes_tables_and_figures(tmp_path):
               "speed/collisions.csv", "speed/provenance.json"):
         assert (tmp_path / f).is_file(), f
     assert "safe speed=4.5" in (tmp_path / "speed/table.md").read_text()
+
+
+def test_the_all_pairs_methods_refuse_a_swarm_too_big_for_them_before_any_work():
+    for over in ({"run__method": "safe"}, {"run__method": "naive", "delay__steps": 1}):
+        with pytest.raises(ConfigError, match="all-pairs"):
+            simulate(Config().replace(run__robots=MAX_DENSE_ROBOTS + 1, run__steps=1, **over))
