@@ -268,6 +268,7 @@ class Attach:
             "malformed": mon.malformed, "duplicates": mon.duplicates, "inbox_overflow": self.inbox.overflow,
             "world_record": None, "events": "events.jsonl", "events_db": EVENTS_DB,
             "events_restored": mon.restored, "events_from_log": mon.from_log, "log_known": mon.log_known,
+            "live_after_log": mon.live_after_log,
             "log_position": self.store.log_position() if self.store is not None else 0,
             "provenance": "provenance.json",
         }

@@ -72,9 +72,13 @@ class RunMonitor:
         self.collision_messages = 0  # every collision message heard, repeats included
         self.lost: dict[int, dict[str, Any]] = {}
         self.joined: dict[int, dict[str, Any]] = {}
-        self.duplicates = 0  # repeats heard live
+        self.duplicates = 0  # repeats heard live (a live copy of what the log gave first is none)
         self.from_log = 0  # events first learned from the world's event log (missed live)
         self.log_known = 0  # entries of the log already known (heard live, or read before)
+        # Read from the log, not yet heard live: the live copy may still be on its way (the
+        # subscription is made before the log is read, so the two overlap) and is no repeat.
+        self._logged_first: set[Any] = set()
+        self.live_after_log = 0
         self.malformed = 0
         self._logged: set[str] = set()
         self.restored = 0  # events an earlier monitor of this run had stored
@@ -183,13 +187,17 @@ class RunMonitor:
             self.collision_messages += 1
         store, ident = self._stores[kind], self._ident(kind, msg)
         if ident in store:
-            if live:
-                self.duplicates += 1
-            else:
+            if not live:
                 self.log_known += 1
+            elif ident in self._logged_first:
+                self._logged_first.discard(ident)
+                self.live_after_log += 1
+            else:
+                self.duplicates += 1
             return
         if not live:
             self.from_log += 1
+            self._logged_first.add(ident)
         rec = {"event": kind, **{k: list(v) if isinstance(v, tuple) else v for k, v in msg.items()
                                  if k not in ("v", "seq", "time")}, "sent_time": msg["time"]}
         store[ident] = rec

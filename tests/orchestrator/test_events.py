@@ -101,8 +101,13 @@ def test_a_page_of_the_event_log_is_stored_once_with_what_was_heard_live(tmp_pat
         assert (mon.from_log, mon.log_known, mon.duplicates, mon.collision_messages) == (2, 1, 0, 1)
         assert sorted(store.ids()) == ["collision/3/1", "collision/4/2", "lost/5"]
         store.set_log_position(3)
-        mon.handle(_collision(4, 2))  # heard live after reading it from the log: a duplicate
-        assert mon.duplicates == 1
+        # heard live after reading it from the log: the two paths overlap (the subscription is
+        # made before the log is read, and a reply may overtake a put), so the first live copy
+        # is no repeat; a second one is
+        mon.handle(_collision(4, 2))
+        assert (mon.live_after_log, mon.duplicates) == (1, 0)
+        mon.handle(_collision(4, 2))
+        assert (mon.live_after_log, mon.duplicates) == (1, 1)
     with EventStore(tmp_path / "e.sqlite") as store:
         assert store.log_position() == 3 and len(store.events()) == 3
 
