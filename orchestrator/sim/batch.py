@@ -10,25 +10,20 @@ or on how runs are split across workers (common random numbers).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
 
 from core.control import displacement, velocity
-from core.geometry import make_arena
 from core.grid import gather, near, pad, swept_hits
 from core.memory import SparseMemory
-from core.metrics import potential_terms
-from core.obstacles import batch_trajectories
 from core.params import Config
 from core.perception import Perception
 from core.scene import StepState, predict_traces
-from core.seeds import run_rngs
-from core.spawn import corner_clearance, initial_robots, respawn_point
+from core.spawn import corner_clearance, respawn_point
 
 from .dense import DENSE_METHODS, simulate_dense
-from .result import BatchResult
+from .result import BatchResult, Runs
 
 __all__ = ["BatchResult", "simulate"]
 
@@ -47,41 +42,14 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     """
     if cfg.run.method in DENSE_METHODS or cfg.delay.steps:  # docs/beyond.md's research runs
         return simulate_dense(cfg, run_ids, progress, trajectory_hook, observer)
-    t_start = time.perf_counter()
-    rp, method = cfg.run, cfg.run.method
-    run_ids = np.arange(rp.runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)
-    R, n, m, T = len(run_ids), rp.robots, cfg.obstacles.count, rp.steps
-    arena = make_arena(cfg.arena)
-    rngs = [run_rngs(rp.seed, int(r)) for r in run_ids]
-    rng_obs, rng_rob, rng_resp = ([g[k] for g in rngs] for k in ("obstacles", "robots", "respawn"))
-    traj = batch_trajectories(list(rng_obs), m, T, cfg.obstacles, cfg.obstacle_speed, arena)
-    pos = np.stack([initial_robots(g, n, arena, traj[i, 0], cfg.spawn) for i, g in enumerate(rng_rob)])
-
+    runs = Runs(cfg, run_ids, progress, trajectory_hook, observer, full_potential=cfg.run.full_potential)
+    method, R, n, m, T = runs.method, runs.R, runs.n, runs.m, runs.T
+    arena, traj, pos = runs.arena, runs.traj, runs.pos0
     # Who senses whom comes from cell lists (core.grid), so a step costs time linear in n at
     # constant density; neighbours and obstacles are in index order, as the agents have them.
     memory = SparseMemory((R, n), cfg.prediction) if method == "pred" else None
     rng_sense = cfg.robot.sensing_range
-    collisions = np.zeros(R, dtype=np.int64)
-    events: list[tuple[int, int, int, int]] = []
-    metric_steps = np.arange(0, T + 1, rp.metric_every)
-    pot = {k: np.empty((R, len(metric_steps))) for k in ("V", "V_eq5", "V_sensed", "rr", "ro", "rb")}
     rc = cfg.robot.collision_radius
-
-    def record_potential(k: int, p: np.ndarray, o: np.ndarray) -> None:
-        terms = potential_terms(p, o, arena, cfg.potential, cfg.robot.sensing_range, full=rp.full_potential)
-        for name in pot:
-            pot[name][:, k] = terms[name]
-
-    record_potential(0, pos, traj[:, 0])
-    if trajectory_hook:
-        trajectory_hook(0, pos, traj[:, 0])
-    if observer is not None:
-        hits: list[tuple[int, int, int]] = []  # (run index, robot, obstacle) of the last move
-
-        def observe(k: int, p: np.ndarray, o: np.ndarray, preds=None) -> None:
-            v = pot["V"][:, k // rp.metric_every] if k % rp.metric_every == 0 else None
-            observer(k, StepState.build(k, run_ids, p, o, hits, v, preds))
-            hits.clear()
     for t in range(T):
         obs = np.ascontiguousarray(traj[:, t])  # (R, m, 2)
         nbr_ids = pad(*near(pos, pos, rng_sense, exclude_self=True), (R, n))  # (R, n, K), -1: none
@@ -91,14 +59,14 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             memory.update(*sensed, obs, float(t))
             opos, otime, ocount, oids = memory.records(float(t))
             if observer is not None:  # the traces this step's controller fits, before it moves
-                observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, float(t), cfg.prediction, oids))
+                runs.observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, float(t), cfg.prediction, oids))
         else:
             oids = pad(*sensed, (R, n))
             opos = gather(oids, obs)[..., None, :]
             otime = np.full((*oids.shape, 1), float(t))
             ocount = (oids >= 0).astype(np.int64)
             if observer is not None:
-                observe(t, pos, obs)
+                runs.observe(t, pos, obs)
         perc = Perception(pos, np.asarray(float(t)), nbr_pos, nbr_ids >= 0, opos, otime, ocount)
         new = arena.project_inside(pos + displacement(velocity(perc, cfg, method), cfg, method))
 
@@ -106,30 +74,14 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             hit = swept_hits(pos, new, obs, traj[:, t + 1], rc)  # (H, 3): run index, robot, obstacle
             clear: dict[int, np.ndarray] = {}  # per run: the corners' clearance, shared by its respawns
             for r, i, j in hit.tolist():
-                events.append((int(run_ids[r]), t + 1, i, j))
-                if observer is not None:
-                    hits.append((r, i, j))
-                collisions[r] += 1
+                runs.collided(t, r, i, j)
                 if r not in clear:
                     clear[r] = corner_clearance(arena, traj[r, t + 1], cfg.spawn)
-                new[r, i] = respawn_point(rng_resp[r], arena, traj[r, t + 1], cfg.spawn, clear[r])
+                new[r, i] = respawn_point(runs.rng_resp[r], arena, traj[r, t + 1], cfg.spawn, clear[r])
             if memory is not None and len(hit):
                 respawned = np.zeros((R, n), dtype=bool)
                 respawned[hit[:, 0], hit[:, 1]] = True
                 memory.reset(respawned)
         pos = new
-        if (t + 1) % rp.metric_every == 0:
-            record_potential((t + 1) // rp.metric_every, pos, traj[:, t + 1])
-        if trajectory_hook:
-            trajectory_hook(t + 1, pos, traj[:, t + 1])
-        if progress:
-            progress(1)
-    if observer is not None:
-        observe(T, pos, traj[:, T])  # no decision is taken at the last step: no predictions
-
-    return BatchResult(
-        method=method, run_ids=run_ids, collisions=collisions,
-        events=np.array(events, dtype=np.int64).reshape(-1, 4),
-        metric_steps=metric_steps, potential=pot, final_positions=pos,
-        seconds=time.perf_counter() - t_start,
-    )
+        runs.stepped(t, pos)
+    return runs.result(pos)

@@ -10,24 +10,20 @@ Making it linear means the safety layer and the delayed sensing on cell lists: n
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
 
 from core.control import bound_velocity, displacement, velocity
-from core.geometry import make_arena
 from core.memory import ObstacleMemory
-from core.metrics import potential_terms, swept_min_distance
-from core.obstacles import batch_trajectories
+from core.metrics import swept_min_distance
 from core.params import Config, ConfigError
 from core.perception import Perception
 from core.scene import StepState, predict_traces
-from core.seeds import run_rngs
-from core.spawn import initial_robots, respawn_point
+from core.spawn import respawn_point
 
 from .delay import DelayedSensing, sense_kernel
-from .result import BatchResult
+from .result import BatchResult, Runs
 
 __all__ = ["DENSE_METHODS", "MAX_DENSE_ROBOTS", "simulate_dense"]
 
@@ -52,42 +48,15 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     if cfg.run.robots > MAX_DENSE_ROBOTS:
         raise ConfigError(f"run.robots = {cfg.run.robots}: method {cfg.run.method!r} and sensing delay run on the "
                           f"all-pairs step (quadratic in n), at most {MAX_DENSE_ROBOTS} robots")
-    t_start = time.perf_counter()
-    rp, method = cfg.run, cfg.run.method
-    run_ids = np.arange(rp.runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)
-    R, n, m, T = len(run_ids), rp.robots, cfg.obstacles.count, rp.steps
-    arena = make_arena(cfg.arena)
-    rngs = [run_rngs(rp.seed, int(r)) for r in run_ids]
-    rng_obs, rng_rob, rng_resp = ([g[k] for g in rngs] for k in ("obstacles", "robots", "respawn"))
-    traj = batch_trajectories(list(rng_obs), m, T, cfg.obstacles, cfg.obstacle_speed, arena)
-    pos = np.stack([initial_robots(g, n, arena, traj[i, 0], cfg.spawn) for i, g in enumerate(rng_rob)])
-
+    runs = Runs(cfg, run_ids, progress, trajectory_hook, observer, full_potential=True)
+    method, R, n, m, T = runs.method, runs.R, runs.n, runs.m, runs.T
+    arena, traj, pos = runs.arena, runs.traj, runs.pos0
     memory = ObstacleMemory.empty((R, n), m, cfg.prediction) if method in _WITH_MEMORY else None
     sensing2 = cfg.robot.sensing_range**2
     nbr_mask = np.empty((R, n, n), dtype=bool)
     sensed = np.empty((R, n, m), dtype=bool)
-    collisions = np.zeros(R, dtype=np.int64)
-    events: list[tuple[int, int, int, int]] = []
-    metric_steps = np.arange(0, T + 1, rp.metric_every)
-    pot = {k: np.empty((R, len(metric_steps))) for k in ("V", "V_eq5", "V_sensed", "rr", "ro", "rb")}
     rc = cfg.robot.collision_radius
     empty_obs = np.zeros((R, n, m, 1, 2))
-
-    def record_potential(k: int, p: np.ndarray, o: np.ndarray) -> None:
-        terms = potential_terms(p, o, arena, cfg.potential, cfg.robot.sensing_range)
-        for name in pot:
-            pot[name][:, k] = terms[name]
-
-    record_potential(0, pos, traj[:, 0])
-    if trajectory_hook:
-        trajectory_hook(0, pos, traj[:, 0])
-    if observer is not None:
-        hits: list[tuple[int, int, int]] = []  # (run index, robot, obstacle) of the last move
-
-        def observe(k: int, p: np.ndarray, o: np.ndarray, preds=None) -> None:
-            v = pot["V"][:, k // rp.metric_every] if k % rp.metric_every == 0 else None
-            observer(k, StepState.build(k, run_ids, p, o, hits, v, preds))
-            hits.clear()
     late = DelayedSensing(cfg, pos) if cfg.delay.steps > 0 else None
     for t in range(T):
         obs = traj[:, t]  # (R, m, 2)
@@ -104,13 +73,13 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
                 memory.update(sensed, np.broadcast_to(obs_s[:, None], (R, n, m, 2)), sample_t, cfg.prediction)
             opos, otime, ocount = memory.records(sample_t, cfg.prediction, sensed)
             if observer is not None:  # the traces this step's controller fits, before it moves
-                observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, now, cfg.prediction))
+                runs.observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, now, cfg.prediction))
         else:
             opos = np.broadcast_to(obs_s[:, None, :, None, :], (R, n, m, 1, 2)) if m else empty_obs
             otime = np.full((R, n, m, 1), sample_t)
             ocount = sensed.astype(np.int64)
             if observer is not None:
-                observe(t, pos, obs)
+                runs.observe(t, pos, obs)
         perc = Perception(pos, np.asarray(now), nbr_pos, nbr_mask, opos, otime, ocount)
         if method == "bound":  # the layer fed the true future of what is sensed now
             ahead = traj[:, np.minimum(np.arange(t, t + cfg.safety.horizon + 1), T)]  # (R, H+1, m, 2)
@@ -127,28 +96,12 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             if hit_robot.any():
                 for r, i in zip(*np.nonzero(hit_robot), strict=True):
                     j = int(np.argmin(dmin[r, i]))
-                    events.append((int(run_ids[r]), t + 1, int(i), j))
-                    if observer is not None:
-                        hits.append((int(r), int(i), j))
-                    collisions[r] += 1
-                    new[r, i] = respawn_point(rng_resp[r], arena, traj[r, t + 1], cfg.spawn)
+                    runs.collided(t, int(r), int(i), j)
+                    new[r, i] = respawn_point(runs.rng_resp[r], arena, traj[r, t + 1], cfg.spawn)
                 if memory is not None:
                     memory.reset(hit_robot)
         pos = new
         if late is not None:
             late.push(pos)
-        if (t + 1) % rp.metric_every == 0:
-            record_potential((t + 1) // rp.metric_every, pos, traj[:, t + 1])
-        if trajectory_hook:
-            trajectory_hook(t + 1, pos, traj[:, t + 1])
-        if progress:
-            progress(1)
-    if observer is not None:
-        observe(T, pos, traj[:, T])  # no decision is taken at the last step: no predictions
-
-    return BatchResult(
-        method=method, run_ids=run_ids, collisions=collisions,
-        events=np.array(events, dtype=np.int64).reshape(-1, 4),
-        metric_steps=metric_steps, potential=pot, final_positions=pos,
-        seconds=time.perf_counter() - t_start,
-    )
+        runs.stepped(t, pos)
+    return runs.result(pos)
