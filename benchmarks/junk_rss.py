@@ -4,7 +4,9 @@
 
 A lockstep fleet (4 robots, 400 ticks); at each burst tick, N puts of ~28 KB junk on move,
 ready, move/<junk> and pose keys through the run's router; RSS (MiB, psutil) of the world and
-the router before and after each burst and near the end. Numbers, not a test."""
+the router before and after each burst and near the end. Numbers, not a test.
+The fleet runs without auth (`auth=False`): the junk comes from a session of its own, which
+the router would refuse otherwise; with auth, only a robot's own keys could carry it."""
 import sys
 import tempfile
 from pathlib import Path
@@ -46,6 +48,6 @@ def progress(info):
         rss(f"t{t}")
 
 with tempfile.TemporaryDirectory() as d:
-    summary = launch(cfg, LaunchOptions(out_root=Path(d), run_id=run), progress=progress)
+    summary = launch(cfg, LaunchOptions(out_root=Path(d), run_id=run, auth=False), progress=progress)
     state["s"].close()
 print({"junk": N_JUNK, "malformed_world": summary["malformed"]["world"], **state["rss"]})
