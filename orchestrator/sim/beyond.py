@@ -27,6 +27,7 @@ import numpy as np
 from core.params import Config
 
 from .experiments import ExperimentResult, Variant, run_variants
+from .report import write_runs
 
 __all__ = ["PARTS", "Part", "markdown", "part_rows", "run_part", "write_part"]
 
@@ -168,13 +169,7 @@ def write_part(res: ExperimentResult, part: Part, out: Path, provenance: dict[st
         w = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
         w.writeheader()
         w.writerows(rows)
-    with files["runs_csv"].open("w", newline="") as f:
-        w2 = csv.writer(f)
-        w2.writerow(["label", "run", "collisions"])
-        for v in res.variants:
-            r = res.results[v.label]
-            for rid, c in zip(r.run_ids, r.collisions, strict=True):
-                w2.writerow([v.label, int(rid), int(c)])
+    write_runs(res, files["runs_csv"])
     prov = dict(provenance, experiment=f"beyond/{part.name}", seconds=res.seconds,
                 configs={label: c.to_dict() for label, c in res.configs.items()})
     files["provenance"].write_text(json.dumps(prov, indent=2, default=str))

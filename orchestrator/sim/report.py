@@ -11,7 +11,7 @@ import numpy as np
 
 from .experiments import ExperimentResult, Variant
 
-__all__ = ["potential_ratio", "summarize", "write_events", "write_report"]
+__all__ = ["potential_ratio", "summarize", "write_events", "write_report", "write_runs"]
 
 # The paper's Fig. 5 numbers, shown side by side (never used by any computation).
 PAPER_FIG5 = {
@@ -80,6 +80,17 @@ def markdown_table(rows: list[dict[str, Any]], paper: dict | None = None) -> str
     return "\n".join(lines) + "\n"
 
 
+def write_runs(res: ExperimentResult, path: Path) -> None:
+    """collisions.csv: the collisions of every run of every variant (label, run, collisions)."""
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["label", "run", "collisions"])
+        for v in res.variants:
+            r = res.results[v.label]
+            for rid, c in zip(r.run_ids, r.collisions, strict=True):
+                w.writerow([v.label, int(rid), int(c)])
+
+
 def write_events(res: ExperimentResult, path: Path) -> None:
     """events.csv: every collision of every run of every variant (label, run, step, robot, obstacle)."""
     with path.open("w", newline="") as f:
@@ -103,13 +114,7 @@ def write_report(res: ExperimentResult, out: Path, name: str, provenance: dict[s
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    with files["runs_csv"].open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["label", "run", "collisions"])
-        for v in res.variants:
-            r = res.results[v.label]
-            for rid, c in zip(r.run_ids, r.collisions):
-                w.writerow([v.label, int(rid), int(c)])
+    write_runs(res, files["runs_csv"])
     write_events(res, files["events"])
     arrays = {}
     for i, v in enumerate(res.variants):
