@@ -26,6 +26,7 @@ import numpy as np
 
 from core import wire
 from core.bus.clock import wait_inbox
+from core.latency import extrapolate
 
 from .session import AgentSession
 
@@ -39,6 +40,7 @@ class RealtimeLoop:
     def __init__(self, session: AgentSession) -> None:
         self.s = session
         self.nbrs: dict[int, tuple[float, list[float]]] = {}  # id -> (sample time, pos)
+        self.prev: dict[int, tuple[float, list[float]]] = {}  # id -> the sample before (compensation)
         self.obs: tuple[int, float, dict[int, list[float]]] | None = None  # newest world period: k, time, states
         self.obs_used = -1.0  # sample time of the last obstacle state recorded
         self.ages: list[float] = []
@@ -54,7 +56,12 @@ class RealtimeLoop:
             raise wire.WireError(f"pose of robot {msg['id']} on the key of robot {rid}")
         old = self.nbrs.get(rid)
         if old is None or msg["time"] > old[0]:
-            self.nbrs[rid] = (msg["time"], msg["pos"])
+            self._keep(rid, old, msg["time"], msg["pos"])
+
+    def _keep(self, rid: int, old: tuple[float, list[float]] | None, t: float, pos: list[float]) -> None:
+        if old is not None:
+            self.prev[rid] = old
+        self.nbrs[rid] = (t, pos)
 
     def view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
         cells, times = msg["cells"], msg.get("robot_time")
@@ -68,7 +75,7 @@ class RealtimeLoop:
                                                  strict=True)):
                     old = self.nbrs.get(rid)
                     if t >= too_old and (old is None or t > old[0]):
-                        self.nbrs[rid] = (t, xy[2 * j:2 * j + 2])
+                        self._keep(rid, old, t, xy[2 * j:2 * j + 2])
             if obstacles and k == self.obs[0]:
                 self.obs[2].update({o: oxy[2 * j:2 * j + 2] for j, o in enumerate(obstacles)})
 
@@ -79,6 +86,7 @@ class RealtimeLoop:
         rate = s.rate
         for rid in [k for k, (t, _) in self.nbrs.items() if now - t > s.expire]:
             del self.nbrs[rid]  # not heard from: gone, stopped, or out of our cells
+            self.prev.pop(rid, None)
             self.expired += 1
         if self.obs is not None and self.obs[1] > self.obs_used:
             _, t_obs, states = self.obs
@@ -88,6 +96,11 @@ class RealtimeLoop:
         # only robots the world still counts are sensed
         ids = sorted(k for k in self.nbrs if k != r.id and k in self.members)
         nbr = np.array([self.nbrs[k][1] for k in ids], dtype=float).reshape(len(ids), 2)
+        if r.cfg.delay.compensate and ids:  # each pose moved to the present (core.latency)
+            t1 = np.array([self.nbrs[k][0] for k in ids])
+            t0, p0 = zip(*(self.prev.get(k, self.nbrs[k]) for k in ids), strict=True)
+            nbr = extrapolate(nbr, np.array(p0, dtype=float).reshape(len(ids), 2),
+                              (t1 - np.array(t0)) * rate, (now - t1) * rate, r.cfg.robot.step)
         new = r.decide(now * rate, ids, nbr)
         used = set(r.last_sensed)
         ages = [now - self.nbrs[k][0] for k in ids if k in used]

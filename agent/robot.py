@@ -134,20 +134,25 @@ class Robot:
 
     def decide(self, now: float, ids: list[int], nbr: np.ndarray) -> np.ndarray:
         """Move at time `now` (steps) from the last `observe` and the neighbours' latest
-        poses nbr (K, 2), sorted by id. Returns (and adopts) the new position. Only those
-        within range go into the perception (the laws skip the others: the same numbers)."""
+        poses nbr (K, 2), sorted by id (already moved to the present by the loop when
+        compensating). Returns (and adopts) the new position. Only those within range go
+        into the perception (the laws skip the others: the same numbers)."""
         dx, dy = self.pos[0] - nbr[:, 0], self.pos[1] - nbr[:, 1]
         keep = np.flatnonzero(dx * dx + dy * dy <= self.sensing2)
         self.last_sensed = [ids[k] for k in keep.tolist()]
         nbr = nbr[keep].reshape(len(keep), 2)
         nbr_mask = np.ones(len(keep), dtype=bool)
+        seen_t = now if self.seen_t is None else self.seen_t
+        # compensate (core.latency): the traces at the present; without, the newest obstacle
+        # sample is taken for the present, as the batch does with delay.compensate = false
+        at = float(now) if self.cfg.delay.compensate else seen_t
         if self.memory is not None:
-            opos, otime, ocount = self.memory.records(now, self.cfg.prediction, self.seen)
+            opos, otime, ocount = self.memory.records(at, self.cfg.prediction, self.seen)
         else:
             opos = self.seen_pos[:, None, :]
-            otime = np.full((self.m, 1), now if self.seen_t is None else self.seen_t)
+            otime = np.full((self.m, 1), seen_t)
             ocount = self.seen.astype(np.int64)
-        return self._move(Perception(self.pos, np.asarray(float(now)), nbr, nbr_mask, opos, otime, ocount))
+        return self._move(Perception(self.pos, np.asarray(at), nbr, nbr_mask, opos, otime, ocount))
 
     def _move(self, perc: Perception) -> np.ndarray:
         v = velocity(perc, self.cfg, self.method)

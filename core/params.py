@@ -159,14 +159,17 @@ class SafetyParams:
 
 @dataclass(frozen=True, kw_only=True)
 class DelayParams:
-    """Sensing delay in the batch simulator (not in the paper; the fleet runs only steps = 0):
-    every robot senses the other robots and the obstacles as they were `steps` steps ago
-    (its own position is current). With `compensate`, the predicted traces are evaluated at
-    the present instead of at the sample time, and each neighbour's pose is moved forward
-    by its last sensed displacement (capped at one step length) times the age."""
+    """Acting on old data (not in the paper; core/latency.py). `steps`, batch simulator
+    only (the fleet runs steps = 0; its data is as old as the network makes it): every robot
+    senses the other robots and the obstacles as they were `steps` steps ago (its own
+    position is current). `compensate`, batch and realtime fleet: the predicted traces are
+    evaluated at the present instead of at the sample time, and each neighbour's pose is
+    moved forward by its last sensed displacement rate (capped at one step length per step)
+    times the age. Without it the newest sample is taken for the present. Lockstep and
+    steps = 0 have no age: there it changes nothing."""
 
     steps: int = 0
-    compensate: bool = False
+    compensate: bool = True
 
     def __post_init__(self) -> None:
         _check(self.steps >= 0, "delay.steps", "must be >= 0")

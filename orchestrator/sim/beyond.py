@@ -83,8 +83,9 @@ def _delay_variants() -> tuple[Variant, ...]:
     out = []
     for d in DELAYS:
         dl = (("delay.steps", d), ("obstacles.speed_ratio", 3.0))
-        out += [Variant(f"Naiv d={d}", "naive", dl, d, "naive"),
-                Variant(f"poly eta=0.8 d={d}", "pred", (*_POLY, *dl), d, "poly"),
+        off = (*dl, ("delay.compensate", False))
+        out += [Variant(f"Naiv d={d}", "naive", off, d, "naive"),
+                Variant(f"poly eta=0.8 d={d}", "pred", (*_POLY, *off), d, "poly"),
                 Variant(f"poly eta=0.8 +comp d={d}", "pred", (*_POLY, *dl, ("delay.compensate", True)), d,
                         "poly+comp")]
         if d in (0, DELAYS[-1]):  # the layer too, at both ends only (it costs ~4x the field)

@@ -14,6 +14,7 @@ from collections import deque
 import numba
 import numpy as np
 
+from core.latency import extrapolate
 from core.params import Config
 
 __all__ = ["DelayedSensing", "sense_kernel"]
@@ -63,10 +64,7 @@ class DelayedSensing:
         nbr = self.hist[k]
         if self.compensate and t > ts:
             prev = self.hist[k - 1] if k >= 1 else nbr
-            v = nbr - prev
-            n = np.linalg.norm(v, axis=-1, keepdims=True)
-            v = np.where(n > self.step, v * (self.step / np.where(n > 0, n, 1.0)), v)  # a respawn: capped
-            nbr = nbr + (t - ts) * v
+            nbr = extrapolate(nbr, prev, 1.0, float(t - ts), self.step)
         obs = np.ascontiguousarray(traj[:, ts])
         R, n_rob, m = pos.shape[0], pos.shape[1], obs.shape[1]
         sensed = np.empty((R, n_rob, m), dtype=bool)

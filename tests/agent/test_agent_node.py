@@ -216,3 +216,47 @@ def test_a_realtime_robot_the_world_no_longer_counts_leaves():
         return await asyncio.wait_for(task, 5)
 
     assert asyncio.run(go()) == "removed"
+
+
+def test_a_compensating_realtime_robot_moves_its_neighbours_to_the_present():
+    """Robot 7 is relayed twice, 0.1 s apart, moving 0.02 per 0.1 s; then it falls silent.
+    A compensating robot uses its pose carried forward to each decision time; one that does
+    not compensate uses the newest pose as sent."""
+    from agent.realtime import RealtimeLoop
+
+    def run(compensate):
+        clock = ManualClock()
+        cfg = CFG.replace(delay__compensate=compensate)
+        session, bus = joined((1.0, 1.0), clock, cfg=cfg, clock="realtime", rate=10.0, expire=5.0, relay=True)
+        loop = RealtimeLoop(session)
+        seen = []
+        decide = session.robot.decide
+        session.robot.decide = lambda now, ids, nbr: (seen.append((now, ids, nbr.copy())), decide(now, ids, nbr))[1]
+        cells = [[0, 0, [3, 7], []]]
+
+        async def go():
+            task = asyncio.create_task(loop.run())
+            session.inbox.offer(_tick(0, cells))
+            await clock.advance(0.0)
+            t0 = clock.now()
+            for k in range(2):
+                bus.deliver(_view(k, (0, 0), {(0, 0): ({3: (1.0, 1.0), 7: (2.0 + 0.02 * k, 1.5)}, {})},
+                                  seq=k + 1, time=t0 + 0.1 * k, times=[[t0, t0 + 0.1 * k]]))
+                await clock.advance(0.1)
+            n = len(seen)
+            await clock.advance(0.5)
+            session.inbox.offer(_tick(1, cells, end=True, seq=2))
+            await clock.advance(0.1)
+            await asyncio.wait_for(task, 5)
+            return t0, n
+
+        t0, n = asyncio.run(go())
+        return [(now, nbr[0]) for now, ids, nbr in seen[n:] if ids == [7]], t0
+
+    late, t0 = run(True)
+    assert len(late) >= 4
+    for now, p in late:  # now in steps (seconds x 10); the newest sample is at t0 + 0.1 s
+        age = now - (t0 + 0.1) * 10
+        assert age > 0 and np.allclose(p, [2.02 + 0.02 * age, 1.5], atol=1e-9)
+    raw, _ = run(False)
+    assert len(raw) >= 4 and all(np.array_equal(p, [2.02, 1.5]) for _, p in raw)

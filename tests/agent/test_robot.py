@@ -43,3 +43,19 @@ def test_empty_world_and_warm_up():
         assert isinstance(perc, Perception) and perc.obs_pos.shape[0] == 0
         new = r.step(0, {}, {})
         assert new.shape == (2,) and np.all(np.isfinite(new))
+
+
+def test_without_compensation_the_newest_obstacle_sample_is_taken_for_the_present():
+    """Realtime: decide at `now` from samples taken earlier. Compensating evaluates the
+    trace at `now`; not compensating acts as if `now` were the newest sample's time."""
+    cfg = Config().replace(run__method="pred", obstacles__count=1)
+    robots = {c: Robot(0, [5.0, 5.0], cfg.replace(delay__compensate=c), 1) for c in (True, False)}
+    for r in robots.values():
+        for t in range(3):  # an obstacle coming straight at the robot, sampled at t = 0, 1, 2
+            r.observe(float(t), np.array([[9.0 - 0.66 * t, 5.0]]), np.array([True]))
+    late = robots[False].decide(4.0, [], np.zeros((0, 2)))
+    fresh = Robot(0, [5.0, 5.0], cfg.replace(delay__compensate=True), 1)
+    for t in range(3):
+        fresh.observe(float(t), np.array([[9.0 - 0.66 * t, 5.0]]), np.array([True]))
+    assert np.array_equal(late, fresh.decide(2.0, [], np.zeros((0, 2))))
+    assert not np.array_equal(robots[True].decide(4.0, [], np.zeros((0, 2))), late)

@@ -57,8 +57,8 @@ def test_delayed_sensing_sees_the_past_and_compensation_extrapolates_it():
 
 def test_compensated_delay_runs_and_delay_zero_is_the_plain_simulator():
     base = SMALL.replace(run__method="pred")
-    assert np.array_equal(_traj(base.replace(delay__compensate=True)), _traj(base))
-    a = simulate(base.replace(delay__steps=2))
+    assert np.array_equal(_traj(base.replace(delay__compensate=False)), _traj(base))
+    a = simulate(base.replace(delay__steps=2, delay__compensate=False))
     b = simulate(base.replace(delay__steps=2, delay__compensate=True))
     assert a.collisions.shape == b.collisions.shape == (2,)
 
