@@ -1,0 +1,7 @@
+"""`python -m orchestrator.cli ...`: the same as the `foresight` command."""
+
+import sys
+
+from orchestrator.cli import main
+
+sys.exit(main())
