@@ -6,10 +6,12 @@ obstacles, and with relay the other robots' newest poses) or, without relay, the
 cell, each pose stamped with its sender's clock — keeps the newest pose of every
 neighbour and forgets those not heard from for `expire` seconds (and ignores those the
 world no longer counts, per its latest tick), records a new obstacle
-sample with its own time, decides, moves, and publishes its pose under its cell.
+sample timed on the world's period grid (`_grid_time`), decides, moves, and publishes its pose under its cell.
 
 Times are converted to steps as seconds × rate, so the predictor (core.memory,
-core.prediction) sees the real, irregular sample times on the scale of its parameters.
+core.prediction) sees the sample times on the scale of its parameters, and the traces
+are evaluated at the decision time (with `delay.compensate`, the default; core/latency.py,
+which also carries each neighbour's pose forward to it).
 The robot reports its achieved control rate and the age of the data it decided on
 (now - sample time of every neighbour pose and obstacle state it used), p50 / p99.
 
@@ -43,6 +45,7 @@ class RealtimeLoop:
         self.prev: dict[int, tuple[float, list[float]]] = {}  # id -> the sample before (compensation)
         self.obs: tuple[int, float, dict[int, list[float]]] | None = None  # newest world period: k, time, states
         self.obs_used = -1.0  # sample time of the last obstacle state recorded
+        self.epoch: float | None = None  # the world's period grid: period k holds from epoch + k / rate
         self.ages: list[float] = []
         self.expired = 0
         self.members: set[int] = set()  # the robots the world counted at its latest tick
@@ -89,8 +92,8 @@ class RealtimeLoop:
             self.prev.pop(rid, None)
             self.expired += 1
         if self.obs is not None and self.obs[1] > self.obs_used:
-            _, t_obs, states = self.obs
-            r.observe(t_obs * rate, *r.obstacle_arrays(states))
+            k, t_obs, states = self.obs
+            r.observe(self._grid_time(k, t_obs) * rate, *r.obstacle_arrays(states))
             self.obs_used = t_obs
         # a neighbour the world has dropped (silent too long) may wake up and talk again:
         # only robots the world still counts are sensed
@@ -114,6 +117,19 @@ class RealtimeLoop:
         s.focus(r.last_pos, new)  # where the world last heard of us, and where we go
         s.send_pose(new)
         s.stats.ticks += 1
+
+    def _grid_time(self, k: int, stamp: float) -> float:
+        """When world period k's obstacle state holds. The obstacles move one step per world
+        period and the world starts period k on an absolute deadline, epoch + k / rate, but
+        stamps its views a little later (its lateness, >= 0, tens of ms). Timing the records
+        by their stamps would put that jitter into every velocity the predictor fits (and
+        compensation extrapolates it over the data's age), so the records are timed on the
+        grid: the least stamp - k / rate seen is the epoch. A world that fell a whole period
+        behind restarts its deadlines later; then the epoch moves up with it."""
+        x = stamp - k / self.s.rate
+        if self.epoch is None or x < self.epoch or x > self.epoch + 1.0 / self.s.rate:
+            self.epoch = x
+        return self.epoch + k / self.s.rate
 
     def _on_tick(self, tick: dict[str, Any]) -> str | None:
         """The world's latest period: who it counts. "removed" once it no longer counts us."""

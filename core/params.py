@@ -46,6 +46,7 @@ FLEET_METHODS: tuple[str, ...] = tuple(m for m in METHODS if m not in BATCH_ONLY
 Scaling = Literal["poly", "exp"]
 SpeedMode = Literal["constant", "saturate"]
 Trace = Literal["parabola", "circle"]
+FirstSight = Literal["static", "disc"]
 
 
 class ConfigError(ForesightError, ValueError):
@@ -145,16 +146,23 @@ class SafetyParams:
     trace: Trace = "circle"  # with 3 records: "parabola" (Sec. III) or "circle" (see core.safety)
     envelope: bool = False  # circle trace: also the model's straight and tightest turns from now
     reflect: bool = True  # mirror predicted positions that leave the arena back in (walls reflect)
+    # an obstacle seen once has no heading: "static" at its record; "disc": anywhere within
+    # v (age + k) of it in step k (v the obstacle model's speed; age > 0 only with delayed data)
+    first_sight: FirstSight = "static"
+    age_growth: float = 0.0  # the margin grows by this per step of a record's age (delayed data)
 
     def __post_init__(self) -> None:
         _check(self.horizon >= 1, "safety.horizon", "must be >= 1")
         _check(self.margin >= 0, "safety.margin", "must be >= 0")
         _check(self.margin_growth >= 0, "safety.margin_growth", "must be >= 0")
+        _check(self.age_growth >= 0, "safety.age_growth", "must be >= 0")
         _check(self.headings >= 1, "safety.headings", "must be >= 1")
         _check(1 <= self.records <= 3, "safety.records", "must be 1, 2 or 3")
         _check(self.trace in get_args(Trace), "safety.trace",
                f"must be one of {get_args(Trace)}, got {self.trace!r}")
         _check(not (self.envelope and self.trace != "circle"), "safety.envelope", 'needs trace = "circle"')
+        _check(self.first_sight in get_args(FirstSight), "safety.first_sight",
+               f"must be one of {get_args(FirstSight)}, got {self.first_sight!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

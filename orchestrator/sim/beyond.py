@@ -10,7 +10,8 @@ Parts, each a list of variants run with common random numbers (one base seed):
   (records, trace, reflection, horizon, margin and its growth, headings, envelope).
 - delay: every robot senses the world d steps late (d = 0, 1, 2, 4) at speed 3x (T=1000,
   R=20; at 1.5x the paper's method collides too rarely to compare), for Naiv, the paper's
-  method and the paper's method with delay compensation.
+  method and "safe", each with and without delay compensation (Naiv without only), and
+  "bound" (the true future of what was sensed late).
 """
 
 from __future__ import annotations
@@ -83,14 +84,15 @@ def _delay_variants() -> tuple[Variant, ...]:
     out = []
     for d in DELAYS:
         dl = (("delay.steps", d), ("obstacles.speed_ratio", 3.0))
-        off = (*dl, ("delay.compensate", False))
+        off, on = (*dl, ("delay.compensate", False)), (*dl, ("delay.compensate", True))
         out += [Variant(f"Naiv d={d}", "naive", off, d, "naive"),
                 Variant(f"poly eta=0.8 d={d}", "pred", (*_POLY, *off), d, "poly"),
-                Variant(f"poly eta=0.8 +comp d={d}", "pred", (*_POLY, *dl, ("delay.compensate", True)), d,
-                        "poly+comp")]
-        if d in (0, DELAYS[-1]):  # the layer too, at both ends only (it costs ~4x the field)
-            out.append(Variant(f"safe +comp d={d}", "safe", (*_POLY, *dl, ("delay.compensate", True)), d,
-                               "safe+comp"))
+                Variant(f"poly eta=0.8 +comp d={d}", "pred", (*_POLY, *on), d, "poly+comp"),
+                Variant(f"safe d={d}", "safe", (*_POLY, *off), d, "safe"),
+                Variant(f"safe +comp d={d}", "safe", (*_POLY, *on), d, "safe+comp"),
+                # the layer fed the true future of what was sensed d steps late: what no
+                # predictor can win back (the obstacles that came into range in the meantime)
+                Variant(f"bound d={d}", "bound", (*_POLY, *on), d, "bound")]
     return tuple(out)
 
 

@@ -27,9 +27,7 @@ def _lines(ax, rows: list[dict[str, Any]], floor: float) -> None:
             continue
         xs = [r["x"] for r in rs]
         ys = [max(r["collisions_mean"], floor) for r in rs]
-        ls = ":" if fam == "safe+comp" else "-"  # measured at the two ends only
-        ax.errorbar(xs, ys, yerr=[r["collisions_std"] for r in rs], marker=mk, capsize=3, color=col, label=lab,
-                    ls=ls)
+        ax.errorbar(xs, ys, yerr=[r["collisions_std"] for r in rs], marker=mk, capsize=3, color=col, label=lab)
 
 
 def _speed(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None:

@@ -260,3 +260,36 @@ def test_a_compensating_realtime_robot_moves_its_neighbours_to_the_present():
         assert age > 0 and np.allclose(p, [2.02 + 0.02 * age, 1.5], atol=1e-9)
     raw, _ = run(False)
     assert len(raw) >= 4 and all(np.array_equal(p, [2.02, 1.5]) for _, p in raw)
+
+
+def test_realtime_obstacle_records_are_timed_on_the_world_s_period_grid_not_by_jittery_stamps():
+    """The world starts period k at epoch + k / rate and stamps its views a few ms late, by a
+    varying amount. The records' times must be regular (one step apart): the velocity the
+    predictor fits must not carry the stamps' jitter."""
+    from agent.realtime import RealtimeLoop
+
+    clock = ManualClock()
+    cfg = Config().replace(run__method="pred", obstacles__count=1)
+    session, bus = joined((1.0, 1.0), clock, cfg=cfg, clock="realtime", rate=10.0, expire=5.0, relay=True)
+    loop = RealtimeLoop(session)
+    cells = [[0, 0, [3], []]]
+    late = [0.03, 0.0, 0.02, 0.045]
+
+    async def go():
+        task = asyncio.create_task(loop.run())
+        session.inbox.offer(_tick(0, cells))
+        await clock.advance(0.0)
+        t0 = clock.now()
+        for k, lag in enumerate(late):
+            bus.deliver(_view(k, (0, 0), {(0, 0): ({3: (1.0, 1.0)}, {0: (4.0 - 0.3 * k, 1.0)})},
+                              seq=k + 1, time=t0 + 0.1 * k + lag))
+            await clock.advance(0.1)
+        session.inbox.offer(_tick(1, cells, end=True, seq=2))
+        await clock.advance(0.1)
+        await asyncio.wait_for(task, 5)
+        return t0
+
+    t0 = asyncio.run(go())
+    times = session.robot.memory.time[0, : len(late)]  # newest first, in steps
+    assert np.allclose(-np.diff(times), 1.0, atol=1e-9)  # one step apart, whatever the stamps
+    assert abs(times[0] - (t0 + 0.3) * 10) < 1e-6  # on the grid of the least-late stamp (period 1)

@@ -145,3 +145,24 @@ def test_safety_and_delay_keys_are_checked(tmp_path, text, key):
     f.write_text(text)
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_config(f)
+
+
+def test_first_sight_keeps_away_from_a_once_seen_obstacle_by_how_far_it_may_have_gone():
+    """One record, 2 steps old, 3 to the side of the robot's path: static, it is clear; seen
+    once with no heading (first_sight "disc"), at 3x it may be 2.64 nearer already, so the layer
+    leaves the field and moves away from it. With two records it has a heading: no change."""
+    cfg = Config().replace(obstacles__speed_ratio=3.0, safety__first_sight="disc")
+    field = np.array([CFG.robot.step, 0.0])
+    seen = Perception.build(np.array([5.0, 5.0]), obs_pos=np.array([[[5.0, 8.0], [5.0, 8.0], [5.0, 8.0]]]),
+                            obs_time=np.array([[-2.0, -2.0, -2.0]]), obs_count=np.array([1]), now=0.0)
+    fut = predicted_future(seen, cfg.safety, cfg.obstacles.turn_radius_min)
+    _, keep_static, _ = evade(seen.pos, field, fut, seen.obs_mask, CFG.robot.step, cfg.safety)
+    from core.safety import first_sight_spread
+    w0, w1 = first_sight_spread(seen, cfg)
+    assert np.allclose(w0, 2 * 3.0 * CFG.robot.step) and np.allclose(w1, 3.0 * CFG.robot.step)
+    move, keep, _ = evade(seen.pos, field, fut, seen.obs_mask, CFG.robot.step, cfg.safety, w0, w1)
+    assert keep_static and not keep and move[1] < 0
+    twice = Perception.build(seen.pos, obs_pos=seen.obs_pos, obs_time=np.array([[-2.0, -3.0, -3.0]]),
+                             obs_count=np.array([2]), now=0.0)
+    assert not first_sight_spread(twice, cfg)[0].any()
+    assert np.array_equal(velocity(twice, cfg, "safe"), velocity(twice, cfg.replace(safety__first_sight="static"), "safe"))
