@@ -10,8 +10,9 @@ Parts, each a list of variants run with common random numbers (one base seed):
   (records, trace, reflection, horizon, margin and its growth, headings, envelope).
 - delay: every robot senses the world d steps late (d = 0, 1, 2, 4) at speed 3x (T=1000,
   R=20; at 1.5x the paper's method collides too rarely to compare), for Naiv, the paper's
-  method and "safe", each with and without delay compensation (Naiv without only), and
-  "bound" (the true future of what was sensed late).
+  method and "safe", each with and without delay compensation (Naiv without only), "safe"
+  with compensation and first_sight = "disc", and "bound" (the true future of what was
+  sensed late).
 """
 
 from __future__ import annotations
@@ -90,6 +91,8 @@ def _delay_variants() -> tuple[Variant, ...]:
                 Variant(f"poly eta=0.8 +comp d={d}", "pred", (*_POLY, *on), d, "poly+comp"),
                 Variant(f"safe d={d}", "safe", (*_POLY, *off), d, "safe"),
                 Variant(f"safe +comp d={d}", "safe", (*_POLY, *on), d, "safe+comp"),
+                Variant(f"safe +comp +first sight d={d}", "safe", (*_POLY, *on, ("safety.first_sight", "disc")), d,
+                        "safe+comp+disc"),
                 # the layer fed the true future of what was sensed d steps late: what no
                 # predictor can win back (the obstacles that came into range in the meantime)
                 Variant(f"bound d={d}", "bound", (*_POLY, *on), d, "bound")]

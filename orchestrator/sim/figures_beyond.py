@@ -17,7 +17,8 @@ __all__ = ["plot_part"]
 STYLE = {"naive": ("Naiv", "#1f77b4", "s"), "poly": ("paper's method (poly η=0.8)", "#2ca02c", "o"),
          "safe": ("safe (field + evasive layer)", "#d62728", "^"), "bound": ("bound (true future)", "#7f7f7f", "v"),
          "poly+comp": ("paper's method + delay compensation", "#9467bd", "D"),
-         "safe+comp": ("safe + delay compensation", "#ff7f0e", "P")}
+         "safe+comp": ("safe + delay compensation", "#ff7f0e", "P"),
+         "safe+comp+disc": ("safe + compensation + first-sight disc", "#8c564b", "X")}
 
 
 def _lines(ax, rows: list[dict[str, Any]], floor: float) -> None:
