@@ -5,7 +5,7 @@ compensation (issue 10, part 2), in one run.
         --steps 1000 --speed 3 --out docs/results/beyond/fleet-delay
 
 Every run is `foresight launch --mode realtime --rate 10 --method pred` (the paper's method,
-poly eta = 0.8 as in the batch delay table) with obstacles at `--speed` x the robot's speed,
+poly eta = 0.8 as in the batch delay table; `--method safe`: with the evasive layer) with obstacles at `--speed` x the robot's speed,
 and, for a delay > 0, a fault plan that holds back everything every agent receives by that
 many seconds from tick 0 to the end (`do = "delay"`, `direction = "in"`). Each (N, delay)
 runs compensation on and off back to back, in an order that alternates, with the same world
@@ -34,9 +34,9 @@ def plan(path: Path, n: int, seconds: float) -> Path:
 
 
 def one(n: int, delay: float, comp: bool, a: argparse.Namespace, work: Path) -> dict:
-    run = f"n{n}-d{round(delay * 1000)}-{'comp' if comp else 'raw'}"
+    run = f"{a.method}-n{n}-d{round(delay * 1000)}-{'comp' if comp else 'raw'}"
     cmd = [sys.executable, "-m", "orchestrator.cli", "launch", "--mode", "realtime", "--rate", str(a.rate),
-           "-n", str(n), "-m", "3", "--method", "pred", "-T", str(a.steps), "--seed", str(a.seed),
+           "-n", str(n), "-m", "3", "--method", a.method, "-T", str(a.steps), "--seed", str(a.seed),
            "--set", "prediction.scaling=poly", "--set", "prediction.eta=0.8", "--set", f"obstacles.speed_ratio={a.speed}",
            "--set", f"delay.compensate={'true' if comp else 'false'}", "--out", str(work / run),
            "--no-progress"]
@@ -50,7 +50,7 @@ def one(n: int, delay: float, comp: bool, a: argparse.Namespace, work: Path) -> 
     (summary,) = (work / run).glob("*/summary.json")
     s = json.loads(summary.read_text())
     ticks = s["ticks"]
-    return {"robots": n, "delay_ms": round(delay * 1000), "compensate": comp, "status": s["status"],
+    return {"method": a.method, "robots": n, "delay_ms": round(delay * 1000), "compensate": comp, "status": s["status"],
             "ticks": ticks, "collisions": s["collisions"],
             "per_1000_ticks": round(1000 * s["collisions"] / ticks, 2) if ticks else None,
             "agents_lost": s["agents_lost"], "data_age_ms": s.get("data_age_ms"),
@@ -66,6 +66,7 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=10.0)
     ap.add_argument("--speed", type=float, default=3.0, help="obstacle speed / robot speed")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--method", default="pred", choices=["naive", "pred", "safe"])
     ap.add_argument("--out", type=Path, help="directory for rows.json and table.md")
     a = ap.parse_args()
     rows = []
@@ -79,7 +80,8 @@ def main() -> int:
                     rows.append(r)
                     print(json.dumps({x: r[x] for x in r if x != "faults"}), file=sys.stderr, flush=True)
                 k += 1
-    lines = ["| N | added delay ms | compensation | collisions per 1000 ticks | collisions | robots lost | "
+    lines = [f"method {a.method}, obstacle speed {a.speed:g}x, {a.steps} ticks at {a.rate:g} Hz, world seed {a.seed}",
+             "", "| N | added delay ms | compensation | collisions per 1000 ticks | collisions | robots lost | "
              "data age p50 / p99 ms | status |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         age = r["data_age_ms"] or {}
