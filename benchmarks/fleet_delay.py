@@ -88,7 +88,9 @@ def main() -> int:
         lines.append(f"| {r['robots']} | {r['delay_ms']} | {'on' if r['compensate'] else 'off'} | "
                      f"{r['per_1000_ticks']} | {r['collisions']} | {r['agents_lost']} | "
                      f"{age.get('p50')} / {age.get('p99')} | {r['status']} |")
-    info = {"date": time.strftime("%Y-%m-%d %H:%M %Z"), "seconds": round(time.time() - t0),
+    rev = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parent).stdout.strip() or None
+    info = {"date": time.strftime("%Y-%m-%d %H:%M %Z"), "seconds": round(time.time() - t0), "revision": rev,
             "cpus": os.cpu_count(), "platform": platform.platform(), "load_average_end": os.getloadavg(),
             "argv": sys.argv[1:]}
     print("\n".join(lines))

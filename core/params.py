@@ -139,7 +139,7 @@ class SafetyParams:
     """
 
     horizon: int = 5  # steps of predicted trace checked
-    margin: float = 1.2  # clearance required, length units (collision radius is 0.40)
+    margin: float = 1.6  # clearance required, length units (collision radius is 0.40; docs/beyond.md)
     margin_growth: float = 0.15  # the margin grows by this much per step of the horizon
     headings: int = 32  # sampled directions, evenly spaced, the field's direction first
     records: int = 3  # at most this many records per trace: 1 static, 2 constant velocity, 3 the curve

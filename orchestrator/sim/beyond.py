@@ -34,6 +34,9 @@ from .report import write_runs
 __all__ = ["PARTS", "Part", "markdown", "part_rows", "run_part", "write_part"]
 
 _POLY = (("prediction.scaling", "poly"), ("prediction.eta", 0.8))
+# The ablation and delay parts were made with the layer's first default margin, 1.2; they
+# keep it, so that they reproduce their tables in docs/results/beyond/ (the default is now 1.6).
+_M12 = (("safety.margin", 1.2),)
 SPEEDS = (1.5, 3.0, 4.5)
 DELAYS = (0, 1, 2, 4)
 
@@ -77,14 +80,14 @@ def _ablation_variants() -> tuple[Variant, ...]:
     for v in (4.5,):  # where the goal is hardest (3x: see the speed part)
         for name, over in ABLATIONS:
             out.append(Variant(f"safe {name} speed={v:g}", "safe",
-                               (*_POLY, ("obstacles.speed_ratio", v), *over), v, name))
+                               (*_POLY, *_M12, ("obstacles.speed_ratio", v), *over), v, name))
     return tuple(out)
 
 
 def _delay_variants() -> tuple[Variant, ...]:
     out = []
     for d in DELAYS:
-        dl = (("delay.steps", d), ("obstacles.speed_ratio", 3.0))
+        dl = (("delay.steps", d), ("obstacles.speed_ratio", 3.0), *_M12)
         off, on = (*dl, ("delay.compensate", False)), (*dl, ("delay.compensate", True))
         out += [Variant(f"Naiv d={d}", "naive", off, d, "naive"),
                 Variant(f"poly eta=0.8 d={d}", "pred", (*_POLY, *off), d, "poly"),
