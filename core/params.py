@@ -17,24 +17,9 @@ from typing import Any, Literal, get_args
 from core.errors import ForesightError
 
 __all__ = [
-    "BATCH_ONLY_METHODS",
-    "FLEET_METHODS",
-    "METHODS",
-    "ArenaParams",
-    "Config",
-    "ConfigError",
-    "DelayParams",
-    "DensityParams",
-    "ObstacleParams",
-    "PotentialParams",
-    "PredictionParams",
-    "RobotParams",
-    "RunParams",
-    "SafetyParams",
-    "SpawnParams",
-    "load_config",
-    "parse_set_items",
-    "read_toml",
+    "BATCH_ONLY_METHODS", "FLEET_METHODS", "METHODS", "ArenaParams", "Config", "ConfigError", "DelayParams",
+    "DensityParams", "ObstacleParams", "PotentialParams", "PredictionParams", "RobotParams", "RunParams",
+    "SafetyParams", "SpawnParams", "load_config", "parse_set_items", "read_toml",
 ]
 
 # "safe": the paper's field plus the evasive layer over the predicted traces (core.safety);
@@ -146,35 +131,30 @@ class SafetyParams:
     trace: Trace = "circle"  # with 3 records: "parabola" (Sec. III) or "circle" (see core.safety)
     envelope: bool = False  # circle trace: also the model's straight and tightest turns from now
     reflect: bool = True  # mirror predicted positions that leave the arena back in (walls reflect)
-    # an obstacle seen once has no heading: "static" at its record; "disc": anywhere within
-    # v (age + k) of it in step k (v the obstacle model's speed; age > 0 only with delayed data)
+    # seen once, no heading: "static", or "disc": within v (age + k) of its record (v: model speed)
     first_sight: FirstSight = "static"
     age_growth: float = 0.0  # the margin grows by this per step of a record's age (delayed data)
 
     def __post_init__(self) -> None:
         _check(self.horizon >= 1, "safety.horizon", "must be >= 1")
-        _check(self.margin >= 0, "safety.margin", "must be >= 0")
-        _check(self.margin_growth >= 0, "safety.margin_growth", "must be >= 0")
-        _check(self.age_growth >= 0, "safety.age_growth", "must be >= 0")
+        for key in ("margin", "margin_growth", "age_growth"):
+            _check(getattr(self, key) >= 0, f"safety.{key}", "must be >= 0")
         _check(self.headings >= 1, "safety.headings", "must be >= 1")
         _check(1 <= self.records <= 3, "safety.records", "must be 1, 2 or 3")
-        _check(self.trace in get_args(Trace), "safety.trace",
-               f"must be one of {get_args(Trace)}, got {self.trace!r}")
+        for key, kinds in (("trace", Trace), ("first_sight", FirstSight)):
+            value = getattr(self, key)
+            _check(value in get_args(kinds), f"safety.{key}", f"must be one of {get_args(kinds)}, got {value!r}")
         _check(not (self.envelope and self.trace != "circle"), "safety.envelope", 'needs trace = "circle"')
-        _check(self.first_sight in get_args(FirstSight), "safety.first_sight",
-               f"must be one of {get_args(FirstSight)}, got {self.first_sight!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
 class DelayParams:
-    """Acting on old data (not in the paper; core/latency.py). `steps`, batch simulator
-    only (the fleet runs steps = 0; its data is as old as the network makes it): every robot
-    senses the other robots and the obstacles as they were `steps` steps ago (its own
-    position is current). `compensate`, batch and realtime fleet: the predicted traces are
-    evaluated at the present instead of at the sample time, and each neighbour's pose is
-    moved forward by its last sensed displacement rate (capped at one step length per step)
-    times the age. Without it the newest sample is taken for the present. Lockstep and
-    steps = 0 have no age: there it changes nothing."""
+    """Acting on old data (not in the paper; core/latency.py). `steps` (batch only; a fleet's
+    data is as old as the network makes it): robots sense the others and the obstacles as
+    they were `steps` ago (own position current). `compensate` (batch and realtime fleet):
+    traces evaluated at the present, neighbour poses carried forward by their last
+    displacement rate (capped at one step per step); without, the newest sample is taken
+    for the present. Data without age (lockstep, steps = 0): no effect."""
 
     steps: int = 0
     compensate: bool = True

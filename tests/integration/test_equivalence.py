@@ -24,7 +24,8 @@ CFG = Config().replace(run__runs=1, run__robots=20, obstacles__count=2, run__ste
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("method", ["naive", "pred", "voro", "safe"])
 def test_distributed_lockstep_equals_batch(method, tmp_path):
-    cfg = CFG.replace(run__method=method)
+    # "safe" at its default margin (1.6) dodges everything here; at 0.8 it collides 3 times
+    cfg = CFG.replace(run__method=method, **({"safety__margin": 0.8} if method == "safe" else {}))
     traj = []
     res = simulate(cfg, trajectory_hook=lambda t, p, o: traj.append(p[0].copy()))
     expected_events = [tuple(e[1:]) for e in res.events.tolist()]
