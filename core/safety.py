@@ -50,8 +50,8 @@ def heading_offsets(headings: int) -> np.ndarray:
 def _clearance(px, py, dx, dy, fut, g, mask, i, stop, growth, w0, w1):
     """Least swept distance of the path p + k d (k = 0..H) from the masked obstacles'
     future fut[g, j, 0..H], less growth * k in step k (the prediction's error grows with
-    time) and less obstacle j's own uncertainty w0[i, j] + w1[i, j] k (zero unless
-    `first_sight`); returns early once it is below `stop`."""
+    time) and less obstacle j's own uncertainty w0[i, j] + w1[i, j] k (`stale_spread`; zero
+    unless `first_sight` or `age_growth`); returns early once it is below `stop`."""
     m = fut.shape[1]
     h = fut.shape[2] - 1
     best = math.inf
@@ -159,7 +159,7 @@ def layer(perc: Perception, cfg: Config, v: np.ndarray, d: np.ndarray, fut: np.n
     mask = perc.obs_mask
     w0 = w1 = None
     if fut_is_own and (cfg.safety.first_sight == "disc" or cfg.safety.age_growth > 0):
-        w0, w1 = first_sight_spread(perc, cfg)
+        w0, w1 = stale_spread(perc, cfg)
     if fut.ndim == mask.ndim + 3:  # several futures per obstacle (the envelope)
         q = fut.shape[-3]
         fut = fut.reshape(*fut.shape[:-4], fut.shape[-4] * q, *fut.shape[-2:])
@@ -170,7 +170,7 @@ def layer(perc: Perception, cfg: Config, v: np.ndarray, d: np.ndarray, fut: np.n
     return np.where(keep[..., None], v, move)
 
 
-def first_sight_spread(perc: Perception, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+def stale_spread(perc: Perception, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     """(spread_now, spread_rate) (..., M): how far each sensed obstacle may be from its
     predicted position now, and how fast that grows per step, from the age a of its newest
     record (perc.now - its time; 0 without delay):

@@ -157,12 +157,12 @@ def test_first_sight_keeps_away_from_a_once_seen_obstacle_by_how_far_it_may_have
                             obs_time=np.array([[-2.0, -2.0, -2.0]]), obs_count=np.array([1]), now=0.0)
     fut = predicted_future(seen, cfg.safety, cfg.obstacles.turn_radius_min)
     _, keep_static, _ = evade(seen.pos, field, fut, seen.obs_mask, CFG.robot.step, cfg.safety)
-    from core.safety import first_sight_spread
-    w0, w1 = first_sight_spread(seen, cfg)
+    from core.safety import stale_spread
+    w0, w1 = stale_spread(seen, cfg)
     assert np.allclose(w0, 2 * 3.0 * CFG.robot.step) and np.allclose(w1, 3.0 * CFG.robot.step)
     move, keep, _ = evade(seen.pos, field, fut, seen.obs_mask, CFG.robot.step, cfg.safety, w0, w1)
     assert keep_static and not keep and move[1] < 0
     twice = Perception.build(seen.pos, obs_pos=seen.obs_pos, obs_time=np.array([[-2.0, -3.0, -3.0]]),
                              obs_count=np.array([2]), now=0.0)
-    assert not first_sight_spread(twice, cfg)[0].any()
+    assert not stale_spread(twice, cfg)[0].any()
     assert np.array_equal(velocity(twice, cfg, "safe"), velocity(twice, cfg.replace(safety__first_sight="static"), "safe"))
