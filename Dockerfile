@@ -25,11 +25,11 @@ RUN useradd --create-home --uid 10001 --user-group --shell /usr/sbin/nologin for
  && chown foresight:foresight /runs
 
 # .dockerignore lets in only pyproject.toml, README.md and the four packages. A plain
-# install (package discovery picks up core.bus); the import check fails the build if any
+# install (package discovery picks up foresight.bus); the import check fails the build if any
 # node module is missing from site-packages.
 COPY . /opt/foresight
 RUN pip install /opt/foresight \
- && cd / && python -c "import core.bus, agent.node, world.node, orchestrator.cli, orchestrator.fleet.attach, orchestrator.fleet.launch"
+ && cd / && python -c "import foresight.bus, agent.node, world.node, orchestrator.cli, orchestrator.fleet.attach, orchestrator.fleet.launch"
 
 USER foresight
 WORKDIR /home/foresight
@@ -37,7 +37,7 @@ WORKDIR /home/foresight
 # Compile the numba kernels once, into the image (NUMBA_CACHE_DIR): otherwise every agent
 # container would compile them again at start-up. Batch shapes (the world's judge) and one
 # robot's shapes (an agent), for each controller.
-RUN python -c "from core.params import Config; from agent.robot import warm_up; from orchestrator.sim.batch import simulate; [(warm_up(c), simulate(c)) for c in (Config().replace(run__method=m, run__runs=1, run__robots=3, obstacles__count=1, run__steps=5) for m in ('naive', 'pred', 'voro'))]"
+RUN python -c "from foresight.core.params import Config; from agent.robot import warm_up; from orchestrator.sim.batch import simulate; [(warm_up(c), simulate(c)) for c in (Config().replace(run__method=m, run__runs=1, run__robots=3, obstacles__count=1, run__steps=5) for m in ('naive', 'pred', 'voro'))]"
 
 # A named volume mounted here starts with this ownership, so the non-root nodes can write.
 VOLUME ["/runs"]

@@ -4,7 +4,7 @@
 #   FORESIGHT_ROBOTS=40 docker compose up --build --scale agent=40
 #
 # Every node is a Zenoh *client* of the router, with an explicit endpoint
-# (tcp/router:7447) and multicast scouting off (core.bus.BusConfig turns it off for every
+# (tcp/router:7447) and multicast scouting off (foresight.bus.BusConfig turns it off for every
 # session, in every mode; nothing here can turn it on). The `swarm` network is internal:
 # no traffic leaves the compose network at run time. See docs/compose.md.
 #
@@ -29,7 +29,7 @@ services:
   router:
     <<: *node
     command:
-      - core.bus.router
+      - foresight.bus.router
       - --listen
       - tcp/0.0.0.0:7447
       - --lease-ms
@@ -106,7 +106,7 @@ services:
       - --startup-timeout
       - "${FORESIGHT_STARTUP_TIMEOUT:-300}"
       - --move-deadline
-      - "${FORESIGHT_MOVE_DEADLINE:-}"    # unset: the world's default (core/nodeopts.py)
+      - "${FORESIGHT_MOVE_DEADLINE:-}"    # unset: the world's default (foresight/core/nodeopts.py)
       - --pose-deadline
       - "${FORESIGHT_POSE_DEADLINE:-}"
       - --auth-file
@@ -152,7 +152,7 @@ services:
         condition: service_started
 
 configs:
-  # the world's run parameters (the rest keep core.params' calibrated defaults); agents get
+  # the world's run parameters (the rest keep foresight.core.params' calibrated defaults); agents get
   # them from the world in their join reply
   run_config:
     content: |

@@ -1,6 +1,6 @@
 """`python -m agent --run RUN --connect tcp/127.0.0.1:PORT [--id K] [--stats-dir DIR] [--options-json FILE]`.
 
-The options are core.nodeopts.AgentOptions (`--help` lists them with their defaults).
+The options are foresight.core.nodeopts.AgentOptions (`--help` lists them with their defaults).
 Exit codes: 0 the run ended, 2 could not join or connect (or a bad option), 3 the world went
 away, 4 the world dropped this robot, 5 idle timeout, 130 stopped by a signal.
 """
@@ -11,11 +11,11 @@ import asyncio
 import dataclasses
 import logging
 
-from core.bus import Bus, auth, exit_now, install_stop_signals
-from core.bus.config import parse_node_command
-from core.bus.proc import run_node
-from core.errors import ForesightError
-from core.nodeopts import AgentOptions
+from foresight.bus import Bus, auth, exit_now, install_stop_signals
+from foresight.bus.config import parse_node_command
+from foresight.bus.proc import run_node
+from foresight.core.errors import ForesightError
+from foresight.core.nodeopts import AgentOptions
 
 from .node import JoinError, WorldGone, ask_to_join, fault_windows, run_agent
 

@@ -17,8 +17,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from core import wire
-from core.bus.clock import wait_inbox
+from foresight import wire
+from foresight.bus.clock import wait_inbox
 
 from .session import AgentSession
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from core.bus.clock import Clock
-from core.bus.faults import FaultyBus, windows_from_json
-from core.nodeopts import AgentOptions, NodeOptionsError
+from foresight.bus.clock import Clock
+from foresight.bus.faults import FaultyBus, windows_from_json
+from foresight.core.nodeopts import AgentOptions, NodeOptionsError
 
 from .lockstep import LockstepLoop
 from .realtime import RealtimeLoop

@@ -8,14 +8,14 @@ neighbour and forgets those not heard from for `expire` seconds (and ignores tho
 world no longer counts, per its latest tick), records a new obstacle
 sample timed on the world's period grid (`_grid_time`), decides, moves, and publishes its pose under its cell.
 
-Times are converted to steps as seconds × rate, so the predictor (core.memory,
-core.prediction) sees the sample times on the scale of its parameters, and the traces
-are evaluated at the decision time (with `delay.compensate`, the default; core/latency.py,
+Times are converted to steps as seconds × rate, so the predictor (foresight.core.memory,
+foresight.core.prediction) sees the sample times on the scale of its parameters, and the traces
+are evaluated at the decision time (with `delay.compensate`, the default; foresight/core/latency.py,
 which also carries each neighbour's pose forward to it).
 The robot reports its achieved control rate and the age of the data it decided on
 (now - sample time of every neighbour pose and obstacle state it used), p50 / p99.
 
-Every time here is the session's clock (`AgentSession.clock`, core/bus/clock.py): the
+Every time here is the session's clock (`AgentSession.clock`, foresight/bus/clock.py): the
 loop's monotonic clock by default, a test's own clock when it drives the loop.
 """
 
@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from core import wire
-from core.bus.clock import wait_inbox
-from core.latency import extrapolate
+from foresight import wire
+from foresight.bus.clock import wait_inbox
+from foresight.core.latency import extrapolate
 
 from .session import AgentSession
 
@@ -99,7 +99,7 @@ class RealtimeLoop:
         # only robots the world still counts are sensed
         ids = sorted(k for k in self.nbrs if k != r.id and k in self.members)
         nbr = np.array([self.nbrs[k][1] for k in ids], dtype=float).reshape(len(ids), 2)
-        if r.cfg.delay.compensate and ids:  # each pose moved to the present (core.latency)
+        if r.cfg.delay.compensate and ids:  # each pose moved to the present (foresight.core.latency)
             t1 = np.array([self.nbrs[k][0] for k in ids])
             t0, p0 = zip(*(self.prev.get(k, self.nbrs[k]) for k in ids), strict=True)
             nbr = extrapolate(nbr, np.array(p0, dtype=float).reshape(len(ids), 2),

@@ -15,11 +15,11 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from core.control import displacement, velocity
-from core.geometry import make_arena
-from core.memory import ObstacleMemory
-from core.params import BATCH_ONLY_METHODS, Config, ConfigError
-from core.perception import Perception
+from foresight.core.control import displacement, velocity
+from foresight.core.geometry import make_arena
+from foresight.core.memory import ObstacleMemory
+from foresight.core.params import BATCH_ONLY_METHODS, Config, ConfigError
+from foresight.core.perception import Perception
 
 __all__ = ["Robot", "warm_up"]
 
@@ -143,7 +143,7 @@ class Robot:
         nbr = nbr[keep].reshape(len(keep), 2)
         nbr_mask = np.ones(len(keep), dtype=bool)
         seen_t = now if self.seen_t is None else self.seen_t
-        # compensate (core.latency): the traces at the present; without, the newest obstacle
+        # compensate (foresight.core.latency): the traces at the present; without, the newest obstacle
         # sample is taken for the present, as the batch does with delay.compensate = false
         at = float(now) if self.cfg.delay.compensate else seen_t
         if self.memory is not None:

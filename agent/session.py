@@ -26,13 +26,13 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
-from core import wire
-from core.bus import Inbox, Sample
-from core.bus.clock import Clock, LoopClock
-from core.errors import ForesightError
-from core.inbound import receive
-from core.nodeopts import AgentOptions
-from core.params import ConfigError, config_from_mapping
+from foresight import wire
+from foresight.bus import Inbox, Sample
+from foresight.bus.clock import Clock, LoopClock
+from foresight.core.errors import ForesightError
+from foresight.core.inbound import receive
+from foresight.core.nodeopts import AgentOptions
+from foresight.core.params import ConfigError, config_from_mapping
 
 from .robot import Robot, warm_up
 
@@ -77,7 +77,7 @@ class AgentStats:
     data_age_sample: list[float] = field(default_factory=list)
     expired: int = 0
     sensed_time: dict[str, float] = field(default_factory=dict)
-    faults: dict[str, int] = field(default_factory=dict)  # injected message faults (core.bus.faults)
+    faults: dict[str, int] = field(default_factory=dict)  # injected message faults (foresight.bus.faults)
 
 
 class CellSink(Protocol):

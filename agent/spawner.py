@@ -28,7 +28,7 @@ import sys
 import time
 import traceback
 
-from core.bus.proc import PARENT_ENV, die_with_parent, exit_now
+from foresight.bus.proc import PARENT_ENV, die_with_parent, exit_now
 
 __all__ = ["main"]
 
@@ -38,7 +38,7 @@ _GRACE = 5.0
 def _warm() -> None:
     """Import everything an agent imports and load every controller's kernels."""
     import agent.__main__  # noqa: F401  (numpy, numba, zenoh, the agent)
-    from core.params import FLEET_METHODS, Config
+    from foresight.core.params import FLEET_METHODS, Config
 
     from .robot import warm_up
 

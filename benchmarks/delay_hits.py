@@ -6,7 +6,7 @@ Runs `safe` with delayed sensing (speed 3x, compensation on, the batch simulator
 every collision, looks at the step before it: how many records of the obstacle the robot
 held (0: not sensed at the sample time; 1: no heading; 2: constant velocity; 3: the
 curve) and how far the layer's predicted position of it at the present was from its true
-position. The layer is wrapped to keep the futures it computed (core.control.layer); the
+position. The layer is wrapped to keep the futures it computed (foresight.core.control.layer); the
 run itself is unchanged.
 """
 
@@ -17,10 +17,10 @@ from collections import Counter
 
 import numpy as np
 
-import core.control as control
-from core.geometry import make_arena
-from core.params import Config
-from core.traces import predicted_future
+import foresight.core.control as control
+from foresight.core.geometry import make_arena
+from foresight.core.params import Config
+from foresight.core.traces import predicted_future
 from orchestrator.sim.batch import simulate
 
 

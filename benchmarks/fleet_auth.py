@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 
 VARIANTS = {"off": {"auth": False}, "auth": {"auth": True}, "tls": {"auth": True, "tls": True}}

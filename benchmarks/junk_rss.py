@@ -14,9 +14,9 @@ from pathlib import Path
 import psutil
 import zenoh
 
-from core import wire
-from core.bus import BusConfig
-from core.params import Config
+from foresight import wire
+from foresight.bus import BusConfig
+from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 
 N_JUNK = int(sys.argv[1]) if len(sys.argv) > 1 else 10_000

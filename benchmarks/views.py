@@ -26,10 +26,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # runnable from a checkout
 
 from agent.session import AgentSession
-from core import wire
-from core.bus import Sample
-from core.nodeopts import AgentOptions, WorldOptions
-from core.params import Config
+from foresight import wire
+from foresight.bus import Sample
+from foresight.core.nodeopts import AgentOptions, WorldOptions
+from foresight.core.params import Config
 from world.session import WorldSession
 
 

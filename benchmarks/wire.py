@@ -1,7 +1,7 @@
 """Encode and decode cost of every wire message kind, in µs per message.
 
-    python benchmarks/wire.py                      # the current core.wire
-    git show REV:core/wire.py > /tmp/wire_old.py   # an older single-file revision ...
+    python benchmarks/wire.py                      # the current foresight.wire
+    git show REV:foresight/wire.py > /tmp/wire_old.py   # an older single-file revision ...
     python benchmarks/wire.py --baseline /tmp/wire_old.py   # ... timed in the same run
 
 The messages are the sizes a fleet of 80 robots and 3 obstacles sends (seeded, so every
@@ -30,8 +30,8 @@ from types import ModuleType
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # runnable from a checkout
 
-from core import wire
-from core.params import Config
+from foresight import wire
+from foresight.core.params import Config
 
 
 def samples() -> dict[str, dict]:

@@ -8,7 +8,7 @@
 services:
   router:
     command:
-      - core.bus.router
+      - foresight.bus.router
       - --listen
       - tcp/0.0.0.0:7447
       - --lease-ms

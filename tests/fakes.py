@@ -1,6 +1,6 @@
-"""Stand-ins for a node's surroundings: `FakeBus` (core.bus.Bus: records what a node declares
+"""Stand-ins for a node's surroundings: `FakeBus` (foresight.bus.Bus: records what a node declares
 and puts; delivers only what a test queues in a ring, `FakeBus.deliver`, or answers to a
-query, `FakeBus.answer`) and `ManualClock` (core.bus.clock: time moves when the test says)."""
+query, `FakeBus.answer`) and `ManualClock` (foresight.bus.clock: time moves when the test says)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import asyncio
 import heapq
 import itertools
 
-from core.bus import IncomingQuery, Sample
+from foresight.bus import IncomingQuery, Sample
 
 
 class FakeHandle:
@@ -89,7 +89,7 @@ class FakeQuery(IncomingQuery):
 
 
 class ManualClock:
-    """A core.bus.clock.Clock whose time moves only in `advance`. `advance(dt)` moves it in
+    """A foresight.bus.clock.Clock whose time moves only in `advance`. `advance(dt)` moves it in
     steps to every due sleeper and returns once the node has run as far as it can at the new
     time (every task is waiting again: on this clock, or on its inbox)."""
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import grimp
 
-PACKAGES = ("core", "agent", "world", "orchestrator")
+PACKAGES = ("foresight", "agent", "world", "orchestrator")
 ROOT = Path(__file__).resolve().parent.parent
 MAX_LINES = 400
 

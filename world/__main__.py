@@ -1,6 +1,6 @@
 """`python -m world --run RUN --connect tcp/127.0.0.1:PORT [--config-json cfg.json] [--out DIR] [--options-json FILE]`.
 
-The options are core.nodeopts.WorldOptions (`--help` lists them with their defaults). A bad
+The options are foresight.core.nodeopts.WorldOptions (`--help` lists them with their defaults). A bad
 option or an unreadable config is one line on stderr and exit code 2.
 """
 
@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import asyncio
 
-from core.bus import Bus, exit_now, install_stop_signals
-from core.bus.config import parse_node_command
-from core.bus.proc import run_node
-from core.errors import ForesightError
-from core.nodeopts import WorldOptions
+from foresight.bus import Bus, exit_now, install_stop_signals
+from foresight.bus.config import parse_node_command
+from foresight.bus.proc import run_node
+from foresight.core.errors import ForesightError
+from foresight.core.nodeopts import WorldOptions
 
 from .node import load_config, run_world
 

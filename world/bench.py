@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from core import wire
-from core.bus import Sample
-from core.nodeopts import WorldOptions
-from core.params import Config
+from foresight import wire
+from foresight.bus import Sample
+from foresight.core.nodeopts import WorldOptions
+from foresight.core.params import Config
 
 from .lockstep import LockstepWorld
 from .session import WorldSession
@@ -38,7 +38,7 @@ __all__ = ["bench_world"]
 
 
 class _CountingBus:
-    """Stands in for core.bus.Bus: every put is counted, nothing is sent."""
+    """Stands in for foresight.bus.Bus: every put is counted, nothing is sent."""
 
     def __init__(self) -> None:
         self.puts = 0

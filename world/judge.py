@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from core.geometry import Arena
+from foresight.core.geometry import Arena
 
 __all__ = ["INSIDE_TOL", "STEP_TOL", "judge_move"]
 

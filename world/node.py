@@ -11,9 +11,9 @@ import json
 import logging
 from typing import Any
 
-from core.bus.clock import Clock
-from core.nodeopts import NodeOptionsError, WorldOptions
-from core.params import Config, ConfigError, config_from_mapping
+from foresight.bus.clock import Clock
+from foresight.core.nodeopts import NodeOptionsError, WorldOptions
+from foresight.core.params import Config, ConfigError, config_from_mapping
 
 from .lockstep import LockstepWorld
 from .realtime import RealtimeWorld

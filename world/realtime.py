@@ -18,7 +18,7 @@ period. A hit orders a respawn (a new life); poses of the old life still in flig
 ignored. A robot that stays silent for `silent_timeout` is dropped (`lost`, reason
 `silent`); a killed one at once, through liveliness.
 
-Every time here is the session's clock (`WorldSession.clock`, core/bus/clock.py): the loop's
+Every time here is the session's clock (`WorldSession.clock`, foresight/bus/clock.py): the loop's
 monotonic clock by default, a test's own clock when it drives the world period by period.
 """
 
@@ -138,7 +138,7 @@ class RealtimeWorld:
             s.event("collision", tick=h.tick, robot=h.robot, obstacle=h.obstacle, pos=list(h.respawn))
             s.order_respawn(h.tick, h.robot, h.respawn)
         # periodic samples (the next period brings newer ones): dropped under congestion
-        # rather than stalling the router (core.bus.Bus.put)
+        # rather than stalling the router (foresight.bus.Bus.put)
         if s.o.relay:
             times = {rid: self.pose_time.get(rid, now) for rid in sim.pos}
             cells = s.publish_cells(sim.t, robots=True, drop=True, times=times)

@@ -21,12 +21,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from core import wire
-from core.bus import Inbox, IncomingQuery, Sample
-from core.bus.clock import Clock, LoopClock, wait_inbox
-from core.inbound import receive
-from core.nodeopts import WorldOptions
-from core.params import Config
+from foresight import wire
+from foresight.bus import Inbox, IncomingQuery, Sample
+from foresight.bus.clock import Clock, LoopClock, wait_inbox
+from foresight.core.inbound import receive
+from foresight.core.nodeopts import WorldOptions
+from foresight.core.params import Config
 
 from .judge import judge_move
 from .record import WorldRecord

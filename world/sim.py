@@ -5,7 +5,7 @@ drive it from the wire.
 It reproduces orchestrator/sim/batch.py's `simulate` for run 0 of a base seed: the same three
 random streams (re-derived here, the world never imports the orchestrator), the obstacles
 stepped online with one `rng.random((m, DRAWS_PER_STEP))` per step, `initial_robots` for
-ids 0..n-1, the batch's swept judge (`core.grid.swept_hits`, cell lists: linear in the
+ids 0..n-1, the batch's swept judge (`foresight.core.grid.swept_hits`, cell lists: linear in the
 robots), and `respawn_point` drawn in ascending robot id for the robots hit in one step.
 """
 
@@ -15,13 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.geometry import make_arena
-from core.grid import swept_hits
-from core.metrics import potential_terms
-from core.obstacles import DRAWS_PER_STEP, init_obstacles, step_obstacles
-from core.params import Config
-from core.seeds import STREAMS, run_rngs
-from core.spawn import corner_clearance, initial_robots, respawn_point
+from foresight.core.geometry import make_arena
+from foresight.core.grid import swept_hits
+from foresight.core.metrics import potential_terms
+from foresight.core.obstacles import DRAWS_PER_STEP, init_obstacles, step_obstacles
+from foresight.core.params import Config
+from foresight.core.seeds import STREAMS, run_rngs
+from foresight.core.spawn import corner_clearance, initial_robots, respawn_point
 
 __all__ = ["Collision", "WorldSim"]
 

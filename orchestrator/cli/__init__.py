@@ -2,7 +2,7 @@
 
 Each room has its commands in a module here (sim.py: the paper's science; fleet.py: the
 distributed runtime; view.py: recordings); the work itself lives in orchestrator.sim,
-orchestrator.fleet and orchestrator.view. Any error of Foresight's own (core.errors) ends
+orchestrator.fleet and orchestrator.view. Any error of Foresight's own (foresight.core.errors) ends
 the command with one line on stderr and exit code 2 (a launch that could not finish: 1).
 """
 
@@ -12,7 +12,7 @@ import argparse
 import os
 import sys
 
-from core.errors import ForesightError
+from foresight.core.errors import ForesightError
 
 from . import fleet, sim, view
 

@@ -14,8 +14,8 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from core.nodeopts import WorldOptions, add_option_args, given_options
-from core.params import FLEET_METHODS, config_from_mapping
+from foresight.core.nodeopts import WorldOptions, add_option_args, given_options
+from foresight.core.params import FLEET_METHODS, config_from_mapping
 
 from .common import add_config_args, add_live_args, load_args_config, say, serve_live
 
@@ -31,7 +31,7 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--obstacles", "-m", type=int)
     p.add_argument("--method", choices=FLEET_METHODS)
     p.add_argument("--steps", "-T", type=int)
-    # the world's options a person sets here: their flags, helps and defaults are core.nodeopts'
+    # the world's options a person sets here: their flags, helps and defaults are foresight.core.nodeopts'
     add_option_args(p, WorldOptions, only=_WORLD_FLAGS, flags={"clock": "--mode"})
     p.add_argument("--seed", type=int)
     p.add_argument("--router", metavar="tcp/HOST:PORT", help="use this router instead of starting one")
@@ -176,7 +176,7 @@ def add_bench_fleet_args(p: argparse.ArgumentParser) -> None:
 
 # -- attach ------------------------------------------------------------------------------
 def attach_parser() -> argparse.ArgumentParser:
-    from core.bus import add_bus_args
+    from foresight.bus import add_bus_args
 
     ap = argparse.ArgumentParser(prog="foresight attach",
                                  description="Attach to a running Foresight fleet and record the run.")
@@ -197,8 +197,8 @@ def attach_parser() -> argparse.ArgumentParser:
 def attach_main(argv: list[str]) -> int:
     """`foresight attach ...` (also `python -m orchestrator attach ...`, compose's command).
     Exit codes: see orchestrator.fleet.attach.EXIT_CODES; 2 for bad arguments."""
-    from core import wire
-    from core.bus import BusError, bus_config_from_args, install_stop_signals, run_node
+    from foresight import wire
+    from foresight.bus import BusError, bus_config_from_args, install_stop_signals, run_node
     from orchestrator.fleet.attach import EXIT_CODES, attach_async
 
     args = attach_parser().parse_args(argv)
@@ -234,7 +234,7 @@ def attach_main(argv: list[str]) -> int:
 
 # -- secrets -----------------------------------------------------------------------------
 def cmd_secrets(args: argparse.Namespace) -> int:
-    from core.bus.auth import compose_secrets
+    from foresight.bus.auth import compose_secrets
 
     try:
         files = compose_secrets(args.out, args.robots, args.uid)

@@ -9,8 +9,8 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from core.errors import ForesightError
-from core.params import METHODS, ConfigError
+from foresight.core.errors import ForesightError
+from foresight.core.params import METHODS, ConfigError
 
 from .common import add_config_args, add_live_args, load_args_config, progress_bar, say, serve_live
 
@@ -128,7 +128,7 @@ def _workers(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from core.provenance import provenance
+    from foresight.core.provenance import provenance
     from orchestrator.sim.experiments import EXPERIMENTS, run_variants
     from orchestrator.sim.report import markdown_table, summarize, write_report
 
@@ -160,7 +160,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def _cmd_beyond(args: argparse.Namespace) -> int:
-    from core.provenance import provenance
+    from foresight.core.provenance import provenance
     from orchestrator.sim.beyond import PARTS, markdown, part_rows, run_part, write_part
 
     names = args.parts.split(",") if args.parts else ["speed", "fig5", "delay", "ablation"]
@@ -205,7 +205,7 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
 def _cmd_scale(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from core.provenance import provenance
+    from foresight.core.provenance import provenance
     from orchestrator.sim.scale_experiment import (
         SCALE,
         SCALE_QUICK,

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from core.errors import ForesightError
+from foresight.core.errors import ForesightError
 
 from .common import progress_bar
 

@@ -1,4 +1,4 @@
-"""A launched run's access: who logs in as whom, and over what (core/bus/auth.py, tls.py).
+"""A launched run's access: who logs in as whom, and over what (foresight/bus/auth.py, tls.py).
 
 `Access.for_run` issues the run's credentials before anything starts, under
 runs/<run>/secrets/ (mode 0700, every file 0600): the router's user dictionary, one file
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.bus import BusConfig, auth
+from foresight.bus import BusConfig, auth
 
 __all__ = ["SECRETS_DIR", "Access", "spare_robots"]
 
@@ -34,7 +34,7 @@ class Access:
     o: Any
     run: str = ""
     secrets: auth.RunSecrets | None = None
-    certs: Any = None  # core.bus.tls.RunCertificates
+    certs: Any = None  # foresight.bus.tls.RunCertificates
     robot_ids: frozenset[int] = frozenset()
 
     @classmethod
@@ -46,7 +46,7 @@ class Access:
         secrets = auth.RunSecrets(Path(run_dir).resolve() / SECRETS_DIR).create(users) if o.secured else None
         certs = None
         if o.tls:
-            from core.bus.tls import make_certificates  # `cryptography` only when asked for
+            from foresight.bus.tls import make_certificates  # `cryptography` only when asked for
 
             certs = make_certificates(Path(run_dir).resolve() / SECRETS_DIR / "tls", users, run)
         return cls(o, run, secrets, certs, ids)

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from core.params import Config
-from core.rundir import RunDir
+from foresight.core.params import Config
+from foresight.core.rundir import RunDir
 
 __all__ = ["aggregate", "head"]
 

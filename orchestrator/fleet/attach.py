@@ -46,14 +46,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from core import wire
-from core.bus import (
+from foresight import wire
+from foresight.bus import (
     Bus,
     BusConfig,
     Inbox,
 )
-from core.params import Config
-from core.provenance import provenance
+from foresight.core.params import Config
+from foresight.core.provenance import provenance
 
 from .events import EventStore
 from .monitor import RunMonitor

@@ -2,11 +2,11 @@
 
 For each N (default 10, 40, 80; `--robots 10 40 80 160`):
 
-1. the **bare barrier**: a router, a coordinator (core/bus/barrier.py) and N echo processes
+1. the **bare barrier**: a router, a coordinator (orchestrator/fleet/barrier.py) and N echo processes
    that answer each tick with one pose-sized message, no neighbour traffic, no controller:
    the floor for a lockstep tick of N processes on this machine, measured now;
 2. the **same-traffic barrier**: the same, plus the fleet's neighbour traffic
-   (core/bus/traffic.py): the coordinator puts one cell-state-sized message per occupied cell
+   (orchestrator/fleet/traffic.py): the coordinator puts one cell-state-sized message per occupied cell
    of the fleet's own tick-0 scene (same seed, arena, cell size) before each tick, and each
    echo, placed at its robot's starting position, answers once it holds the states of the
    occupied cells of the 3x3 block around it: the cost of the fleet's messages and wake-ups
@@ -39,11 +39,11 @@ from typing import Any
 
 import psutil
 
-from core.bus.layout import fleet_layout
-from core.nodeopts import WorldOptions
-from core.params import Config
-from core.provenance import provenance
-from core.rundir import RunDir
+from foresight.core.nodeopts import WorldOptions
+from foresight.core.params import Config
+from foresight.core.provenance import provenance
+from foresight.core.rundir import RunDir
+from orchestrator.fleet.layout import fleet_layout
 
 from .launch import LaunchOptions, launch
 from .supervise import Fleet, LaunchError, read_line
@@ -79,7 +79,7 @@ def fleet_config(n: int, steps: int, method: str = "pred", obstacles: int = 3, s
 def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0, layout: dict[str, Any] | None = None,
                 handoff: str = "ring") -> dict[str, Any]:
     """Router + coordinator + n echo processes; the coordinator's result. With a `layout`
-    (core.bus.layout.fleet_layout), the same-traffic barrier; without, the bare one."""
+    (orchestrator.fleet.layout.fleet_layout), the same-traffic barrier; without, the bare one."""
     run = f"barrier{n}" if layout is None else f"traffic{n}"
     t0 = time.monotonic()
     with Fleet(work / run) as fleet:
@@ -89,10 +89,10 @@ def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0, layout: 
             path.write_text(json.dumps(layout))
             extra = ["--layout", str(path), "--handoff", handoff]
         endpoint = fleet.start_router()
-        coord = fleet.start("coordinator", "core.bus.barrier",
+        coord = fleet.start("coordinator", "orchestrator.fleet.barrier",
                             ["coordinator", "--run", run, "--connect", endpoint, "-n", str(n), "--ticks", str(ticks),
                              "--startup-timeout", str(timeout), *extra], capture_stdout=True)
-        echoes = [fleet.start(f"echo-{i}", "core.bus.barrier",
+        echoes = [fleet.start(f"echo-{i}", "orchestrator.fleet.barrier",
                               ["echo", "--run", run, "--connect", endpoint, "--id", str(i), *extra])
                   for i in range(n)]
         first = read_line(coord.popen, timeout)

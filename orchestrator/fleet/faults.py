@@ -26,7 +26,7 @@ file)::
 
 kill / stop / cont are signals the orchestrator sends when it sees the tick (`FaultRunner`,
 so within a tick or so of `at`); drop / delay run inside the agent's own bus layer
-(core/bus/faults.py), from the agent's own clock, so they start exactly at `at`. Random
+(foresight/bus/faults.py), from the agent's own clock, so they start exactly at `at`. Random
 targets are drawn in file order from the robots not killed by an earlier action.
 """
 
@@ -41,8 +41,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.errors import ForesightError
-from core.params import read_toml
+from foresight.core.errors import ForesightError
+from foresight.core.params import read_toml
 
 __all__ = ["Action", "FaultPlan", "FaultPlanError", "FaultRunner", "load_plan", "parse_plan"]
 

@@ -11,7 +11,7 @@ router. The launcher itself runs beside the world, on the first host, and reache
 host's router over a Unix socket (a file: no network address of its own is needed).
 
 With auth on, the routers log in to each other as the `router` role, and each router's ACL
-knows the others by the Zenoh ids made here for the run (core/bus/auth.py). Without hosts,
+knows the others by the Zenoh ids made here for the run (foresight/bus/auth.py). Without hosts,
 `Placement().single(endpoint)` is the one-router launch of before: every `host` below is then None.
 """
 
@@ -25,10 +25,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.bus import auth
-from core.bus.spawn import SpawnerClient
-from core.nodeopts import options_to_data
-from core.rundir import RunDir
+from foresight.bus import auth
+from foresight.bus.spawn import SpawnerClient
+from foresight.core.nodeopts import options_to_data
+from foresight.core.rundir import RunDir
 
 from .supervise import Fleet, LaunchError, LaunchOptionError, read_line
 
@@ -123,7 +123,7 @@ class Placement:
                     args += [x for o in hosts if o is not hub for x in ("--accept-zid", zids[o.name])]
                 else:
                     args += ["--connect-zid", zids[hub.name], "--auth-file", str(access.secrets.file(auth.ROUTER))]
-            child = fleet.start(f"router-{h.name}", "core.bus.router", args, capture_stdout=True, host=h)
+            child = fleet.start(f"router-{h.name}", "foresight.bus.router", args, capture_stdout=True, host=h)
             line = read_line(child.popen, timeout)
             if not line.startswith("READY"):
                 raise LaunchError(f"the router of host {h.name} did not start; see {child.log}")

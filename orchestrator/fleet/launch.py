@@ -4,7 +4,7 @@ The children are started and ended by `orchestrator.fleet.Fleet`: every exit pat
 `launch` — normal end, exception, Ctrl-C, SIGTERM — ends every child by PID (SIGTERM, then
 SIGKILL after a grace period), and each child dies with its parent (PR_SET_PDEATHSIG).
 
-The run directory runs/<run-id>/ (its files: core/rundir.py) gets config.json and
+The run directory runs/<run-id>/ (its files: foresight/core/rundir.py) gets config.json and
 provenance.json first, then summary.json with status "running", options/<node>.json (what
 each node is started with), the world's and the agents' files, and summary.json again last:
 "complete", or "failed" with the reason (the world failed, the timeout, an interrupt, every
@@ -28,13 +28,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core import wire
-from core.bus import Bus, BusConfig, Inbox, auth
-from core.bus.spawn import SpawnerClient
-from core.nodeopts import AgentOptions, WorldOptions
-from core.params import BATCH_ONLY_METHODS, Config, ConfigError
-from core.provenance import provenance
-from core.rundir import RunDir
+from foresight import wire
+from foresight.bus import Bus, BusConfig, Inbox, auth
+from foresight.bus.spawn import SpawnerClient
+from foresight.core.nodeopts import AgentOptions, WorldOptions
+from foresight.core.params import BATCH_ONLY_METHODS, Config, ConfigError
+from foresight.core.provenance import provenance
+from foresight.core.rundir import RunDir
 
 from .access import Access
 from .aggregate import aggregate, head
@@ -64,7 +64,7 @@ class LaunchOptions:
     """router: an existing router endpoint to use instead of starting one. timeout:
     wall-clock limit for the whole run (None: the world's own deadlines bound it).
 
-    world / agent: the nodes' own options (core.nodeopts: deadlines, the clock, timeouts,
+    world / agent: the nodes' own options (foresight.core.nodeopts: deadlines, the clock, timeouts,
     each validated where it is made); the launcher fills in what is the run's (run id,
     config, output places, robot ids, fault windows) and hands each node its options as a
     JSON file (runs/<run-id>/options/<node>.json, --options-json)."""
@@ -93,10 +93,10 @@ class LaunchOptions:
     # orchestrator.live.LiveServer, fed with every tick the launcher can show
     # (orchestrator/view/fleet_view.py); summary.json then reports its frames under "live"
     live: Any = None
-    # Zenoh's user/password auth and access control at the router, per role (core/bus/auth.py).
+    # Zenoh's user/password auth and access control at the router, per role (foresight/bus/auth.py).
     # None: on, unless `router` is someone else's (it cannot hold this run's credentials).
     auth: bool | None = None
-    # TLS (mutual) on every link, with a CA and certificates made for the run (core/bus/tls.py)
+    # TLS (mutual) on every link, with a CA and certificates made for the run (foresight/bus/tls.py)
     tls: bool = False
     # several hosts (orchestrator/fleet/hosts.py): a router on each, the world on the first,
     # the agents spread over the others; the launcher runs on the first. () : one router, here.

@@ -20,8 +20,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from core import wire
-from core.bus import Sample
+from foresight import wire
+from foresight.bus import Sample
 
 from .events import EventStore
 

@@ -4,7 +4,7 @@ every one is recorded by PID, and end them all, whatever way the launcher stops.
 Children are started with `subprocess` (fork + exec in C: nothing of ours runs in the child
 before exec, so no Zenoh session is ever forked) from the main thread, each in its own
 process group; each child asks the kernel to be killed when its parent dies
-(PR_SET_PDEATHSIG, core.bus.proc). `Fleet.end_all` ends every child by PID: SIGTERM, then
+(PR_SET_PDEATHSIG, foresight.bus.proc). `Fleet.end_all` ends every child by PID: SIGTERM, then
 SIGKILL after a grace period.
 """
 
@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.bus.proc import PARENT_ENV
-from core.bus.spawn import ForkedProcess, SpawnerClient, SpawnerError
-from core.errors import ForesightError
+from foresight.bus.proc import PARENT_ENV
+from foresight.bus.spawn import ForkedProcess, SpawnerClient, SpawnerError
+from foresight.core.errors import ForesightError
 
 __all__ = ["INTERRUPTS", "Child", "Fleet", "LaunchError", "LaunchOptionError", "free_port", "read_line", "wait_exited",
            "watch_exit"]
@@ -130,7 +130,7 @@ class Fleet:
         scheme: tcp or tls; extra: more router flags (its users and ACL, its certificate)."""
         for _ in range(attempts):
             endpoint = f"{scheme}/{host}:{free_port(host)}"
-            child = self.start("router", "core.bus.router",
+            child = self.start("router", "foresight.bus.router",
                                ["--listen", endpoint, "--lease-ms", str(self.lease_ms), *(extra or [])],
                                capture_stdout=True)
             line = read_line(child.popen, timeout)

@@ -3,7 +3,7 @@
 Each step is two-phase (all velocities from one snapshot, then all moves), collisions are
 judged along the whole step, and collided robots respawn with no obstacle records.
 
-Seeds: every run draws from its own streams (core.seeds): a run's obstacles and starting
+Seeds: every run draws from its own streams (foresight.core.seeds): a run's obstacles and starting
 positions depend only on the base seed, the run index and the config, never on the method
 or on how runs are split across workers (common random numbers).
 """
@@ -14,13 +14,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from core.control import displacement, velocity
-from core.grid import gather, near, pad, swept_hits
-from core.memory import SparseMemory
-from core.params import Config
-from core.perception import Perception
-from core.scene import StepState, predict_traces
-from core.spawn import corner_clearance, respawn_point
+from foresight.core.control import displacement, velocity
+from foresight.core.grid import gather, near, pad, swept_hits
+from foresight.core.memory import SparseMemory
+from foresight.core.params import Config
+from foresight.core.perception import Perception
+from foresight.core.scene import StepState, predict_traces
+from foresight.core.spawn import corner_clearance, respawn_point
 
 from .dense import DENSE_METHODS, simulate_dense
 from .result import BatchResult, Runs
@@ -36,7 +36,7 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
 
     progress(k) is called with the number of steps just completed (for a progress bar).
     trajectory_hook(step, robots (R, n, 2), obstacles (R, m, 2)) sees every state.
-    observer(step, state) sees every state as a `core.scene.StepState` (steps 0..T,
+    observer(step, state) sees every state as a `foresight.core.scene.StepState` (steps 0..T,
     in order), with the predicted traces for method "pred"; they are computed only when an
     observer is given, and observing never changes the result.
     """
@@ -45,7 +45,7 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     runs = Runs(cfg, run_ids, progress, trajectory_hook, observer, full_potential=cfg.run.full_potential)
     method, R, n, m, T = runs.method, runs.R, runs.n, runs.m, runs.T
     arena, traj, pos = runs.arena, runs.traj, runs.pos0
-    # Who senses whom comes from cell lists (core.grid), so a step costs time linear in n at
+    # Who senses whom comes from cell lists (foresight.core.grid), so a step costs time linear in n at
     # constant density; neighbours and obstacles are in index order, as the agents have them.
     memory = SparseMemory((R, n), cfg.prediction) if method == "pred" else None
     rng_sense = cfg.robot.sensing_range

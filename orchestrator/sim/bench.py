@@ -10,8 +10,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from core.params import Config
-from core.provenance import provenance
+from foresight.core.params import Config
+from foresight.core.provenance import provenance
 
 from .batch import simulate
 from .experiments import EXPERIMENTS, run_variants

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from core.params import Config
+from foresight.core.params import Config
 
 from .experiments import ExperimentResult, Variant, run_variants
 from .report import write_runs

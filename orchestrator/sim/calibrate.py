@@ -14,8 +14,8 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from core.params import Config
-from core.provenance import provenance
+from foresight.core.params import Config
+from foresight.core.provenance import provenance
 
 from .experiments import Variant, run_variants
 

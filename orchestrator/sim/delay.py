@@ -14,8 +14,8 @@ from collections import deque
 import numba
 import numpy as np
 
-from core.latency import extrapolate
-from core.params import Config
+from foresight.core.latency import extrapolate
+from foresight.core.params import Config
 
 __all__ = ["DelayedSensing", "sense_kernel"]
 

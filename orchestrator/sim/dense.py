@@ -14,13 +14,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from core.control import bound_velocity, displacement, velocity
-from core.memory import ObstacleMemory
-from core.metrics import swept_min_distance
-from core.params import Config, ConfigError
-from core.perception import Perception
-from core.scene import StepState, predict_traces
-from core.spawn import respawn_point
+from foresight.core.control import bound_velocity, displacement, velocity
+from foresight.core.memory import ObstacleMemory
+from foresight.core.metrics import swept_min_distance
+from foresight.core.params import Config, ConfigError
+from foresight.core.perception import Perception
+from foresight.core.scene import StepState, predict_traces
+from foresight.core.spawn import respawn_point
 
 from .delay import DelayedSensing, sense_kernel
 from .result import BatchResult, Runs
@@ -41,7 +41,7 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
 
     progress(k) is called with the number of steps just completed (for a progress bar).
     trajectory_hook(step, robots (R, n, 2), obstacles (R, m, 2)) sees every state.
-    observer(step, state) sees every state as a `core.scene.StepState` (steps 0..T,
+    observer(step, state) sees every state as a `foresight.core.scene.StepState` (steps 0..T,
     in order), with the predicted traces for method "pred"; they are computed only when an
     observer is given, and observing never changes the result.
     """

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from core.params import Config
+from foresight.core.params import Config
 
 from .batch import BatchResult, simulate
 

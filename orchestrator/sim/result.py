@@ -9,13 +9,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.geometry import make_arena
-from core.metrics import potential_terms
-from core.obstacles import batch_trajectories
-from core.params import Config
-from core.scene import Predictions, StepState
-from core.seeds import run_rngs
-from core.spawn import initial_robots
+from foresight.core.geometry import make_arena
+from foresight.core.metrics import potential_terms
+from foresight.core.obstacles import batch_trajectories
+from foresight.core.params import Config
+from foresight.core.scene import Predictions, StepState
+from foresight.core.seeds import run_rngs
+from foresight.core.spawn import initial_robots
 
 __all__ = ["BatchResult", "Runs"]
 

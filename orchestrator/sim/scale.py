@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from core.params import METHODS, Config
+from foresight.core.params import METHODS, Config
 
 from .dense import DENSE_METHODS
 
@@ -137,7 +137,7 @@ def bench_world(args: argparse.Namespace) -> int:
         cmd += ["--out", str(args.out.with_suffix(".rows.json"))]
     subprocess.run(cmd, timeout=args.timeout, check=True)  # the table goes to our stdout
     if args.out:
-        from core.provenance import provenance
+        from foresight.core.provenance import provenance
 
         rows = json.loads(args.out.with_suffix(".rows.json").read_text())
         args.out.write_text(json.dumps({"world_rows": rows, **provenance()}, indent=1, default=str))
@@ -148,7 +148,7 @@ def bench_world(args: argparse.Namespace) -> int:
 def bench_scale(args: argparse.Namespace) -> int:
     if args.world:
         return bench_world(args)
-    from core.provenance import provenance
+    from foresight.core.provenance import provenance
 
     prov = provenance()  # before the work: the code that ran
     rows: list[dict[str, Any]] = []

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.sim.experiments import ExperimentResult, Variant, run_variants
 from orchestrator.sim.report import write_events
 

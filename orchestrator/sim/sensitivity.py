@@ -10,8 +10,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from core.params import Config
-from core.provenance import provenance
+from foresight.core.params import Config
+from foresight.core.provenance import provenance
 
 from .experiments import Variant, run_variants
 

@@ -41,11 +41,11 @@ from typing import Any
 
 import numpy as np
 
-from core import wire
-from core.geometry import make_arena
-from core.metrics import potential_terms
-from core.params import Config
-from core.scene import StepState
+from foresight import wire
+from foresight.core.geometry import make_arena
+from foresight.core.metrics import potential_terms
+from foresight.core.params import Config
+from foresight.core.scene import StepState
 
 from .replay import PredictionTracker
 

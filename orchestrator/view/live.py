@@ -18,9 +18,9 @@ import time
 import foxglove
 from foxglove.websocket import Capability, ServerListener
 
-from core.errors import ForesightError
-from core.params import Config
-from core.scene import DT, StepState
+from foresight.core.errors import ForesightError
+from foresight.core.params import Config
+from foresight.core.scene import DT, StepState
 
 from .record import SceneChannels, log_time_ns
 

@@ -1,6 +1,6 @@
 """Recordings of a run that Foxglove opens: MCAP files with Foxglove schemas.
 
-A recorder is an observer (`core.scene`): the batch simulator, a fleet's live view or the
+A recorder is an observer (`foresight.core.scene`): the batch simulator, a fleet's live view or the
 replay of a run directory calls it with one `StepState` per step.
 
 Channels (log time = step * DT seconds, DT = 0.1 s; frame "arena", units of the arena):
@@ -33,9 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from core.geometry import make_arena
-from core.params import Config
-from core.scene import DT, Predictions, StepState, sample_traces
+from foresight.core.geometry import make_arena
+from foresight.core.params import Config
+from foresight.core.scene import DT, Predictions, StepState, sample_traces
 
 __all__ = ["TOPICS", "McapRecorder", "SceneChannels", "log_time_ns"]
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from core.scene import DT
+from foresight.core.scene import DT
 
 __all__ = ["Recording", "RenderStats", "load", "render", "snapshot"]
 

@@ -2,9 +2,9 @@
 
 The world records every robot position per tick and every collision; the obstacles are
 not stored because they depend only on the seed: the world draws them from
-SeedSequence(seed, spawn_key=(0, 0)), the same stream `core.obstacles.trajectories` uses
+SeedSequence(seed, spawn_key=(0, 0)), the same stream `foresight.core.obstacles.trajectories` uses
 (tested). Each robot's obstacle records follow from the positions by the same memory
-semantics the agents run (`core.memory.ObstacleMemory`), so the predicted traces of a
+semantics the agents run (`foresight.core.memory.ObstacleMemory`), so the predicted traces of a
 replay are the ones the agents fitted. This is what `foresight launch --record` writes.
 """
 
@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from core.geometry import make_arena
-from core.memory import ObstacleMemory
-from core.obstacles import trajectories
-from core.params import Config, config_from_mapping
-from core.rundir import RunDir
-from core.scene import Predictions, StepState, predict_traces
-from core.seeds import stream
+from foresight.core.geometry import make_arena
+from foresight.core.memory import ObstacleMemory
+from foresight.core.obstacles import trajectories
+from foresight.core.params import Config, config_from_mapping
+from foresight.core.rundir import RunDir
+from foresight.core.scene import Predictions, StepState, predict_traces
+from foresight.core.seeds import stream
 
 __all__ = ["PredictionTracker", "record_run", "replay_run"]
 

@@ -10,10 +10,10 @@ import numpy as np
 from agent.lockstep import LockstepLoop
 from agent.robot import Robot
 from agent.session import AgentSession
-from core import wire
-from core.bus import Sample
-from core.nodeopts import AgentOptions
-from core.params import Config
+from foresight import wire
+from foresight.bus import Sample
+from foresight.core.nodeopts import AgentOptions
+from foresight.core.params import Config
 from tests.fakes import FakeBus, ManualClock
 
 RUN = "t1"

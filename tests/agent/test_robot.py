@@ -3,8 +3,8 @@
 import numpy as np
 
 from agent.robot import Robot, warm_up
-from core.params import Config
-from core.perception import Perception
+from foresight.core.params import Config
+from foresight.core.perception import Perception
 
 CFG = Config().replace(run__method="pred")
 

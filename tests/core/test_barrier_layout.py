@@ -1,14 +1,14 @@
-"""The same-traffic barrier's scene is the lockstep fleet's tick-0 scene (core.bus.layout
-re-derives it because core.bus may not import world/), grouped by cell as the world groups it."""
+"""The same-traffic barrier's scene is the lockstep fleet's tick-0 scene (orchestrator.fleet.layout
+re-derives it because foresight.bus may not import world/), grouped by cell as the world groups it."""
 
 import json
 
 import numpy as np
 import pytest
 
-from core.bus.layout import fleet_layout
-from core.bus.traffic import cells_of
-from core.params import Config
+from foresight.core.params import Config
+from orchestrator.fleet.layout import fleet_layout
+from orchestrator.fleet.traffic import cells_of
 from world.sim import WorldSim
 
 

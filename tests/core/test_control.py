@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from core.control import displacement, point_repulsion, velocity
-from core.geometry import boundary_force, make_arena
-from core.params import Config
-from core.perception import Perception, PerceptionError
+from foresight.core.control import displacement, point_repulsion, velocity
+from foresight.core.geometry import boundary_force, make_arena
+from foresight.core.params import Config
+from foresight.core.perception import Perception, PerceptionError
 
 CFG = Config()
 ARENA = make_arena(CFG.arena)

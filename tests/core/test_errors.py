@@ -6,9 +6,9 @@ import pkgutil
 
 import pytest
 
-from core.errors import ForesightError
+from foresight.core.errors import ForesightError
 
-PACKAGES = ("core", "agent", "world", "orchestrator")
+PACKAGES = ("foresight", "agent", "world", "orchestrator")
 
 
 def _our_exceptions():

@@ -6,11 +6,17 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize
 
-from core.geometry import boundary_force, boundary_potential, make_arena
-from core.metrics import potential_terms, swept_min_distance
-from core.obstacles import DRAWS_PER_STEP, batch_trajectories, init_obstacles, step_obstacles, trajectories
-from core.params import ArenaParams, ObstacleParams, PotentialParams, SpawnParams
-from core.spawn import initial_robots, respawn_point
+from foresight.core.geometry import boundary_force, boundary_potential, make_arena
+from foresight.core.metrics import potential_terms, swept_min_distance
+from foresight.core.obstacles import (
+    DRAWS_PER_STEP,
+    batch_trajectories,
+    init_obstacles,
+    step_obstacles,
+    trajectories,
+)
+from foresight.core.params import ArenaParams, ObstacleParams, PotentialParams, SpawnParams
+from foresight.core.spawn import initial_robots, respawn_point
 
 ARENA = make_arena(ArenaParams())
 

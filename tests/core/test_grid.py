@@ -1,4 +1,4 @@
-"""Cell lists (core.grid) and the sparse obstacle records against the all-pairs forms they
+"""Cell lists (foresight.core.grid) and the sparse obstacle records against the all-pairs forms they
 replace: the same sets, in the same order, with the same numbers (issue 11)."""
 
 import itertools
@@ -8,11 +8,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.geometry import boundary_potential, make_arena
-from core.grid import gather, near, pad, swept_hits
-from core.memory import ObstacleMemory, SparseMemory
-from core.metrics import potential_terms, swept_min_distance
-from core.params import ArenaParams, PotentialParams, PredictionParams
+from foresight.core.geometry import boundary_potential, make_arena
+from foresight.core.grid import gather, near, pad, swept_hits
+from foresight.core.memory import ObstacleMemory, SparseMemory
+from foresight.core.metrics import potential_terms, swept_min_distance
+from foresight.core.params import ArenaParams, PotentialParams, PredictionParams
 
 
 def _brute_near(q, p, r, exclude_self):

@@ -1,8 +1,8 @@
-"""core.latency: neighbour poses moved to the present (delay compensation)."""
+"""foresight.core.latency: neighbour poses moved to the present (delay compensation)."""
 
 import numpy as np
 
-from core.latency import extrapolate
+from foresight.core.latency import extrapolate
 
 
 def test_constant_velocity_is_carried_forward_exactly_over_irregular_gaps():

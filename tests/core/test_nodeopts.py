@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from core.nodeopts import (
+from foresight.core.nodeopts import (
     AgentOptions,
     NodeOptionsError,
     WorldOptions,

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from core.params import Config, ConfigError, load_config
+from foresight.core.params import Config, ConfigError, load_config
 
 
 def _write(tmp_path, text):
@@ -90,12 +90,12 @@ def test_constant_density_derives_the_arena_and_the_obstacles():
     for n, radius, m in ((20, 9.0, 1), (320, 36.0, 12), (1280, 72.0, 48), (5120, 144.0, 192)):
         big = c.replace(run__robots=n)
         assert (big.arena.radius, big.obstacles.count) == (radius, m)
-        from core.geometry import make_arena
+        from foresight.core.geometry import make_arena
 
         area = make_arena(big.arena).area
         assert n / area == pytest.approx(80 / make_arena(c.arena).area)
     # a copy through the wire format derives the same numbers and compares equal
-    from core.params import config_from_mapping
+    from foresight.core.params import config_from_mapping
 
     big = c.replace(run__robots=320)
     assert config_from_mapping(big.to_dict()) == big

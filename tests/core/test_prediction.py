@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.params import PredictionParams
-from core.prediction import fit_trace, horizon, predicted_repulsion, scaling_weights
+from foresight.core.params import PredictionParams
+from foresight.core.prediction import fit_trace, horizon, predicted_repulsion, scaling_weights
 
 
 def _eval(c, t):
@@ -231,7 +231,7 @@ def test_compiled_fit_is_bit_identical_to_the_numpy_form(h):
 
 @pytest.mark.parametrize("scaling", ["poly", "exp"])
 def test_fused_force_is_bit_identical_to_fit_then_repulsion(scaling):
-    from core.prediction import predicted_force
+    from foresight.core.prediction import predicted_force
 
     params = PredictionParams(scaling=scaling)
     rng = np.random.default_rng(11)

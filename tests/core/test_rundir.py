@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from core.rundir import RunDir
+from foresight.core.rundir import RunDir
 
 
 def test_json_and_trajectory_round_trip_and_leave_no_temporary_files(tmp_path):

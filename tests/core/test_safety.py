@@ -1,15 +1,15 @@
-"""The evasive layer (core.safety, core.traces): properties, fallbacks, batch = per-robot."""
+"""The evasive layer (foresight.core.safety, foresight.core.traces): properties, fallbacks, batch = per-robot."""
 
 import math
 
 import numpy as np
 import pytest
 
-from core.control import velocity
-from core.params import Config, ConfigError, SafetyParams, load_config
-from core.perception import Perception
-from core.safety import evade, heading_offsets
-from core.traces import predicted_future, reflect_inside
+from foresight.core.control import velocity
+from foresight.core.params import Config, ConfigError, SafetyParams, load_config
+from foresight.core.perception import Perception
+from foresight.core.safety import evade, heading_offsets
+from foresight.core.traces import predicted_future, reflect_inside
 
 CFG = Config()
 
@@ -120,7 +120,7 @@ def test_records_choose_static_constant_velocity_or_the_curve():
 
 
 def test_reflect_inside_mirrors_across_the_wall():
-    from core.geometry import make_arena
+    from foresight.core.geometry import make_arena
 
     arena = make_arena(CFG.arena)
     inside = np.array([[0.0, 0.0], [3.0, 1.0]])
@@ -157,7 +157,7 @@ def test_first_sight_keeps_away_from_a_once_seen_obstacle_by_how_far_it_may_have
                             obs_time=np.array([[-2.0, -2.0, -2.0]]), obs_count=np.array([1]), now=0.0)
     fut = predicted_future(seen, cfg.safety, cfg.obstacles.turn_radius_min)
     _, keep_static, _ = evade(seen.pos, field, fut, seen.obs_mask, CFG.robot.step, cfg.safety)
-    from core.safety import stale_spread
+    from foresight.core.safety import stale_spread
     w0, w1 = stale_spread(seen, cfg)
     assert np.allclose(w0, 2 * 3.0 * CFG.robot.step) and np.allclose(w1, 3.0 * CFG.robot.step)
     move, keep, _ = evade(seen.pos, field, fut, seen.obs_mask, CFG.robot.step, cfg.safety, w0, w1)

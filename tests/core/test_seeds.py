@@ -1,8 +1,8 @@
-"""The one derivation of a run's random streams (core.seeds)."""
+"""The one derivation of a run's random streams (foresight.core.seeds)."""
 
 import numpy as np
 
-from core.seeds import STREAMS, run_rngs, stream
+from foresight.core.seeds import STREAMS, run_rngs, stream
 
 
 def test_streams_are_the_documented_seed_sequences():

@@ -1,11 +1,11 @@
-"""Tests for core.voronoi: analytic cases, independent cross-checks, API contract."""
+"""Tests for foresight.core.voronoi: analytic cases, independent cross-checks, API contract."""
 
 import math
 
 import numpy as np
 import pytest
 
-from core.voronoi import voronoi_cells
+from foresight.core.voronoi import voronoi_cells
 
 R_ARENA = 18.0
 

@@ -5,7 +5,7 @@
     element swapped, a list reversed, the version changed, the bytes cut or flipped) either
     decode or raise WireError, never anything else; and they decode exactly when `_valid`
     accepts them, into what was sent. `_valid` is docs/protocol.md sections 4 and 5 written
-    out independently of core.wire (SPEC below), so the schemas' bounds are checked against
+    out independently of foresight.wire (SPEC below), so the schemas' bounds are checked against
     the document's, not against themselves; every bound is also tried one by one;
 (b) any valid message encodes into the bytes msgpack-python writes for it (the encoder
     the wire had before msgspec) and decodes back to itself, types and float bits included;
@@ -26,7 +26,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from core import wire
+from foresight import wire
 
 MAX_ID, MAX_CELL, MAX_LIST = 2**31 - 1, 10**6, 1 << 16
 
@@ -156,7 +156,7 @@ class Entry(Rule):  # a list of exactly these items
 
 
 class Config(Rule):
-    """core.params.Config.to_dict(): at most 32 sections of at most 64 scalars, keys of
+    """foresight.core.params.Config.to_dict(): at most 32 sections of at most 64 scalars, keys of
     at most 64 characters; ints are int64 but for -2^63."""
 
     SCALAR = (Bool(), Str(None), Int(-(2**63) + 1, 2**63 - 1), Num())

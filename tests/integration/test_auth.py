@@ -1,5 +1,5 @@
 """Roles enforced by Zenoh itself (issue 9): a router with the run's user dictionary and access
-control (core/bus/auth.py), real client sessions on 127.0.0.1.
+control (foresight/bus/auth.py), real client sessions on 127.0.0.1.
 
 Non-delivery is shown without sleeping. A session's puts reach the router in the order they
 were made, and so do its declarations (tokens), but the two go on different priority lanes,
@@ -16,9 +16,9 @@ import asyncio
 
 import pytest
 
-from core import wire
-from core.bus import Bus, BusConfig, BusError, Inbox, auth
-from core.bus.config import BusConfigError
+from foresight import wire
+from foresight.bus import Bus, BusConfig, BusError, Inbox, auth
+from foresight.bus.config import BusConfigError
 from orchestrator.fleet.supervise import Fleet
 from tests.procs import wait_gone
 

@@ -1,5 +1,5 @@
 """The tick barriers of `foresight bench fleet` with real processes: a router, a coordinator
-and N echoes (core/bus/barrier.py, core/bus/traffic.py). No timing is asserted, only that
+and N echoes (orchestrator/fleet/barrier.py, orchestrator/fleet/traffic.py). No timing is asserted, only that
 they complete, count what they were sent, and end every process they start."""
 
 import json
@@ -8,11 +8,11 @@ import sys
 
 import pytest
 
-from core.bus.layout import fleet_layout
-from core.bus.traffic import cells_of
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.fleet.bench import run_barrier
+from orchestrator.fleet.layout import fleet_layout
 from orchestrator.fleet.supervise import Fleet, read_line
+from orchestrator.fleet.traffic import cells_of
 from tests.procs import wait_gone
 
 pytestmark = pytest.mark.timeout(180)
@@ -25,11 +25,11 @@ def _run(tmp_path, layout_path=None, handoff="ring"):
     extra = [] if layout_path is None else ["--layout", str(layout_path)]
     with Fleet(tmp_path / "run") as fleet:
         endpoint = fleet.start_router()
-        coord = fleet.start("coordinator", "core.bus.barrier",
+        coord = fleet.start("coordinator", "orchestrator.fleet.barrier",
                             ["coordinator", "--run", "bt", "--connect", endpoint, "-n", str(N),
                              "--ticks", str(TICKS), "--warmup", "2", "--startup-timeout", "90", *extra],
                             capture_stdout=True)
-        echoes = [fleet.start(f"echo-{i}", "core.bus.barrier",
+        echoes = [fleet.start(f"echo-{i}", "orchestrator.fleet.barrier",
                               ["echo", "--run", "bt", "--connect", endpoint, "--id", str(i),
                                "--handoff", handoff, *extra]) for i in range(N)]
         pids = [c.pid for c in fleet.children]

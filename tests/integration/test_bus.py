@@ -1,4 +1,4 @@
-"""core.bus against real Zenoh: a router process, client sessions on loopback, no multicast."""
+"""foresight.bus against real Zenoh: a router process, client sessions on loopback, no multicast."""
 
 import asyncio
 import threading
@@ -6,8 +6,8 @@ import threading
 import pytest
 import zenoh
 
-from core import wire
-from core.bus import Bus, BusConfig, BusConfigError, BusError, Inbox
+from foresight import wire
+from foresight.bus import Bus, BusConfig, BusConfigError, BusError, Inbox
 from orchestrator.fleet.supervise import Fleet, free_port
 from tests.procs import alive, wait_gone
 
@@ -203,7 +203,7 @@ def test_inbox_wakes_for_urgent_items_or_a_full_batch_and_keeps_deadlines():
 
 
 def test_faulty_bus_drops_and_delays_on_its_own_clock():
-    from core.bus.faults import FaultWindow, FaultyBus
+    from foresight.bus.faults import FaultWindow, FaultyBus
     from tests.fakes import FakeBus
 
     class Capturing(FakeBus):

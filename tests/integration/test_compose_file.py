@@ -20,8 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from core.bus import BusConfig, add_bus_args
-from core.params import config_from_mapping
+from foresight.bus import BusConfig, add_bus_args
+from foresight.core.params import config_from_mapping
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "compose.yaml"
@@ -73,7 +73,7 @@ def dockerfile_entrypoint() -> list[str]:
 
 
 def bus_config(cmd: list[str]) -> BusConfig:
-    """The Zenoh session config a node builds from these flags (core.bus, the only way in)."""
+    """The Zenoh session config a node builds from these flags (foresight.bus, the only way in)."""
     ap = argparse.ArgumentParser()
     add_bus_args(ap)
     args, _ = ap.parse_known_args(cmd)
@@ -104,9 +104,9 @@ def test_services_and_the_scalable_agent():
 def test_every_node_is_an_explicit_client_of_the_router_with_multicast_off():
     m = model()
     router = m["services"]["router"]["command"]
-    assert router[0] == "core.bus.router"
+    assert router[0] == "foresight.bus.router"
     assert router[router.index("--listen") + 1] == "tcp/0.0.0.0:7447"
-    # the router's own session, built as core/bus/router.py builds it
+    # the router's own session, built as foresight/bus/router.py builds it
     assert BusConfig(mode="router", listen=(router[router.index("--listen") + 1],)).items()[
         "scouting/multicast/enabled"] is False
     for name in ("world", "orchestrator", "agent"):
@@ -122,7 +122,7 @@ def test_every_node_is_an_explicit_client_of_the_router_with_multicast_off():
 
 def test_commands_parse_with_the_entry_points_own_parsers():
     from agent.__main__ import parse as agent_parse
-    from core.nodeopts import WorldOptions
+    from foresight.core.nodeopts import WorldOptions
     from orchestrator.cli.fleet import attach_parser
     from world.__main__ import parse as world_parse
 
@@ -137,7 +137,7 @@ def test_commands_parse_with_the_entry_points_own_parsers():
     assert a.run == run and a.want_id is None and str(a.stats_dir).startswith("/runs/")
     w, _ = world_parse(m["services"]["world"]["command"][1:])
     assert w.run == run and str(w.out) == f"/runs/{run}/world"
-    # unset deadline variables leave the world's own defaults (written once, in core/nodeopts.py)
+    # unset deadline variables leave the world's own defaults (written once, in foresight/core/nodeopts.py)
     assert (w.move_deadline, w.pose_deadline) == (WorldOptions().move_deadline, WorldOptions().pose_deadline)
     assert m["services"]["orchestrator"]["command"][1] == "attach"
     o = attach_parser().parse_args(m["services"]["orchestrator"]["command"][2:])
@@ -188,10 +188,10 @@ def test_dockerfile():
     user = re.findall(r"^USER (\S+)", text, re.M)
     assert user and user[-1] not in ("root", "0"), "the nodes run as a non-root user"
     assert re.search(r"^RUN pip install (-e )?/opt/foresight", text, re.M), "the image installs the package"
-    assert re.search(r"import core\.bus, agent\.node, world\.node, orchestrator\.cli", text), \
+    assert re.search(r"import foresight\.bus, agent\.node, world\.node, orchestrator\.cli", text), \
         "the build fails if a node's modules are missing from the install"
     ignore = (REPO / ".dockerignore").read_text().split()
-    assert "*" in ignore and "!core/" in ignore, ".dockerignore keeps runs/, .git and venvs out"
+    assert "*" in ignore and "!foresight/" in ignore, ".dockerignore keeps runs/, .git and venvs out"
 
 
 def test_credentials_are_compose_secrets_and_never_arguments():

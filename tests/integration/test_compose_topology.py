@@ -32,7 +32,7 @@ from pathlib import Path
 
 import pytest
 
-from core.bus.proc import PARENT_ENV
+from foresight.bus.proc import PARENT_ENV
 from tests.integration.test_compose_file import compose_binary
 from tests.procs import wait_gone
 
@@ -51,7 +51,7 @@ pytestmark = pytest.mark.timeout(600)
 def compose_model(tmp: Path, **foresight: object) -> dict:
     """compose.yaml rendered, with fresh credentials for it under tmp/secrets
     (`foresight secrets`, as an operator makes them before `docker compose up`)."""
-    from core.bus.auth import compose_secrets
+    from foresight.bus.auth import compose_secrets
 
     compose_secrets(tmp / "secrets", int(foresight.get("robots", 40)))
     return _render(secrets=tmp / "secrets", **foresight)

@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from core.nodeopts import WorldOptions
-from core.params import Config
+from foresight.core.nodeopts import WorldOptions
+from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.sim.batch import simulate
 from tests.procs import wait_gone

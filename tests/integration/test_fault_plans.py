@@ -12,8 +12,8 @@ import json
 import numpy as np
 import pytest
 
-from core.nodeopts import WorldOptions
-from core.params import Config
+from foresight.core.nodeopts import WorldOptions
+from foresight.core.params import Config
 from orchestrator.fleet.faults import parse_plan
 from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import wait_gone
@@ -26,7 +26,7 @@ BASE = Config().replace(run__runs=1, run__robots=8, obstacles__count=3, run__ste
 
 
 def _run(tmp_path, run_id, cfg, plan, world, **opts):
-    """world: the world's options (core.nodeopts.WorldOptions); opts: the launcher's."""
+    """world: the world's options (foresight.core.nodeopts.WorldOptions); opts: the launcher's."""
     pids = []
     plan = parse_plan(plan, f"{run_id}.toml").resolve(cfg.run.robots)
     summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run_id, faults=plan, world=WorldOptions(**world),

@@ -7,10 +7,10 @@ import signal
 import pytest
 import zenoh
 
-from core import wire
-from core.bus import BusConfig
-from core.nodeopts import WorldOptions
-from core.params import Config
+from foresight import wire
+from foresight.bus import BusConfig
+from foresight.core.nodeopts import WorldOptions
+from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import wait_gone
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from core import wire
-from core.bus import BusConfig
-from core.geometry import make_arena
-from core.params import Config
+from foresight import wire
+from foresight.bus import BusConfig
+from foresight.core.geometry import make_arena
+from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import wait_gone
 

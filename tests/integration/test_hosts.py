@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.nodeopts import WorldOptions
+from foresight.core.nodeopts import WorldOptions
 from orchestrator.fleet.hosts import Host
 from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.sim.batch import simulate
@@ -212,7 +212,7 @@ def test_the_deploy_recipe_runs_a_fleet_over_three_hosts(hosts, tmp_path):
     credentials from `foresight secrets` (the agents hold the joiner's pool and learn their
     ids from the world across the router link), the hub's router with the edges' ids, each
     edge's router connected to it, attach and the world on the hub, two agents per edge."""
-    from core.bus.auth import compose_secrets
+    from foresight.bus.auth import compose_secrets
     from tests.integration.test_compose_topology import Procs
 
     run, n, steps = "deploy", 4, 60
@@ -223,7 +223,7 @@ def test_the_deploy_recipe_runs_a_fleet_over_three_hosts(hosts, tmp_path):
                                 "obstacles": {"count": 2}}))
     ids = {1: "a1", 2: "b2", 3: "c3"}
     local = "tcp/127.0.0.1:7447"
-    router = ["core.bus.router", "--listen", "tcp/0.0.0.0:7447", "--users", sec["users"], "--acl-run", run]
+    router = ["foresight.bus.router", "--listen", "tcp/0.0.0.0:7447", "--users", sec["users"], "--acl-run", run]
     cmds = {"router-h1": (1, [*router, "--id", ids[1], "--accept-zid", ids[2], "--accept-zid", ids[3]])}
     for i in (2, 3):
         cmds[f"router-h{i}"] = (i, [*router, "--id", ids[i], "--connect", f"tcp/{hosts.address(1)}:7447",

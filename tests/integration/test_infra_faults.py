@@ -20,8 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from core.nodeopts import AgentOptions, WorldOptions
-from core.params import Config
+from foresight.core.nodeopts import AgentOptions, WorldOptions
+from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchError, LaunchOptions, launch
 from tests.procs import lines, wait_gone
 

@@ -37,7 +37,7 @@ def installed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("installed")
     src = tmp / "src"
     src.mkdir()
-    for name in ("core", "agent", "world", "orchestrator"):
+    for name in ("foresight", "agent", "world", "orchestrator"):
         shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(REPO / name, src / name)
@@ -60,7 +60,7 @@ def test_the_installed_package_runs_a_fleet_from_an_unrelated_directory(installe
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     where = _check([str(installed / "bin" / "python"), "-c",
-                    "import core, agent, world, orchestrator.fleet.launch as l; print(l.__file__, agent.__file__)"],
+                    "import foresight, agent, world, orchestrator.fleet.launch as l; print(l.__file__, agent.__file__)"],
                    elsewhere).stdout
     assert all(p.startswith(str(installed)) for p in where.split()), where
     out = _check([str(installed / "bin" / "foresight"), "launch", "--robots", "4", "--obstacles", "1",

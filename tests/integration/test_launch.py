@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import alive, lines, wait_gone
 

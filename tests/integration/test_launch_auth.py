@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from core.bus import Bus, BusConfig, BusError, auth
-from core.bus.tls import make_certificates
-from core.params import Config
+from foresight.bus import Bus, BusConfig, BusError, auth
+from foresight.bus.tls import make_certificates
+from foresight.core.params import Config
 from orchestrator.cli import main
 from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.fleet.supervise import Fleet

@@ -17,8 +17,8 @@ from foxglove.messages import SceneUpdate
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
-from core.params import Config
-from core.scene import DT
+from foresight.core.params import Config
+from foresight.core.scene import DT
 from orchestrator.sim.batch import simulate
 from tests.orchestrator.test_live import WsClient, _ops
 from tests.procs import lines, wait_gone

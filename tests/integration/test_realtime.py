@@ -12,8 +12,8 @@ import json
 import numpy as np
 import pytest
 
-from core.nodeopts import WorldOptions
-from core.params import Config
+from foresight.core.nodeopts import WorldOptions
+from foresight.core.params import Config
 from orchestrator.fleet.faults import parse_plan
 from orchestrator.fleet.launch import LaunchOptions, launch
 from tests.procs import wait_gone

@@ -4,7 +4,7 @@ agents saw and fitted, i.e. what the batch simulator's observer sees for the sam
 import numpy as np
 import pytest
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.sim.batch import simulate
 from orchestrator.view.render import load

@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from core import wire
-from core.bus import Bus, BusConfig, Inbox
-from core.params import Config
+from foresight import wire
+from foresight.bus import Bus, BusConfig, Inbox
+from foresight.core.params import Config
 from orchestrator.fleet.supervise import Fleet
 from tests.procs import wait_gone
 

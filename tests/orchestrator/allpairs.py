@@ -5,7 +5,7 @@ tests/data/bit_identity.json hold only for the numpy build they were taken with)
 Every robot is tested against every robot and obstacle, the obstacle records are a dense
 ring per (robot, obstacle) pair, the judge an (R, n, m) swept test, and the potential an
 all-pairs loop that sums the full and the sensed terms together. The controller itself
-(core.control) is shared: the cell lists change what it is given, not what it computes.
+(foresight.core.control) is shared: the cell lists change what it is given, not what it computes.
 """
 
 from __future__ import annotations
@@ -15,15 +15,15 @@ import math
 import numba
 import numpy as np
 
-from core.control import displacement, velocity
-from core.geometry import Arena, boundary_potential, make_arena
-from core.memory import ObstacleMemory
-from core.metrics import swept_min_distance
-from core.obstacles import batch_trajectories
-from core.params import Config, PotentialParams
-from core.perception import Perception
-from core.seeds import run_rngs
-from core.spawn import initial_robots, respawn_point
+from foresight.core.control import displacement, velocity
+from foresight.core.geometry import Arena, boundary_potential, make_arena
+from foresight.core.memory import ObstacleMemory
+from foresight.core.metrics import swept_min_distance
+from foresight.core.obstacles import batch_trajectories
+from foresight.core.params import Config, PotentialParams
+from foresight.core.perception import Perception
+from foresight.core.seeds import run_rngs
+from foresight.core.spawn import initial_robots, respawn_point
 
 
 @numba.njit(cache=True)

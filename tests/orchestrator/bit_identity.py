@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.params import Config
+from foresight.core.params import Config
 
 REFERENCE = Path(__file__).resolve().parents[1] / "data" / "bit_identity.json"
 REVISION = "989f17c"

@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.sim.batch import simulate
 from orchestrator.sim.experiments import EXPERIMENTS
 from tests.orchestrator.allpairs import simulate_all_pairs

@@ -4,8 +4,8 @@ restart, a position from another log, no answer, and a hostile answer."""
 
 import asyncio
 
-from core import wire
-from core.bus import BusConfig, Sample
+from foresight import wire
+from foresight.bus import BusConfig, Sample
 from orchestrator.fleet.attach import Attach
 from orchestrator.fleet.events import EventStore
 from orchestrator.fleet.monitor import RunMonitor

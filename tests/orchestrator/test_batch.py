@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from core.geometry import make_arena
-from core.params import Config
+from foresight.core.geometry import make_arena
+from foresight.core.params import Config
 from orchestrator.sim.batch import simulate
 from orchestrator.sim.experiments import Variant, run_variants
 

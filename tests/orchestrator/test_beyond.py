@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from agent.robot import Robot
-from core.params import Config, ConfigError
+from foresight.core.params import Config, ConfigError
 from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.sim.batch import simulate
 from orchestrator.sim.delay import DelayedSensing

@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.sim.batch import simulate
 from tests.orchestrator.allpairs import simulate_all_pairs
 from tests.orchestrator.bit_identity import (

@@ -9,8 +9,8 @@ import textwrap
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core import wire
-from core.bus import Sample
+from foresight import wire
+from foresight.bus import Sample
 from orchestrator.fleet.events import EventStore
 from orchestrator.fleet.monitor import RunMonitor
 

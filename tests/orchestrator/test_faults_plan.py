@@ -6,7 +6,7 @@ import signal
 
 import pytest
 
-from core.bus.faults import FaultWindow, windows_from_json
+from foresight.bus.faults import FaultWindow, windows_from_json
 from orchestrator.fleet.faults import FaultPlanError, load_plan, parse_plan
 
 PLAN = """

@@ -5,9 +5,9 @@ an observer that keeps what it is shown."""
 import numpy as np
 import pytest
 
-from core import wire
-from core.bus import Sample
-from core.params import Config
+from foresight import wire
+from foresight.bus import Sample
+from foresight.core.params import Config
 from orchestrator.view.fleet_view import FleetView
 from orchestrator.view.replay import PredictionTracker
 from tests.fakes import FakeBus
@@ -121,8 +121,8 @@ def test_v_is_sampled_like_the_world_does_and_only_from_complete_ticks(view):
             cell(0, 3, 3, [(2, 33.0, 34.0)], [(1, 35.0, 35.0)]))
     view.on_tick(tick(0, [(0, 0, [0, 1], [0]), (3, 3, [2], [1])]))
     view.flush()
-    from core.geometry import make_arena
-    from core.metrics import potential_terms
+    from foresight.core.geometry import make_arena
+    from foresight.core.metrics import potential_terms
 
     v = potential_terms(np.array([[[1.0, 1.0], [2.0, 5.0], [33.0, 34.0]]]), np.array([[[4.0, 4.0], [35.0, 35.0]]]),
                         make_arena(CFG.arena), CFG.potential, CFG.robot.sensing_range)["V"]
@@ -226,7 +226,7 @@ def test_ticks_that_never_came_are_counted(view):
 
 
 def test_live_is_refused_for_the_realtime_clock_before_anything_starts(tmp_path, capsys):
-    from core.nodeopts import WorldOptions
+    from foresight.core.nodeopts import WorldOptions
     from orchestrator.cli import main
     from orchestrator.fleet.launch import LaunchError, LaunchOptions, launch
 

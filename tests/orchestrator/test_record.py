@@ -9,9 +9,9 @@ from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from core.params import Config
-from core.prediction import horizon
-from core.scene import DT, StepState, sample_traces
+from foresight.core.params import Config
+from foresight.core.prediction import horizon
+from foresight.core.scene import DT, StepState, sample_traces
 from orchestrator.sim.batch import simulate
 from orchestrator.view.record import McapRecorder
 from orchestrator.view.render import load

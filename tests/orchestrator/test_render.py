@@ -6,7 +6,7 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.sim.batch import simulate
 from orchestrator.view.record import McapRecorder
 from orchestrator.view.render import load, render, snapshot

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.sim.scale import DEFAULT_SIZES, density_overrides, markdown, run_one, scale_config
 from orchestrator.sim.scale_experiment import (
     SCALE,

@@ -6,7 +6,7 @@ All three methods see the same obstacles and starting positions (common random n
 
 import pytest
 
-from core.params import Config
+from foresight.core.params import Config
 from orchestrator.sim.experiments import Variant, run_variants
 
 

@@ -6,9 +6,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.control import displacement
-from core.geometry import make_arena
-from core.params import Config
+from foresight.core.control import displacement
+from foresight.core.geometry import make_arena
+from foresight.core.params import Config
 from world.judge import judge_move
 
 CFG = Config()

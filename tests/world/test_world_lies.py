@@ -7,10 +7,10 @@ import asyncio
 
 import numpy as np
 
-from core import wire
-from core.bus import Sample
-from core.nodeopts import WorldOptions
-from core.params import Config
+from foresight import wire
+from foresight.bus import Sample
+from foresight.core.nodeopts import WorldOptions
+from foresight.core.params import Config
 from tests.fakes import FakeBus
 from world.lockstep import LockstepWorld
 from world.realtime import RealtimeWorld

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from agent.robot import Robot
-from core import wire
-from core.params import Config
+from foresight import wire
+from foresight.core.params import Config
 from orchestrator.sim.batch import simulate
 from world.sim import WorldSim
 
@@ -109,8 +109,8 @@ def test_the_realtime_judge_of_many_robots_is_the_judge_of_each():
 def test_realtime_judge_of_many_robots_is_the_per_robot_judge():
     """`WorldSim.judge` takes every robot of a period at once (cell lists); each robot's
     verdict, nearest obstacle and respawn order are those of the all-pairs swept test."""
-    from core.metrics import swept_min_distance
-    from core.spawn import respawn_point
+    from foresight.core.metrics import swept_min_distance
+    from foresight.core.spawn import respawn_point
 
     cfg = CFG.replace(run__robots=60, obstacles__count=12, robot__collision_radius=2.0)
     w = WorldSim(cfg)

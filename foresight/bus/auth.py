@@ -5,7 +5,7 @@ a password (`transport/auth/usrpwd`), and the router holds the user dictionary a
 `access_control` section with `default_permission: "deny"`: a message or declaration no
 rule allows is dropped at the router (silently: a denied put raises nothing at its sender).
 This module only *builds* that configuration, as plain data (no zenoh import); `BusConfig`
-(core/bus/config.py) inserts it into each session's config.
+(foresight/bus/config.py) inserts it into each session's config.
 
 Roles (user names; docs/protocol.md, "Roles"):
 
@@ -25,7 +25,7 @@ Roles (user names; docs/protocol.md, "Roles"):
   know its id yet (compose) asks with it, then logs in as ``robot-<id>`` for the id the
   world gave it (agent/__main__.py).
 
-The rules are generated from core.wire's key builders, so every key is written once.
+The rules are generated from foresight.wire's key builders, so every key is written once.
 Credentials are made per run (`secrets.token_urlsafe`) and live in files of mode 0600:
 `user:password` lines, the format of Zenoh's `dictionary_file`. A node is handed the path
 of its file, never the password itself (not on a command line, not in a log).
@@ -41,8 +41,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core import wire
-from core.errors import ForesightError
+from foresight import wire
+from foresight.core.errors import ForesightError
 
 __all__ = ["JOINER", "ORCHESTRATOR", "ROUTER", "WORLD", "AuthError", "Credential", "RunSecrets", "access_control",
            "client_items", "compose_secrets", "grants", "issue", "login_user", "pick", "read_credentials", "robot_id", "robot_user", "router_items", "rules_for",

@@ -15,8 +15,8 @@ from typing import Any, Literal, TypeVar
 
 import zenoh
 
-from core.errors import ForesightError
-from core.nodeopts import NodeOptions, node_parser, options_from_args
+from foresight.core.errors import ForesightError
+from foresight.core.nodeopts import NodeOptions, node_parser, options_from_args
 
 from . import auth
 
@@ -48,19 +48,19 @@ class BusConfig:
     listen: tuple[str, ...] = ()
     lease_ms: int = 3000
     connect_timeout_ms: int = 10000
-    # who we are (core/bus/auth.py): a file of user:password lines and which user of it
+    # who we are (foresight/bus/auth.py): a file of user:password lines and which user of it
     # (None: its only one). The password is read from the file when the session opens.
     auth_file: str | None = None
     auth_user: str | None = None
     # a router's user dictionary and the run its access control is for (both or neither)
     users_file: str | None = None
     acl_run: str | None = None
-    # TLS (core/bus/tls.py): the run's CA, and this node's certificate and private key
+    # TLS (foresight/bus/tls.py): the run's CA, and this node's certificate and private key
     tls_ca: str | None = None
     tls_cert: str | None = None
     tls_key: str | None = None
     # several routers (one per host): this router's Zenoh id, and the ids of the run's routers
-    # that connect to it and that it connects to (the ACL's `router` role, core/bus/auth.py)
+    # that connect to it and that it connects to (the ACL's `router` role, foresight/bus/auth.py)
     zid: str | None = None
     accept_zids: tuple[str, ...] = ()
     connect_zids: tuple[str, ...] = ()
@@ -145,7 +145,7 @@ class BusConfig:
 
 def tls_items(mode: str, ca: str, cert: str, key: str) -> dict[str, Any]:
     """TLS on every tls/ link, mutual: the router proves itself to the nodes and each node to
-    the router with a certificate of the run's CA (core/bus/tls.py makes them)."""
+    the router with a certificate of the run's CA (foresight/bus/tls.py makes them)."""
     side = "listen" if mode == "router" else "connect"
     return {"transport/link/tls/root_ca_certificate": ca,
             f"transport/link/tls/{side}_certificate": cert,
@@ -170,7 +170,7 @@ def add_bus_args(parser: argparse.ArgumentParser) -> None:
 
 def parse_node_command(options_cls: type[T], prog: str, description: str,
                        argv: list[str] | None) -> tuple[T, BusConfig]:
-    """A node's command line: (its options, a core.nodeopts dataclass; its BusConfig).
+    """A node's command line: (its options, a foresight.core.nodeopts dataclass; its BusConfig).
     A bad option raises NodeOptionsError or BusConfigError; a bad flag exits 2 in one line."""
     ap = node_parser(options_cls, prog, description)
     add_bus_args(ap)

@@ -185,7 +185,7 @@ class SparseMemory:
 
     def update(self, offsets: np.ndarray, idx: np.ndarray, obs_pos: np.ndarray, now: float) -> None:
         """Record the sensed obstacles: row r (robot lead-flattened) senses idx[offsets[r]:
-        offsets[r + 1]] (ascending ids, e.g. `core.grid.near`) at positions obs_pos (runs, m, 2)."""
+        offsets[r + 1]] (ascending ids, e.g. `foresight.core.grid.near`) at positions obs_pos (runs, m, 2)."""
         p = self.params
         first = 0
         obs = np.ascontiguousarray(obs_pos, dtype=np.float64)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from core.errors import ForesightError
+from foresight.core.errors import ForesightError
 
 __all__ = ["Perception", "PerceptionError"]
 

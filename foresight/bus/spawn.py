@@ -18,7 +18,7 @@ import subprocess
 import threading
 from collections.abc import Iterable
 
-from core.errors import ForesightError
+from foresight.core.errors import ForesightError
 
 __all__ = ["ForkedProcess", "SpawnerClient", "SpawnerError"]
 

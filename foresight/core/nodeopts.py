@@ -6,7 +6,7 @@ builds them and hands each node its whole options object as a JSON file
 (`--options-json FILE`, `options_to_data`); the nodes' command lines (`python -m world ...`,
 `python -m agent ...`, what compose.yaml and people type) are generated from the same
 fields (`node_parser`, `options_from_args`), so no default is written twice. The bus flags
-(`--connect`, `--mode`, `--lease-ms`, ...) are core.bus's, beside these.
+(`--connect`, `--mode`, `--lease-ms`, ...) are foresight.bus's, beside these.
 
 Pure: no zenoh, no asyncio. The orchestrator imports this module, never agent/ or world/.
 """
@@ -23,7 +23,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
-from . import wire
+from foresight import wire
+
 from .errors import ForesightError
 
 __all__ = ["AgentOptions", "NodeOptions", "NodeOptionsError", "WorldOptions", "add_option_args", "given_options",

@@ -1,22 +1,22 @@
 """Where the same-traffic barrier's echoes sit: the fleet's own tick-0 scene.
 
 `fleet_layout(cfg)` places echo i where the lockstep world places robot i at tick 0 and
-the obstacles where the world starts them, from the same seed streams (`core.seeds`) and
-the same draws as `world.sim.WorldSim` (which core.bus may not import; a test checks the
+the obstacles where the world starts them, from the same seed streams (`foresight.core.seeds`) and
+the same draws as `world.sim.WorldSim` (which foresight.bus may not import; a test checks the
 two agree). The result is plain JSON (floats round-trip exactly), written once by
 whoever launches the barrier and read by the coordinator and every echo, so that neither
-imports numpy (core.bus.traffic groups it by cell).
+imports numpy (orchestrator.fleet.traffic groups it by cell).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from core.geometry import make_arena
-from core.obstacles import init_obstacles
-from core.params import Config
-from core.seeds import run_rngs
-from core.spawn import initial_robots
+from foresight.core.geometry import make_arena
+from foresight.core.obstacles import init_obstacles
+from foresight.core.params import Config
+from foresight.core.seeds import run_rngs
+from foresight.core.spawn import initial_robots
 
 __all__ = ["default_cell_size", "fleet_layout"]
 

@@ -2,7 +2,7 @@
 
 A schema decodes into a plain dict, keys in the order they came on the wire; fields not
 in the schema are skipped (a newer minor sender), a missing one, a wrong type or a value
-out of its bounds is a `msgspec.ValidationError` (core.wire.codec turns it into
+out of its bounds is a `msgspec.ValidationError` (foresight.wire.codec turns it into
 `WireError`). What a type cannot say is checked after decoding, in `POST`: ids strictly
 ascending, one x, y pair per id. docs/protocol.md, sections 4 and 5, is the same in prose.
 
@@ -44,7 +44,7 @@ Str128 = Annotated[str, Meta(max_length=128)]
 Str512 = Annotated[str, Meta(max_length=512)]
 
 
-# core.params.Config.to_dict(): {section: {key: scalar}}; ints are int64 (msgpack's uint64
+# foresight.core.params.Config.to_dict(): {section: {key: scalar}}; ints are int64 (msgpack's uint64
 # above 2^63 - 1 and -2^63 itself are refused)
 Scalar = bool | str | Annotated[int, Meta(ge=-(2**63) + 1, le=2**63 - 1)] | Float
 Config = Annotated[dict[str, Annotated[dict[Str64, Scalar], Meta(max_length=64)]], Meta(max_length=32)]

@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 
 import zenoh
 
-from core.errors import ForesightError
+from foresight.core.errors import ForesightError
 
 from .config import BusConfig
 

@@ -3,7 +3,7 @@
 Pure (msgspec + stdlib). docs/protocol.md is the prose version of this package, which is
 split in three: `keys` (key builders and the parser, the cells covering a disk),
 `schemas` (one msgspec TypedDict per message kind, with its bounds), `codec` (encode,
-decode). Everything is used through this module: ``from core import wire``.
+decode). Everything is used through this module: ``from foresight import wire``.
 
 Keys are scoped by a run id: ``swarm/<run>/...``; the world's state at tick t is
 published per spatial cell, ``swarm/<run>/cell/<cx>/<cy>``, and a robot senses by

@@ -1,9 +1,9 @@
-"""A Zenoh router in a Python process: `python -m core.bus.router --listen tcp/127.0.0.1:PORT`.
+"""A Zenoh router in a Python process: `python -m foresight.bus.router --listen tcp/127.0.0.1:PORT`.
 
 Prints one line "READY <endpoint> <zid>" on stdout once it listens, then serves until
 SIGTERM/SIGINT (or its parent dies). Multicast scouting is off; peers connect explicitly.
 
-`--users FILE --acl-run RUN`: only the users of FILE (user:password lines, core/bus/auth.py)
+`--users FILE --acl-run RUN`: only the users of FILE (user:password lines, foresight/bus/auth.py)
 may connect, and each may do only what its role may in run RUN (Zenoh's access control,
 default deny). `--tls-ca/--tls-cert/--tls-key`: its tls/ endpoints need a client
 certificate of the same CA (mutual TLS).
@@ -11,7 +11,7 @@ certificate of the same CA (mutual TLS).
 Several hosts, a router each (docs/deploy.md): `--connect ENDPOINT` links this router to
 another (Zenoh retries a lost link for ever); `--id` fixes its Zenoh id, and with --users,
 `--accept-zid` / `--connect-zid` name the run's routers that may connect to it (logging in
-with `--auth-file`'s `router` credential) and those it connects to (core/bus/auth.py).
+with `--auth-file`'s `router` credential) and those it connects to (foresight/bus/auth.py).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ __all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m core.bus.router", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m foresight.bus.router", description=__doc__.split("\n")[0])
     ap.add_argument("--listen", action="append", required=True, metavar="ENDPOINT")
     ap.add_argument("--lease-ms", type=int, default=3000)
     ap.add_argument("--users", metavar="FILE", help="the user dictionary (user:password lines): auth on")

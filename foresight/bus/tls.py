@@ -3,10 +3,10 @@
 `foresight launch --tls` makes them under runs/<run>/secrets/tls/ (private keys mode 0600):
 the router's certificate names 127.0.0.1 and localhost (the nodes check it: Zenoh's
 `verify_name_on_connect` stays on), every other node's is a client certificate whose common
-name is its user name (core/bus/auth.py), so the router can require one (mutual TLS). The
+name is its user name (foresight/bus/auth.py), so the router can require one (mutual TLS). The
 CA's key signs them and is then thrown away: nothing can sign another one for this run.
 
-Uses the `cryptography` package (pure data in, PEM files out); core.bus.config turns the
+Uses the `cryptography` package (pure data in, PEM files out); foresight.bus.config turns the
 paths into Zenoh's `transport/link/tls` settings.
 """
 

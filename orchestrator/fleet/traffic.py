@@ -5,10 +5,10 @@ cell under `swarm/<run>/barrier/cell/<cx>/<cy>`, with the fields and sizes of th
 `cell` state (the ids and flat positions of the robots and obstacles in it), then the tick,
 which lists the occupied cells as the world's tick does (`[cx, cy, robot ids, obstacle
 ids]`, ascending). The scene is the fleet's tick-0 scene for the same seed
-(core.bus.layout), so the cells and their occupancy are the fleet's at its start.
+(orchestrator.fleet.layout), so the cells and their occupancy are the fleet's at its start.
 
 An echo (`traffic_echo`) plays a robot without a controller: it subscribes to the 3x3 block
-of cells around its own cell (`core.wire.cells_around`) before it declares its token, so
+of cells around its own cell (`foresight.wire.cells_around`) before it declares its token, so
 every cell state it needs is routed to it (docs/protocol.md, section 8). It knows what to
 expect without any timing: the tick names the occupied cells, and the cell states of tick t
 were put before tick t by the same session through the same router, so they are there when
@@ -33,10 +33,10 @@ from typing import Any
 
 import msgpack
 
-from core.wire import cells_around
+from foresight.bus import Bus, Inbox
+from foresight.wire import cells_around
 
-from .bus import Bus, Inbox
-from .config import BusConfig
+from foresight.bus.config import BusConfig
 
 __all__ = ["HANDOFFS", "CellTicks", "cell_key", "cells_of", "traffic_echo"]
 

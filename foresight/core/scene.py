@@ -34,7 +34,7 @@ class Predictions:
     index: (P, 3) int, (run index, robot, obstacle).  p(t) = c0 + c1 t + c2 t^2, each (P, 2),
     t in steps from now (Sec. III).  tau: (P,) int horizon of Eq. (15), steps.
     rho: (P,) the poly scaling's rho = vhat^2 / (3 eta^2 d^2) (Eq. 12); the weights are
-    `core.prediction.scaling_weights(params, t, rho)`.
+    `foresight.core.prediction.scaling_weights(params, t, rho)`.
     """
 
     index: np.ndarray
@@ -85,7 +85,7 @@ class StepState:
 
 def predict_traces(pos: np.ndarray, obs_pos: np.ndarray, obs_time: np.ndarray, obs_count: np.ndarray,
                    now: float, params: PredictionParams, obs_ids: np.ndarray | None = None) -> Predictions:
-    """The sensed pairs' traces as `core.control.predictive_velocity` fits them.
+    """The sensed pairs' traces as `foresight.core.control.predictive_velocity` fits them.
 
     pos (R, n, 2); obs_pos (R, n, m, H, 2), obs_time (R, n, m, H), obs_count (R, n, m): the
     records the controller gets (`ObstacleMemory.records`); now: the step. With obs_ids

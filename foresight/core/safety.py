@@ -9,7 +9,7 @@ field's own direction is tried first; if its clearance is below `margin`, sample
 ever farther from it are tried, and the first that keeps the margin wins; if none does,
 the one with the largest clearance (max-min).
 
-- "safe": the trace is the robot's own estimate from its records (core.traces): static
+- "safe": the trace is the robot's own estimate from its records (foresight.core.traces): static
   with one record, constant velocity with two, the parabola or the model's circle with
   three (`SafetyParams.records`, `.trace`). Decentralized: only what this robot senses.
 - "bound": the same layer fed the obstacles' true future positions (only the batch
@@ -149,7 +149,7 @@ def layer(perc: Perception, cfg: Config, v: np.ndarray, d: np.ndarray, fut: np.n
           ) -> np.ndarray:
     """The field's velocity v (..., 2) (its move this step: d) with the evasive layer over
     the obstacles' futures fut (..., M, H+1, 2) or (..., M, Q, H+1, 2) (several per
-    obstacle: all must clear); fut None: the robot's own prediction (core.traces).
+    obstacle: all must clear); fut None: the robot's own prediction (foresight.core.traces).
     Where the field's own move keeps the margin, v itself is returned."""
     if perc.obs_pos.shape[-3] == 0 or not perc.obs_mask.any():
         return v

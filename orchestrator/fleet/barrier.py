@@ -1,6 +1,6 @@
 """A lockstep tick barrier: the floor a lockstep fleet is measured against, in two kinds.
 
-**Bare** (no `--layout`): `python -m core.bus.barrier echo --run R --connect EP --id K` holds a
+**Bare** (no `--layout`): `python -m orchestrator.fleet.barrier echo --run R --connect EP --id K` holds a
 liveliness token and answers every tick with a pose-sized msgpack message, nothing else (no
 neighbour traffic, no numpy, no controller).
 
@@ -8,10 +8,10 @@ neighbour traffic, no numpy, no controller).
 coordinator also puts, before every tick, one cell-state-sized message per occupied cell of
 the fleet's tick-0 scene under `swarm/<run>/barrier/cell/<cx>/<cy>`, and each echo sits at its
 robot's position, reads the 3x3 block of cells around it and answers once it holds this
-tick's state of every occupied cell there (core/bus/traffic.py): the fleet's messages and
+tick's state of every occupied cell there (orchestrator/fleet/traffic.py): the fleet's messages and
 wake-ups per tick, without its controller or its protocol checks.
 
-`python -m core.bus.barrier coordinator --run R --connect EP -n N --ticks T [--layout FILE]`:
+`python -m orchestrator.fleet.barrier coordinator --run R --connect EP -n N --ticks T [--layout FILE]`:
 waits for N echo tokens, then publishes tick t and waits for all N echoes before tick t + 1.
 Prints one JSON line {"running": N} once every echo is there, then one with the result:
 startup seconds (start -> every token seen and the first tick fully answered), ticks per
@@ -21,9 +21,9 @@ included, between the first and the last measured tick), and the ticks at which 
 had to wait for a cell state after the tick (`late_ticks`, 0 when the ordering of
 docs/protocol.md section 8 holds).
 
-`python -m core.bus.barrier layout -n N -m M --seed S [--cell-size C] --out FILE`: the layout.
+`python -m orchestrator.fleet.barrier layout -n N -m M --seed S [--cell-size C] --out FILE`: the layout.
 
-Both kinds use core.bus exactly as the world and the agents do (same session settings, same
+Both kinds use foresight.bus exactly as the world and the agents do (same session settings, same
 callback -> loop hand-off, cell states in ring channels as the agent keeps them), so the
 ratio fleet / barrier measures our protocol and our per-tick work, not the transport.
 """
@@ -41,9 +41,10 @@ from typing import Any
 
 import msgpack
 
-from .bus import Bus, Inbox
-from .config import add_bus_args, bus_config_from_args
-from .proc import die_with_parent, exit_now, install_stop_signals
+from foresight.bus import Bus, Inbox
+
+from foresight.bus.config import add_bus_args, bus_config_from_args
+from foresight.bus.proc import die_with_parent, exit_now, install_stop_signals
 from .traffic import HANDOFFS, CellTicks, traffic_echo
 
 __all__ = ["main"]
@@ -84,7 +85,7 @@ class _BareTicks:
 
 
 def _load_layout(path: str | None, need: int) -> dict[str, Any] | None:
-    """The layout file (core.bus.layout), with at least `need` robots; None without a path."""
+    """The layout file (orchestrator.fleet.layout), with at least `need` robots; None without a path."""
     if path is None:
         return None
     with open(path) as f:
@@ -95,7 +96,7 @@ def _load_layout(path: str | None, need: int) -> dict[str, Any] | None:
 
 
 def _write_layout(args: argparse.Namespace) -> int:
-    from core.params import Config
+    from foresight.core.params import Config
 
     from .layout import fleet_layout
 
@@ -185,7 +186,7 @@ async def coordinator(args: argparse.Namespace, layout: dict[str, Any] | None) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m core.bus.barrier", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m orchestrator.fleet.barrier", description=__doc__.split("\n")[0])
     ap.add_argument("role", choices=["echo", "coordinator", "layout"])
     ap.add_argument("--run", default="barrier")
     ap.add_argument("--id", type=int, default=0)

@@ -1,8 +1,8 @@
-"""Obstacle futures for the evasive layer (core.safety): where each sensed obstacle will be
+"""Obstacle futures for the evasive layer (foresight.core.safety): where each sensed obstacle will be
 at t = 0..H steps from now, from this robot's own records.
 
-- "parabola": the paper's trace (core.prediction.fit_trace, Sec. III), sampled.
-- "circle": the obstacle model's own motion (core.obstacles: constant speed, straight or on
+- "parabola": the paper's trace (foresight.core.prediction.fit_trace, Sec. III), sampled.
+- "circle": the obstacle model's own motion (foresight.core.obstacles: constant speed, straight or on
   a circle of radius >= turn_radius_min). Three records give the turn rate (the angle
   between the two chords over half the time they span) and the speed; a turn tighter than
   the model allows (a reflection at a wall between the records) falls back to a straight
@@ -118,7 +118,7 @@ def turn_future_kernel(pos, times, count, now, kappa, out):
 
 def reflect_inside(xy: np.ndarray, arena: Arena) -> np.ndarray:
     """Mirror points (..., 2) outside the convex arena back across the most violated edge
-    (up to three times), as core.obstacles reflects the obstacles."""
+    (up to three times), as foresight.core.obstacles reflects the obstacles."""
     for _ in range(3):
         dist = np.sum((xy[..., None, :] - arena.starts) * arena.normals, axis=-1)  # (..., E)
         e = np.argmin(dist, axis=-1)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from . import wire
+from foresight import wire
 
 __all__ = ["receive"]
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, get_args
 
-from core.errors import ForesightError
+from foresight.core.errors import ForesightError
 
 __all__ = [
     "BATCH_ONLY_METHODS", "FLEET_METHODS", "METHODS", "ArenaParams", "Config", "ConfigError", "DelayParams",
@@ -22,7 +22,7 @@ __all__ = [
     "SafetyParams", "SpawnParams", "load_config", "parse_set_items", "read_toml",
 ]
 
-# "safe": the paper's field plus the evasive layer over the predicted traces (core.safety);
+# "safe": the paper's field plus the evasive layer over the predicted traces (foresight.core.safety);
 # "bound": the same layer fed the obstacles' true future (batch simulator only).
 Method = Literal["voro", "naive", "pred", "safe", "bound"]
 METHODS: tuple[str, ...] = get_args(Method)
@@ -115,7 +115,7 @@ class PredictionParams:
 
 @dataclass(frozen=True, kw_only=True)
 class SafetyParams:
-    """The evasive layer of methods "safe" and "bound" (core.safety; not in the paper).
+    """The evasive layer of methods "safe" and "bound" (foresight.core.safety; not in the paper).
 
     Each step the robot tries `headings` directions at its constant speed (the field's own
     first, then ever farther from it) and keeps the first whose straight path keeps the
@@ -128,7 +128,7 @@ class SafetyParams:
     margin_growth: float = 0.15  # the margin grows by this much per step of the horizon
     headings: int = 32  # sampled directions, evenly spaced, the field's direction first
     records: int = 3  # at most this many records per trace: 1 static, 2 constant velocity, 3 the curve
-    trace: Trace = "circle"  # with 3 records: "parabola" (Sec. III) or "circle" (see core.safety)
+    trace: Trace = "circle"  # with 3 records: "parabola" (Sec. III) or "circle" (see foresight.core.safety)
     envelope: bool = False  # circle trace: also the model's straight and tightest turns from now
     reflect: bool = True  # mirror predicted positions that leave the arena back in (walls reflect)
     # seen once, no heading: "static", or "disc": within v (age + k) of its record (v: model speed)
@@ -149,7 +149,7 @@ class SafetyParams:
 
 @dataclass(frozen=True, kw_only=True)
 class DelayParams:
-    """Acting on old data (not in the paper; core/latency.py). `steps` (batch only; a fleet's
+    """Acting on old data (not in the paper; foresight/core/latency.py). `steps` (batch only; a fleet's
     data is as old as the network makes it): robots sense the others and the obstacles as
     they were `steps` ago (own position current). `compensate` (batch and realtime fleet):
     traces evaluated at the present, neighbour poses carried forward by their last

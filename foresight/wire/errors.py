@@ -1,6 +1,6 @@
 """The one error of the wire: anything malformed, a key or a payload, raises it."""
 
-from core.errors import ForesightError
+from foresight.core.errors import ForesightError
 
 
 class WireError(ForesightError, ValueError):

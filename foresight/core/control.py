@@ -4,7 +4,7 @@
   obstacles at their current positions.
 - pred (the paper): Eq. (14) with the obstacle term from the predicted trace, Eq. (15).
 - voro (Cortes et al. 2004): towards the centroid of the r-limited Voronoi cell, Eq. (2).
-- safe (not in the paper): pred's field plus an evasive layer, see core.safety.
+- safe (not in the paper): pred's field plus an evasive layer, see foresight.core.safety.
 
 A step is two-phase: the caller computes every robot's velocity from one snapshot, then
 moves all robots with `displacement`.
@@ -97,7 +97,7 @@ def voronoi_velocity(perc: Perception, cfg: Config) -> np.ndarray:
 
 
 def safe_velocity(perc: Perception, cfg: Config) -> np.ndarray:
-    """pred's field with the evasive layer over the robot's own predicted traces (core.safety)."""
+    """pred's field with the evasive layer over the robot's own predicted traces (foresight.core.safety)."""
     v = predictive_velocity(perc, cfg)
     return layer(perc, cfg, v, displacement(v, cfg, "pred"))
 
@@ -117,7 +117,7 @@ def velocity(perc: Perception, cfg: Config, method: str | None = None) -> np.nda
     if method == "safe":
         return safe_velocity(perc, cfg)
     if method == "bound":
-        raise ValueError('method "bound" needs the true future: core.safety.bound_velocity (batch only)')
+        raise ValueError('method "bound" needs the true future: foresight.core.safety.bound_velocity (batch only)')
     try:
         law = _LAWS[method]
     except KeyError:

@@ -6,7 +6,7 @@
 |---|---|---|
 | config.json | the launcher (or attach) | the resolved `Config.to_dict()` |
 | provenance.json | the launcher (or attach) | code revision, versions, machine, command |
-| options/<node>.json | the launcher | each node's options (core.nodeopts), handed over with --options-json |
+| options/<node>.json | the launcher | each node's options (foresight.core.nodeopts), handed over with --options-json |
 | events.jsonl | the world (attach: its own record) | one JSON object a line, as things happen |
 | trajectory.npz | the world | robots (T + 1, n, 2), obstacles (T + 1, m, 2), ... |
 | world.json | the world | the world's own summary |

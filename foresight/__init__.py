@@ -1,0 +1,1 @@
+"""Foresight (placeholder, replaced by the front door in the next step)."""
