@@ -42,9 +42,9 @@ from typing import Any
 import msgpack
 
 from foresight.bus import Bus, Inbox
-
 from foresight.bus.config import add_bus_args, bus_config_from_args
 from foresight.bus.proc import die_with_parent, exit_now, install_stop_signals
+
 from .traffic import HANDOFFS, CellTicks, traffic_echo
 
 __all__ = ["main"]

@@ -34,9 +34,8 @@ from typing import Any
 import msgpack
 
 from foresight.bus import Bus, Inbox
-from foresight.wire import cells_around
-
 from foresight.bus.config import BusConfig
+from foresight.wire import cells_around
 
 __all__ = ["HANDOFFS", "CellTicks", "cell_key", "cells_of", "traffic_echo"]
 
