@@ -230,7 +230,7 @@ class SceneChannels:
             self.publish_arena(step)
         for _, i, j in state.collisions[state.collisions[:, 0] == r].tolist():
             self.collisions += 1
-            x, y = np.float32(state.obstacles[r, j]).tolist()
+            x, y = np.asarray(state.obstacles[r, j], dtype=np.float32).tolist()
             self._event(step, t, {"step": step, "kind": "collision", "run": run_id, "robot": i, "obstacle": j,
                                   "x": x, "y": y},
                         f"step {step}: robot {i} hit obstacle {j} at ({x:.2f}, {y:.2f})", m.LogLevel.Warning)
@@ -240,7 +240,7 @@ class SceneChannels:
                                 lifetime=m.Duration.from_secs(FLASH_SECONDS), cylinders=[marker])
             self.ch_collisions.log(m.SceneUpdate(entities=[ent]), log_time=t)
         for _, i in state.respawned[state.respawned[:, 0] == r].tolist():
-            x, y = np.float32(state.robots[r, i]).tolist()
+            x, y = np.asarray(state.robots[r, i], dtype=np.float32).tolist()
             self._event(step, t, {"step": step, "kind": "respawn", "run": run_id, "robot": i, "x": x, "y": y},
                         f"step {step}: robot {i} respawned at ({x:.2f}, {y:.2f})", m.LogLevel.Info)
         if state.potential is not None:
@@ -249,7 +249,7 @@ class SceneChannels:
         if step % self.every:
             return
         self.frames += 1
-        robots, obstacles = (_present(np.float32(a[r])) for a in (state.robots, state.obstacles))
+        robots, obstacles = (_present(np.asarray(a[r], dtype=np.float32)) for a in (state.robots, state.obstacles))
         self.ch_robots.log(self._update(step, "robots", self._robots.encode(robots)), log_time=t)
         self.ch_obstacles.log(self._update(step, "obstacles", self._obstacles.encode(obstacles)), log_time=t)
         if self.ch_sensing is not None:

@@ -92,7 +92,8 @@ def load(source: str | Path, every: int = 1, start: int = 0, stop: int | None = 
         keep = {s for s in frame_steps if s >= start and (stop is None or s <= stop)}
         keep = set(sorted(keep)[::every])
         got: dict[str, dict[int, Any]] = {t: {} for t in ("/arena", "/robots", "/obstacles", "/predictions")}
-        events, metrics = [], []
+        events: list[dict[str, Any]] = []
+        metrics: list[dict[str, Any]] = []
         for schema, channel, msg in reader.iter_messages(log_time_order=True):
             topic, step = channel.topic, step_of(msg)
             if topic in ("/events", "/metrics"):
@@ -102,7 +103,10 @@ def load(source: str | Path, every: int = 1, start: int = 0, stop: int | None = 
                 continue
             dec = decoders.get(channel.id)
             if dec is None:
-                dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                dec = factory.decoder_for(channel.message_encoding, schema)
+                if dec is None:
+                    raise ValueError(f"{path}: no decoder for channel {topic!r} ({channel.message_encoding})")
+                decoders[channel.id] = dec
             for ent in dec(msg.data).entities:
                 if topic == "/arena" and ent.id == "arena":
                     got[topic][step] = _xy_points(ent.lines[0].points)
@@ -274,7 +278,7 @@ class _Frames:
             k = age[live] / self.flash
             self.flashes.set_offsets(self.hit_xy[live])
             self.flashes.set_sizes((self.pts_per_unit * (1.0 + 3.0 * k)) ** 2)
-            self.flashes.set_edgecolor(np.column_stack([np.ones_like(k), 0.7 * (1 - k), np.zeros_like(k), 1 - k]))
+            self.flashes.set_edgecolor(np.column_stack([np.ones_like(k), 0.7 * (1 - k), np.zeros_like(k), 1 - k]))  # type: ignore[arg-type]  # an (N, 4) RGBA array is accepted
             ax.draw_artist(self.flashes)
         self.counters.set_text(f"{step}\n{self.cum_hits[f]}")
         ax.draw_artist(self.counters)
