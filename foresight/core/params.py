@@ -246,6 +246,12 @@ class DensityParams:
 
 @dataclass(frozen=True, kw_only=True)
 class Config:
+    """The whole configuration, frozen: one section per TOML table (arena, robot, potential,
+    prediction, obstacles, spawn, safety, delay, run, density). The defaults are the
+    calibrated paper set-up. `replace(run__robots=20)` copies with overrides (the command
+    line's --set run.robots=20), `to_dict()` is the form written to config.json, and
+    `load_config` reads a TOML file; a bad key or value raises ConfigError naming it."""
+
     arena: ArenaParams = field(default_factory=ArenaParams)
     robot: RobotParams = field(default_factory=RobotParams)
     potential: PotentialParams = field(default_factory=PotentialParams)

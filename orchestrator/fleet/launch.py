@@ -61,7 +61,9 @@ log = logging.getLogger("launch")
 
 @dataclass(frozen=True, kw_only=True)
 class LaunchOptions:
-    """router: an existing router endpoint to use instead of starting one. timeout:
+    """How `launch` runs a fleet (the run itself is its Config): where, how, how long.
+
+    router: an existing router endpoint to use instead of starting one. timeout:
     wall-clock limit for the whole run (None: the world's own deadlines bound it).
 
     world / agent: the nodes' own options (foresight.core.nodeopts: deadlines, the clock, timeouts,

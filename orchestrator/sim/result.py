@@ -22,6 +22,15 @@ __all__ = ["BatchResult", "Runs"]
 
 @dataclass
 class BatchResult:
+    """What `simulate` returns: R runs of T steps of one method.
+
+    collisions[r] counts run r's collisions; events lists each one, in step order, as a
+    row (run id, step, robot, obstacle), the step being the one the move ended in.
+    potential["V"] (and its terms "V_eq5", "V_sensed", "rr", "ro", "rb", see
+    `foresight.core.metrics.potential_terms`) is sampled at metric_steps (every
+    run.metric_every steps, 0..T). seconds: the wall time of the batch.
+    """
+
     method: str
     run_ids: np.ndarray  # (R,) run indices within the base seed
     collisions: np.ndarray  # (R,) collisions per run
