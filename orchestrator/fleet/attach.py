@@ -9,7 +9,7 @@ It watches liveliness (`swarm/<run>/alive/*/*`, with history, so attaching late 
 who is there), the world's ticks and its events (docs/protocol.md, sections 2 and 7) and
 writes `<out>/<run>/`:
 
-- `provenance.json` at the start (orchestrator.provenance, plus the router and the config),
+- `provenance.json` at the start (foresight.core.provenance, plus the router and the config),
 - `events.jsonl` as things happen: every collision/lost/joined event as the world sent it,
   liveliness changes, the first and the end tick, each with the local receive time,
 - `summary.json` at the end, atomically: the bus-side counts (collisions, agents seen, lost,

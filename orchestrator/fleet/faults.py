@@ -131,7 +131,7 @@ class FaultPlan:
 class FaultRunner:
     """Sends the plan's signals when the run reaches their tick, and records what it did.
 
-    children() -> {name: Child} (orchestrator.fleet.Fleet's children); robot k is
+    children() -> {name: Child} (orchestrator.fleet.supervise.Fleet's children); robot k is
     "agent-k". record: one entry per (action, robot): the tick it was seen at, the pid, the
     wall time, or why it was skipped (the process was already gone)."""
 

@@ -1,6 +1,6 @@
 """Launch a distributed run: a router, the world and N agents as OS processes; wait; aggregate.
 
-The children are started and ended by `orchestrator.fleet.Fleet`: every exit path of
+The children are started and ended by `orchestrator.fleet.supervise.Fleet`: every exit path of
 `launch` — normal end, exception, Ctrl-C, SIGTERM — ends every child by PID (SIGTERM, then
 SIGKILL after a grace period), and each child dies with its parent (PR_SET_PDEATHSIG).
 
@@ -92,7 +92,7 @@ class LaunchOptions:
     spawn: str = "fork"
     faults: Any = None  # an orchestrator.fleet.faults.FaultPlan, or None
     # the live view (lockstep only): an observer(step, StepState), e.g. an
-    # orchestrator.live.LiveServer, fed with every tick the launcher can show
+    # orchestrator.view.live.LiveServer, fed with every tick the launcher can show
     # (orchestrator/view/fleet_view.py); summary.json then reports its frames under "live"
     live: Any = None
     # Zenoh's user/password auth and access control at the router, per role (foresight/bus/auth.py).

@@ -1,7 +1,7 @@
 """A live view: the recording's channels served over the Foxglove WebSocket protocol.
 
 `LiveServer` is an observer like `McapRecorder` (same `StepState` per tick, same channels,
-see `orchestrator.record`), but its sink is foxglove-sdk's WebSocket server, bound to
+see `orchestrator.view.record`), but its sink is foxglove-sdk's WebSocket server, bound to
 127.0.0.1 only. Open Foxglove, "Open connection", Foxglove WebSocket, ws://127.0.0.1:PORT.
 
 The server advertises the Time capability and broadcasts the step's log time, so the

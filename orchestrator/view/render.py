@@ -69,7 +69,7 @@ def _xy(prims) -> np.ndarray:
 
 
 def load(source: str | Path, every: int = 1, start: int = 0, stop: int | None = None) -> Recording:
-    """Read a recording written by `orchestrator.record.McapRecorder` (or a directory holding one).
+    """Read a recording written by `orchestrator.view.record.McapRecorder` (or a directory holding one).
 
     every: keep every this many scene frames; start/stop: the step range [start, stop].
     Events and metrics are always read whole.

@@ -211,7 +211,7 @@ def test_relayed_cell_states_carry_one_sample_time_per_robot():
             wire.decode("cell", msgpack.packb({"v": wire.VERSION, **base, "robot_time": bad}))
 
 
-# Written by the encoder before msgspec (foresight/wire.py at 11aeb79: msgpack-python), seq 41,
+# Written by the encoder before msgspec (core/wire.py at 11aeb79: msgpack-python), seq 41,
 # time 1.7e9 + 0.125; the fields are below. The new encoder must write the same bytes and
 # the new decoder read them.
 OLD_BYTES = {
