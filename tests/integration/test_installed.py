@@ -3,20 +3,26 @@
 The wheel is built from a copy of the source, installed with no dependencies into a fresh
 virtual environment (the dependencies come from the test's own environment through a
 plain path entry, so nothing is downloaded but the build backend), and a fleet is launched
-by the installed `foresight` from a temporary directory that has no checkout in it.
+by the installed `foresight` from a temporary directory that has no checkout in it. The
+wheel itself holds exactly our four top-level packages and the typing marker.
 """
 
+import csv
+import io
 import json
 import os
 import shutil
 import subprocess
 import sys
 import sysconfig
+import tomllib
+import zipfile
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+PACKAGES = ("foresight", "agent", "world", "orchestrator")  # every top-level name the wheel may install
 pytestmark = pytest.mark.timeout(600)
 
 
@@ -37,7 +43,7 @@ def installed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("installed")
     src = tmp / "src"
     src.mkdir()
-    for name in ("foresight", "agent", "world", "orchestrator"):
+    for name in PACKAGES:
         shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(REPO / name, src / name)
@@ -53,10 +59,37 @@ def installed(tmp_path_factory):
     (purelib / "zz_test_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     _check([str(py), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)], tmp)
     shutil.rmtree(src)  # nothing left to import from but the installed copy
-    return venv
+    return venv, wheel
+
+
+def _wheel_files(wheel: Path) -> list[str]:
+    """The files the wheel installs, from its RECORD (what pip writes into site-packages)."""
+    with zipfile.ZipFile(wheel) as z:
+        record = next(n for n in z.namelist() if n.endswith(".dist-info/RECORD"))
+        return [row[0] for row in csv.reader(io.StringIO(z.read(record).decode())) if row]
+
+
+def test_the_wheel_installs_our_four_packages_and_nothing_else(installed):
+    _, wheel = installed
+    files = _wheel_files(wheel)
+    top = {f.split("/")[0] for f in files if not f.split("/")[0].endswith(".dist-info")}
+    assert top == set(PACKAGES), f"top-level names the wheel installs: {sorted(top)}"
+    assert "foresight/py.typed" in files, "the typing marker ships (PEP 561)"
+    for sub in ("core", "wire", "bus"):
+        assert f"foresight/{sub}/__init__.py" in files, sub
+    assert {"agent/__main__.py", "world/__main__.py", "orchestrator/cli/__init__.py"} <= set(files)
+
+
+def test_import_foresight_from_an_unrelated_directory(installed, tmp_path):
+    venv, _ = installed
+    out = _check([str(venv / "bin" / "python"), "-c",
+                  "import foresight; print(foresight.__version__); print(foresight.__file__)"], tmp_path).stdout.split()
+    assert out[0] == tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"], out[0]
+    assert out[1].startswith(str(venv)), f"imported from {out[1]}, not the installed copy"
 
 
 def test_the_installed_package_runs_a_fleet_from_an_unrelated_directory(installed, tmp_path):
+    installed, _ = installed
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     where = _check([str(installed / "bin" / "python"), "-c",
