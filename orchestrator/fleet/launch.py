@@ -1,6 +1,6 @@
 """Launch a distributed run: a router, the world and N agents as OS processes; wait; aggregate.
 
-The children are started and ended by `orchestrator.fleet.Fleet`: every exit path of
+The children are started and ended by `orchestrator.fleet.supervise.Fleet`: every exit path of
 `launch` — normal end, exception, Ctrl-C, SIGTERM — ends every child by PID (SIGTERM, then
 SIGKILL after a grace period), and each child dies with its parent (PR_SET_PDEATHSIG).
 
@@ -61,7 +61,9 @@ log = logging.getLogger("launch")
 
 @dataclass(frozen=True, kw_only=True)
 class LaunchOptions:
-    """router: an existing router endpoint to use instead of starting one. timeout:
+    """How `launch` runs a fleet (the run itself is its Config): where, how, how long.
+
+    router: an existing router endpoint to use instead of starting one. timeout:
     wall-clock limit for the whole run (None: the world's own deadlines bound it).
 
     world / agent: the nodes' own options (foresight.core.nodeopts: deadlines, the clock, timeouts,
@@ -90,7 +92,7 @@ class LaunchOptions:
     spawn: str = "fork"
     faults: Any = None  # an orchestrator.fleet.faults.FaultPlan, or None
     # the live view (lockstep only): an observer(step, StepState), e.g. an
-    # orchestrator.live.LiveServer, fed with every tick the launcher can show
+    # orchestrator.view.live.LiveServer, fed with every tick the launcher can show
     # (orchestrator/view/fleet_view.py); summary.json then reports its frames under "live"
     live: Any = None
     # Zenoh's user/password auth and access control at the router, per role (foresight/bus/auth.py).
