@@ -13,7 +13,7 @@ from typing import Any
 
 __all__ = ["git_state", "provenance"]
 
-_ROOT = Path(__file__).resolve().parent.parent  # the checkout, when running from one
+_ROOT = Path(__file__).resolve().parents[2]  # the checkout (foresight/core/provenance.py), when running from one
 
 
 def _checkout() -> bool:
