@@ -17,7 +17,6 @@ docs/protocol.md; the decision itself is agent/robot.py.
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import math
 import os
@@ -33,6 +32,7 @@ from foresight.core.errors import ForesightError
 from foresight.core.inbound import receive
 from foresight.core.nodeopts import AgentOptions
 from foresight.core.params import ConfigError, config_from_mapping
+from foresight.rundir import RunDir
 
 from .robot import Robot, warm_up
 
@@ -326,5 +326,4 @@ class AgentSession:
         self.stats.cpu = {k: round(v, 4) for k, v in self.stats.cpu.items()}
         self.stats.inbox_overflow = self.inbox.overflow
         if self.o.stats_dir is not None and self.stats.id >= 0:
-            self.o.stats_dir.mkdir(parents=True, exist_ok=True)
-            (self.o.stats_dir / f"agent-{self.stats.id}.json").write_text(json.dumps(asdict(self.stats)))
+            RunDir.write_agent(self.o.stats_dir, self.stats.id, asdict(self.stats))  # atomically

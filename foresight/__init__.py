@@ -35,10 +35,11 @@ A fleet, one OS process per robot over Zenoh on 127.0.0.1 (``orchestrator.fleet`
     ``summary["run_dir"]`` (``runs/<run-id>/`` under ``LaunchOptions.out_root``).
     ``attach(router_endpoint, run_id, out_dir)``: record a fleet started elsewhere.
 
-Reading a run (``foresight.core.rundir``, ``orchestrator.view``)
-    ``RunDir(path)``: a run directory's files (``read_json``, ``read_events``,
-    ``read_trajectory`` -> {"robots": (T + 1, n, 2), ...}). ``replay_run(path)`` ->
-    (Config, iterator of ``StepState``), a lockstep run replayed exactly.
+Reading a run (``foresight.rundir``, ``orchestrator.view``)
+    ``RunDir(path)``: a run directory's files (``read_summary``, ``read_world``,
+    ``read_events``, ``read_trajectory`` -> {"robots": (T + 1, n, 2), ...}).
+    ``replay_run(path)`` -> (Config, iterator of ``StepState``), a lockstep run replayed
+    exactly.
 
 Recordings: MCAP files Foxglove opens (``orchestrator.view``)
     ``McapRecorder(path, cfg)``: an observer of ``simulate`` that writes one.
@@ -74,7 +75,7 @@ _LAZY: dict[str, str] = {
     "LaunchOptions": "orchestrator.fleet.launch",
     "launch": "orchestrator.fleet.launch",
     "attach": "orchestrator.fleet.attach",
-    "RunDir": "foresight.core.rundir",
+    "RunDir": "foresight.rundir",
     "replay_run": "orchestrator.view.replay",
     "record_run": "orchestrator.view.replay",
     "McapRecorder": "orchestrator.view.record",
@@ -85,8 +86,8 @@ _LAZY: dict[str, str] = {
 }
 
 if TYPE_CHECKING:  # for type checkers and IDEs: the same names, eagerly
-    from foresight.core.rundir import RunDir
     from foresight.core.scene import StepState
+    from foresight.rundir import RunDir
     from orchestrator.fleet.attach import attach
     from orchestrator.fleet.launch import LaunchOptions, launch
     from orchestrator.sim.batch import simulate

@@ -4,11 +4,12 @@ tick timings, and at the end world.json and trajectory.npz."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from foresight.rundir import EventsFile, RunDir
 
 from .sim import WorldSim
 
@@ -27,18 +28,17 @@ class WorldRecord:
     """`with record:` keeps events.jsonl open (when there is an `out` directory)."""
 
     def __init__(self, out: Path | None) -> None:
-        self.out = out
+        self.rd = RunDir(out) if out is not None else None  # its files: foresight/rundir.py
         self.events: list[dict[str, Any]] = []
         self.log: list[list[Any]] = []  # [kind, payload as published], in order: the event log (swarm/<run>/events/log)
         self.frames: list[np.ndarray] = []  # robot positions, one (ids, 2) array per tick
         self.tick_seconds: list[float] = []  # how long each tick (or period) took
         self.tick_starts: list[float] = []  # clock time when each tick (or period) was published
-        self._file = None
+        self._file: EventsFile | None = None
 
     def __enter__(self) -> WorldRecord:
-        if self.out is not None:
-            self.out.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.out / "events.jsonl", "w")
+        if self.rd is not None:
+            self._file = self.rd.create(exist_ok=True).open_events()
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -51,8 +51,7 @@ class WorldRecord:
         self.events.append(rec)
         self.log.append([kind, payload])
         if self._file is not None:
-            self._file.write(json.dumps(rec) + "\n")
-            self._file.flush()
+            self._file.write(rec)  # flushed: the line is there for a reader at once
 
     def page(self, since: int, limit: int) -> list[list[Any]]:
         """The event log's entries since, since + 1, ... (at most limit)."""
@@ -76,15 +75,14 @@ class WorldRecord:
                                      if len(self.tick_starts) > 1 else None),
             **tail,
         }
-        if self.out is not None:
+        if self.rd is not None:
             width = max(len(f) for f in self.frames)
             traj = np.full((len(self.frames), width, 2), np.nan)
             for k, f in enumerate(self.frames):
                 traj[k, :len(f)] = f
             starts = np.array(self.tick_starts)
-            np.savez(self.out / "trajectory.npz", robots=traj,
-                     potential=np.array(sim.potential, dtype=float).reshape(-1, 2),
-                     tick_starts=starts - (starts[0] if len(starts) else 0.0),
-                     tick_seconds=np.array(self.tick_seconds))
-            (self.out / "world.json").write_text(json.dumps(summary, indent=1))
+            self.rd.write_trajectory(robots=traj, potential=np.array(sim.potential, dtype=float).reshape(-1, 2),
+                                     tick_starts=starts - (starts[0] if len(starts) else 0.0),
+                                     tick_seconds=np.array(self.tick_seconds))
+            self.rd.write_json(self.rd.WORLD, summary)
         return summary

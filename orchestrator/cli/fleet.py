@@ -7,7 +7,6 @@ import asyncio
 import contextlib
 import dataclasses
 import json
-import secrets
 import sys
 import time
 from contextlib import ExitStack
@@ -107,8 +106,6 @@ def cmd_launch(args: argparse.Namespace) -> int:
         plan = load_plan(args.faults).resolve(cfg.run.robots, world.clock)
     if args.live and world.clock != "lockstep":
         raise _usage(LIVE_NEEDS_LOCKSTEP)
-    if args.record and not args.run_id:  # the recording is replayed from the run directory
-        args.run_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}-{secrets.token_hex(2)}"
     opts = LaunchOptions(world=world, router=args.router, out_root=args.out, run_id=args.run_id,
                          replace_lost=args.replace_lost, spawn=args.spawn, faults=plan, auth=args.auth, tls=args.tls)
     opts.check()  # every option a person can get wrong, before anything starts
@@ -132,7 +129,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         print(f"{summary['method']} n={summary['robots']} m={summary['obstacles']} T={summary['steps']}: "
               f"{summary['collisions']} collisions, {summary['agents_lost']} lost, "
               f"{summary['agents_replaced']} replaced, {summary['ticks_per_second']} ticks/s -> {run_dir}")
-    if args.record:
+    if args.record:  # replayed from the run directory the launcher named (foresight.rundir.new_run_id)
         from orchestrator.view.replay import record_run
 
         path = record_run(run_dir, args.record, sensing_disks=args.sensing_disks)

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from foresight.core.params import Config
-from foresight.core.rundir import RunDir
+from foresight.rundir import RunDir
 
 __all__ = ["aggregate", "head"]
 
@@ -21,7 +21,7 @@ def head(run: str, run_dir: Path, cfg: Config, o: Any, status: str) -> dict[str,
 def aggregate(run: str, run_dir: Path, cfg: Config, o: Any, endpoint: Any,
                codes: dict[str, int], monitor: Any, wall: float) -> dict[str, Any]:
     rd = RunDir(run_dir)
-    world = rd.read_json(rd.WORLD)
+    world = rd.read_world()
     agents = rd.read_agents()
     # robots still in the run at the end: the n started and those that joined, less the lost
     alive = cfg.run.robots + len(world["joined"]) - len(world["lost"])
@@ -49,7 +49,7 @@ def aggregate(run: str, run_dir: Path, cfg: Config, o: Any, endpoint: Any,
         "faults": monitor.faults.record if monitor.faults is not None else [],
         **({"live": {"url": getattr(o.live, "url", None), **monitor.view.report()}}
            if monitor.view is not None else {}),
-        "events": "events.jsonl", "provenance": "provenance.json",
+        "events": rd.EVENTS, "provenance": rd.PROVENANCE,
     }
     rd.write_json(rd.SUMMARY, summary)
     return summary

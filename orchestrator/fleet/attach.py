@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import os
 import time
@@ -54,6 +53,7 @@ from foresight.bus import (
 )
 from foresight.core.params import Config
 from foresight.core.provenance import provenance
+from foresight.rundir import RunDir
 
 from .events import EventStore
 from .monitor import RunMonitor
@@ -62,7 +62,7 @@ __all__ = ["EXIT_CODES", "Attach", "attach", "attach_async"]
 
 log = logging.getLogger("attach")
 
-EVENTS_DB = "events.sqlite"  # the durable record (orchestrator/fleet/events.py)
+EVENTS_DB = RunDir.EVENTS_DB  # the durable record (orchestrator/fleet/events.py)
 EXIT_CODES = {"complete": 0, "timeout": 1, "world lost": 3, "interrupted": 130}
 LOG_TIMEOUT = 5.0  # s: one page of the world's event log
 
@@ -76,7 +76,8 @@ class Attach:
                  linger: float = 30.0, on_ready: Callable[[], None] | None = None) -> None:
         self.bus_config = bus_config
         self.run = wire.check_run_id(run_id)
-        self.run_dir = Path(out_dir) / self.run
+        self.rd = RunDir(Path(out_dir) / self.run)  # its files: foresight/rundir.py
+        self.run_dir = self.rd.path
         self.cfg = config
         self.world_dir = Path(world_dir) if world_dir is not None else None
         self.timeout = timeout if timeout and timeout > 0 else None
@@ -100,25 +101,25 @@ class Attach:
     # -- the loop --------------------------------------------------------------------
     async def run_async(self) -> dict[str, Any]:
         loop = asyncio.get_running_loop()
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        rd = self.rd.create(exist_ok=True)
         with contextlib.suppress(FileNotFoundError):
-            (self.run_dir / "summary.json").unlink()  # a summary here is always this attach's
+            (rd / rd.SUMMARY).unlink()  # a summary here is always this attach's
         if self.cfg is not None:
-            (self.run_dir / "config.json").write_text(json.dumps(self.cfg.to_dict(), indent=1))
-        (self.run_dir / "provenance.json").write_text(json.dumps(provenance(
+            rd.write_json(rd.CONFIG, self.cfg.to_dict())
+        rd.write_json(rd.PROVENANCE, provenance(
             run=self.run, mode="lockstep", role="attach", router=list(self.bus_config.connect),
             config=self.cfg.to_dict() if self.cfg is not None else None,
-            image_revision=os.environ.get("FORESIGHT_REVISION")), indent=1))
+            image_revision=os.environ.get("FORESIGHT_REVISION")))
         self._t0 = loop.time()
         # started again on the same run directory (after a crash, a kill): carry on the same
         # record. The store has every event once; events.jsonl is appended to.
-        self.store = EventStore(self.run_dir / EVENTS_DB)
+        self.store = EventStore(rd / rd.EVENTS_DB)
         self.mon = RunMonitor(self.run, clock=lambda: asyncio.get_running_loop().time(),
                               on_tick=self._on_tick, on_event=lambda kind, rec: self._record(rec),
                               on_liveliness=self._on_liveliness, store=self.store)
         if self.mon.restored:
             log.info("carrying on the record of run %s: %d events stored before", self.run, self.mon.restored)
-        self._events = open(self.run_dir / "events.jsonl", "a")  # closed in the finally below
+        self._events = rd.open_events(append=True)  # closed in the finally below
         try:
             async with Bus(self.bus_config) as bus:
                 bus.subscribe(wire.tick_key(self.run), self.inbox)
@@ -198,8 +199,7 @@ class Attach:
     # -- the record ------------------------------------------------------------------
     def _record(self, rec: dict[str, Any]) -> None:
         rec = {"recv_time": round(time.time(), 6), **rec}
-        self._events.write(json.dumps(rec) + "\n")
-        self._events.flush()
+        self._events.write(rec)  # flushed
 
     def _on_liveliness(self, role: str, ident: str, alive: bool) -> None:
         if role == "world" and alive:
@@ -227,11 +227,11 @@ class Attach:
     def _world_record(self) -> dict[str, Any] | None:
         if self.world_dir is None:
             return None
-        path = self.world_dir / "world.json"
+        world = RunDir(self.world_dir)
         try:
-            return json.loads(path.read_text())
-        except (OSError, ValueError) as e:
-            log.warning("the world's record %s is not readable: %s", path, e)
+            return world.read_world()
+        except (OSError, ValueError) as e:  # RunDirError: not JSON
+            log.warning("the world's record %s is not readable: %s", world / world.WORLD, e)
             return None
 
     def finish(self) -> dict[str, Any]:
@@ -266,15 +266,15 @@ class Attach:
             "wall_seconds": round(asyncio.get_running_loop().time() - self._t0, 3),
             "router": list(self.bus_config.connect),
             "malformed": mon.malformed, "duplicates": mon.duplicates, "inbox_overflow": self.inbox.overflow,
-            "world_record": None, "events": "events.jsonl", "events_db": EVENTS_DB,
+            "world_record": None, "events": self.rd.EVENTS, "events_db": EVENTS_DB,
             "events_restored": mon.restored, "events_from_log": mon.from_log, "log_known": mon.log_known,
             "live_after_log": mon.live_after_log,
             "log_position": self.store.log_position() if self.store is not None else 0,
-            "provenance": "provenance.json",
+            "provenance": self.rd.PROVENANCE,
         }
         if world is not None:
             summary["world_record"] = {
-                "path": str(self.world_dir / "world.json"), "collisions": world.get("collisions"),
+                "path": str(self.world_dir / RunDir.WORLD), "collisions": world.get("collisions"),
                 "ticks": world.get("ticks"), "agents_lost": len(world.get("lost", [])),
                 "agents_replaced": len(world.get("joined", [])),
                 "ticks_per_second": world.get("ticks_per_second"),
@@ -283,12 +283,10 @@ class Attach:
                            and len(world.get("lost", [])) == summary["agents_lost"]
                            and len(world.get("joined", [])) == summary["agents_replaced"]),
             }
-        tmp = self.run_dir / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=1))
-        os.replace(tmp, self.run_dir / "summary.json")
+        path = self.rd.write_json(self.rd.SUMMARY, summary)
         log.info("run %s: %s, %d ticks, %d collisions, %d agents seen, %d lost -> %s", self.run, self.status,
                  summary["ticks"], summary["collisions"], summary["agents_seen"], summary["agents_lost"],
-                 self.run_dir / "summary.json")
+                 path)
         return summary
 
 

@@ -42,7 +42,7 @@ import psutil
 from foresight.core.nodeopts import WorldOptions
 from foresight.core.params import Config
 from foresight.core.provenance import provenance
-from foresight.core.rundir import RunDir
+from foresight.rundir import RunDir
 from orchestrator.fleet.layout import fleet_layout
 
 from .launch import LaunchOptions, launch
@@ -85,8 +85,7 @@ def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0, layout: 
     with Fleet(work / run) as fleet:
         extra = []
         if layout is not None:
-            path = fleet.run_dir / "layout.json"
-            path.write_text(json.dumps(layout))
+            path = fleet.rd.write_json("layout.json", layout, indent=None)
             extra = ["--layout", str(path), "--handoff", handoff]
         endpoint = fleet.start_router()
         coord = fleet.start("coordinator", "orchestrator.fleet.barrier",

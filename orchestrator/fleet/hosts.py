@@ -28,7 +28,7 @@ from typing import Any
 from foresight.bus import auth
 from foresight.bus.spawn import SpawnerClient
 from foresight.core.nodeopts import options_to_data
-from foresight.core.rundir import RunDir
+from foresight.rundir import RunDir
 
 from .supervise import Fleet, LaunchError, LaunchOptionError, read_line
 

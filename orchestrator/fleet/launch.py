@@ -4,7 +4,7 @@ The children are started and ended by `orchestrator.fleet.supervise.Fleet`: ever
 `launch` — normal end, exception, Ctrl-C, SIGTERM — ends every child by PID (SIGTERM, then
 SIGKILL after a grace period), and each child dies with its parent (PR_SET_PDEATHSIG).
 
-The run directory runs/<run-id>/ (its files: foresight/core/rundir.py) gets config.json and
+The run directory runs/<run-id>/ (its files: foresight/rundir.py) gets config.json and
 provenance.json first, then summary.json with status "running", options/<node>.json (what
 each node is started with), the world's and the agents' files, and summary.json again last:
 "complete", or "failed" with the reason (the world failed, the timeout, an interrupt, every
@@ -19,7 +19,6 @@ import dataclasses
 import json
 import logging
 import math
-import secrets
 import socket
 import sys
 import time
@@ -34,7 +33,7 @@ from foresight.bus.spawn import SpawnerClient
 from foresight.core.nodeopts import AgentOptions, WorldOptions
 from foresight.core.params import BATCH_ONLY_METHODS, Config, ConfigError
 from foresight.core.provenance import provenance
-from foresight.core.rundir import RunDir
+from foresight.rundir import RunDir
 
 from .access import Access
 from .aggregate import aggregate, head
@@ -181,8 +180,7 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     if cfg.run.method in BATCH_ONLY_METHODS or cfg.delay.steps:
         raise ConfigError(f"run.method {cfg.run.method!r} / delay.steps {cfg.delay.steps}: the batch simulator "
                           "only (the fleet's delay is real)")
-    run = wire.check_run_id(o.run_id or f"{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run.method}"
-                                         f"-n{cfg.run.robots}-{secrets.token_hex(2)}")
+    run = wire.check_run_id(o.run_id or RunDir.new_id(cfg.run.method, cfg.run.robots))
     rd = RunDir(Path(o.out_root) / run).create()
     run_dir = rd.path
     rd.write_json(rd.CONFIG, cfg.to_dict())
@@ -361,7 +359,7 @@ class _Supervisor:
         """The world's token is back (a router restarted, a link came back): the losses it
         published meanwhile reached nobody, but its events.jsonl (flushed per event, beside
         us) has them. Each one not heard yet is taken now, once (replaced, with --replace-lost)."""
-        path = RunDir(self.run_dir).path / "events.jsonl"
+        path = RunDir(self.run_dir) / RunDir.EVENTS
         try:
             text = path.read_text()
         except OSError:

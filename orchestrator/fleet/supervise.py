@@ -28,6 +28,7 @@ from typing import Any
 from foresight.bus.proc import PARENT_ENV
 from foresight.bus.spawn import ForkedProcess, SpawnerClient, SpawnerError
 from foresight.core.errors import ForesightError
+from foresight.rundir import RunDir
 
 __all__ = ["INTERRUPTS", "Child", "Fleet", "LaunchError", "LaunchOptionError", "free_port", "read_line", "wait_exited",
            "watch_exit"]
@@ -70,11 +71,12 @@ class Fleet:
     """Owns child processes; `with Fleet(dir) as f:` ends them all on exit (by PID)."""
 
     def __init__(self, run_dir: Path, python: str = sys.executable, lease_ms: int = 3000) -> None:
-        self.run_dir = Path(run_dir).resolve()  # children get absolute paths: they may start elsewhere
+        self.rd = RunDir(run_dir)  # absolute paths: children may start elsewhere
+        self.run_dir = self.rd.path
         self.python = python
         self.lease_ms = lease_ms
         self.children: list[Child] = []
-        (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
+        self.rd.logs.mkdir(parents=True, exist_ok=True)
 
     def __enter__(self) -> Fleet:
         return self
@@ -92,7 +94,7 @@ class Fleet:
         env.setdefault("PYTHONUNBUFFERED", "1")
         for k, v in _NODE_ENV.items():
             env.setdefault(k, v)
-        with INTERRUPTS.deferred(), open(log, "wb") as fh:  # started => recorded
+        with INTERRUPTS.deferred(), self.rd.open_log(name) as fh:  # started => recorded
             argv = [self.python, "-m", module, *args]
             p = subprocess.Popen(host.command(argv) if host is not None else argv,
                                  stdin=subprocess.PIPE if pipe_stdin else subprocess.DEVNULL,
@@ -103,7 +105,7 @@ class Fleet:
         return child
 
     def log_path(self, name: str) -> Path:
-        return self.run_dir / "logs" / f"{name}.log"
+        return self.rd.log_file(name)
 
     def start_spawner(self, timeout: float = 120.0, host: Any = None, name: str = "spawner") -> SpawnerClient:
         """The agents' zygote (agent/spawner.py), ready to fork agents (on `host`: see `start`)."""
@@ -137,7 +139,7 @@ class Fleet:
             if line.startswith("READY"):
                 return endpoint
             self.end(child)  # the port was taken in between, or it failed: try another
-        raise LaunchError(f"the router did not start; see {self.run_dir / 'logs' / 'router.log'}")
+        raise LaunchError(f"the router did not start; see {self.log_path('router')}")
 
     def end(self, child: Child, grace: float = 5.0) -> None:
         self._end([child], grace)

@@ -19,9 +19,9 @@ from foresight.core.geometry import make_arena
 from foresight.core.memory import ObstacleMemory
 from foresight.core.obstacles import trajectories
 from foresight.core.params import Config, config_from_mapping
-from foresight.core.rundir import RunDir
 from foresight.core.scene import Predictions, StepState, predict_traces
 from foresight.core.seeds import stream
+from foresight.rundir import RunDir
 
 __all__ = ["PredictionTracker", "record_run", "replay_run"]
 
