@@ -64,7 +64,6 @@ log = logging.getLogger("attach")
 
 EVENTS_DB = RunDir.EVENTS_DB  # the durable record (orchestrator/fleet/events.py)
 EXIT_CODES = {"complete": 0, "timeout": 1, "world lost": 3, "interrupted": 130}
-LOG_TIMEOUT = 5.0  # s: one page of the world's event log
 
 
 class Attach:
@@ -91,7 +90,6 @@ class Attach:
         self._t0 = 0.0
         self._last_log = 0.0
         self._catch_up_due = True  # read the world's event log before the next sample
-        self._query_seq = 0
         self.status = "interrupted"
 
     @property
@@ -166,35 +164,9 @@ class Attach:
             self._progress()
 
     async def _catch_up(self, bus: Bus) -> None:
-        """Read the world's event log from the stored position to its end, page by page;
-        every entry goes through the monitor (stored once, by natural id). No answer (no
-        world yet, or it has gone): nothing to read now, asked again when its token appears."""
-        key, store, pos, reset = wire.event_log_key(self.run), self.store, self.store.log_position(), False
-        while True:
-            self._query_seq += 1
-            query = wire.encode("event_query", seq=self._query_seq, time=time.time(), since=pos, limit=wire.MAX_PAGE)
-            try:
-                replies = await bus.get(key, query, timeout=LOG_TIMEOUT)
-            except TimeoutError:
-                log.warning("the world's event log did not answer within %.0f s", LOG_TIMEOUT)
-                return
-            got = next((g for r in replies if r.kind == "put" and r.key == key
-                        and (g := self.mon.log_page(r.payload, pos)) is not None), None)
-            if got is None:
-                return
-            nxt, total = got
-            if total < pos and not reset:  # a position from another log (another world of this run id)
-                log.warning("the world's event log holds %d events, fewer than the %d read: reading it from 0",
-                            total, pos)
-                pos, reset = 0, True
-                continue
-            if nxt > pos:
-                store.set_log_position(nxt)  # after the events it covers are stored
-            if nxt >= total or nxt == pos:
-                if self.mon.from_log:
-                    log.info("event log read to %d: %d events missed live so far", nxt, self.mon.from_log)
-                return
-            pos = nxt
+        """What was missed, from the world's event log (RunMonitor.catch_up), from the
+        position stored in events.sqlite."""
+        await self.mon.catch_up(bus)
 
     # -- the record ------------------------------------------------------------------
     def _record(self, rec: dict[str, Any]) -> None:

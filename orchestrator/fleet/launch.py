@@ -16,7 +16,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
-import json
 import logging
 import math
 import socket
@@ -259,6 +258,7 @@ class _Supervisor:
         self.faults = o.faults.runner(self._pids) if o.faults is not None else None
         self.mon = RunMonitor(run, on_tick=self._on_tick, on_event=self._on_event, on_liveliness=self._on_liveliness)
         self.world_gone = False  # its token went: we may have missed what it said meanwhile
+        self.catch_up_due = False  # its token is back: read its event log for what was missed
         self.replacements = 0
         self.view = view  # an orchestrator.view.fleet_view.FleetView, or None
         self.access = access or Access(o)
@@ -283,6 +283,9 @@ class _Supervisor:
                 async with asyncio.timeout(self.o.timeout):
                     while (item := await self._next(inbox)) is not _WORLD_EXITED:
                         mon.handle(item)
+                        if self.catch_up_due:  # subscribed all along: what comes meanwhile waits
+                            self.catch_up_due = False
+                            await mon.catch_up(bus)
                         if self.view is not None and not len(inbox):  # caught up: show the newest tick
                             self.view.flush()
                 # the process may be seen gone before its last messages (events, the end
@@ -352,27 +355,12 @@ class _Supervisor:
         if not alive:
             self.world_gone = True
         elif self.world_gone:
+            # it is back (a router restarted, a link came back): the losses it published
+            # meanwhile reached nobody; its event log has them (RunMonitor.catch_up, as
+            # attach reads it), each new one told to _on_event once (replaced, with
+            # --replace-lost)
             self.world_gone = False
-            self._catch_up()
-
-    def _catch_up(self) -> None:
-        """The world's token is back (a router restarted, a link came back): the losses it
-        published meanwhile reached nobody, but its events.jsonl (flushed per event, beside
-        us) has them. Each one not heard yet is taken now, once (replaced, with --replace-lost)."""
-        path = RunDir(self.run_dir) / RunDir.EVENTS
-        try:
-            text = path.read_text()
-        except OSError:
-            return
-        for line in text.splitlines():
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                continue  # the line being written
-            if rec.get("event") == "lost" and rec.get("robot") not in self.mon.lost:
-                log.warning("robot %s was lost while the world was out of reach: taken from %s", rec["robot"], path)
-                self.mon.lost[rec["robot"]] = rec
-                self._on_event("lost", rec)
+            self.catch_up_due = True
 
     def _pids(self) -> dict[str, Child]:
         return {c.name: c for c in self.fleet.children}

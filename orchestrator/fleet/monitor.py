@@ -9,8 +9,11 @@ most once a tick, is lost once and joins once, since ids are never reused) and t
 owner about the rest through three hooks. With an EventStore, every new event is
 committed to it as it comes, and a monitor started on the same store carries on the same
 record (what it hears again counts as a duplicate). Pages of the world's event log
-(`log_page`, docs/protocol.md section 15) go through the same checks and the same
-natural ids: an event both heard and read from the log is stored once.
+(docs/protocol.md section 15) go through the same checks and the same natural ids: an
+event both heard and read from the log is stored once. `catch_up(bus)` reads that log
+from where this record had got to: the one way both launch and attach learn what they
+missed (attach on starting, on the world's token appearing and on the end tick; launch
+when the world's token comes back after it was gone).
 """
 
 from __future__ import annotations
@@ -21,13 +24,15 @@ from collections.abc import Callable
 from typing import Any
 
 from foresight import wire
-from foresight.bus import Sample
+from foresight.bus import Bus, Sample
 
 from .events import EventStore
 
-__all__ = ["RunMonitor"]
+__all__ = ["LOG_TIMEOUT", "RunMonitor"]
 
 log = logging.getLogger("monitor")
+
+LOG_TIMEOUT = 5.0  # s: one page of the world's event log
 
 EventHook = Callable[[str, dict[str, Any]], None]
 
@@ -81,6 +86,8 @@ class RunMonitor:
         self.live_after_log = 0
         self.malformed = 0
         self._logged: set[str] = set()
+        self._log_position = 0  # without a store: how far the world's event log is read
+        self._query_seq = 0
         self.restored = 0  # events an earlier monitor of this run had stored
         if store is not None:  # a monitor started again carries on the same record
             for rec in store.events():
@@ -163,6 +170,50 @@ class RunMonitor:
             self.last_tick_time = now
         if self.on_tick is not None:
             self.on_tick(msg)
+
+    @property
+    def log_position(self) -> int:
+        """How many entries of the world's event log are read and stored (kept in the
+        store, if there is one: a monitor started again carries on from there)."""
+        return self.store.log_position() if self.store is not None else self._log_position
+
+    def _set_log_position(self, n: int) -> None:
+        if self.store is not None:
+            self.store.set_log_position(n)
+        else:
+            self._log_position = n
+
+    async def catch_up(self, bus: Bus) -> None:
+        """Read the world's event log from `log_position` to its end, page by page; every
+        entry goes through the same checks as a live event (handled once, by natural id;
+        on_event is told of each new one). No answer (no world yet, or it has gone):
+        nothing to read now. Subscribe to the events first, so nothing falls in between."""
+        key, pos, reset = wire.event_log_key(self.run), self.log_position, False
+        while True:
+            self._query_seq += 1
+            query = wire.encode("event_query", seq=self._query_seq, time=time.time(), since=pos, limit=wire.MAX_PAGE)
+            try:
+                replies = await bus.get(key, query, timeout=LOG_TIMEOUT)
+            except TimeoutError:
+                log.warning("the world's event log did not answer within %.0f s", LOG_TIMEOUT)
+                return
+            got = next((g for r in replies if r.kind == "put" and r.key == key
+                        and (g := self.log_page(r.payload, pos)) is not None), None)
+            if got is None:
+                return
+            nxt, total = got
+            if total < pos and not reset:  # a position from another log (another world of this run id)
+                log.warning("the world's event log holds %d events, fewer than the %d read: reading it from 0",
+                            total, pos)
+                pos, reset = 0, True
+                continue
+            if nxt > pos:
+                self._set_log_position(nxt)  # after the events it covers are stored
+            if nxt >= total or nxt == pos:
+                if self.from_log:
+                    log.info("event log read to %d: %d events missed live so far", nxt, self.from_log)
+                return
+            pos = nxt
 
     def log_page(self, payload: bytes, since: int) -> tuple[int, int] | None:
         """One reply of the world's event log to a query from position `since`: each entry

@@ -72,3 +72,24 @@ def test_no_answer_a_shorter_log_and_a_hostile_answer(tmp_path):
     assert bus.asked == [50, 0] and a.store.log_position() == 10 and len(a.store.events()) == 10
     assert a.mon.malformed == 4  # two junk replies, each asked twice
     a.store.close()
+
+
+def _lost(tick, robot):
+    return ["lost", wire.encode("lost", seq=tick, time=1.0, tick=tick, robot=robot, reason="liveliness")]
+
+
+def test_the_launcher_s_monitor_reads_the_same_log_keeping_its_position_in_memory():
+    """launch has no events.sqlite: its monitor keeps the position itself, and tells
+    on_event of every event it had not heard, once (a loss: a replacement, once)."""
+    told = []
+    mon = RunMonitor(RUN, on_event=lambda kind, rec: told.append((kind, rec["robot"])))
+    mon.handle(Sample(wire.event_key(RUN, "lost"), _lost(5, 1)[1]))  # heard live before the blink
+    log = [_collision(3, 0), _lost(5, 1), _lost(5, 2)]
+    bus = LogBus(log)
+    asyncio.run(mon.catch_up(bus))
+    # robot 1 live, then what the log adds: each once
+    assert told == [("lost", 1), ("collision", 0), ("lost", 2)] and mon.log_position == 3
+    assert mon.from_log == 2 and mon.log_known == 1 and sorted(mon.lost) == [1, 2]
+    log.append(_lost(9, 0))
+    asyncio.run(mon.catch_up(bus))  # the token blinked again: from where it had got to
+    assert bus.asked == [0, 3] and told[3:] == [("lost", 0)] and mon.log_position == 4
