@@ -128,116 +128,35 @@ def _workers(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from foresight.core.provenance import provenance
-    from orchestrator.sim.experiments import EXPERIMENTS, run_variants
-    from orchestrator.sim.report import markdown_table, summarize, write_report
+    """Every experiment through the one protocol (run_experiment, then its result's write);
+    beyond: each of its parts in turn, each under its own directory."""
+    from orchestrator.sim.beyond import PARTS
+    from orchestrator.sim.experiments import EXPERIMENTS, run_experiment
 
-    if args.name == "sensitivity":
-        return _cmd_sensitivity(args)
-    if args.name == "scale":
-        return _cmd_scale(args)
+    out = args.out or Path("results") / (f"{args.name}-quick" if args.quick else args.name)
     if args.name == "beyond":
-        return _cmd_beyond(args)
-    exp = EXPERIMENTS[args.name]
-    runs = args.runs or (exp.quick_runs if args.quick else exp.runs)
-    steps = args.steps or (exp.quick_steps if args.quick else exp.steps)
+        names = args.parts.split(",") if args.parts else ["speed", "fig5", "delay", "ablation"]
+        unknown = [p for p in names if p not in PARTS]
+        if unknown:
+            raise ConfigError(f"--parts: unknown {unknown}; known: {sorted(PARTS)}")
+        todo = [(PARTS[p], out / p) for p in names]
+    else:
+        todo = [(EXPERIMENTS[args.name], out)]
     workers = _workers(args)
     cfg = load_args_config(args)
-    out = args.out or Path("results") / (f"{exp.name}-quick" if args.quick else exp.name)
-    say(f"{exp.title}: {len(exp.variants)} variants x R={runs} x T={steps}, seed {args.seed}, "
-        f"{workers} worker(s) -> {out}")
-    prov = provenance(workers=workers)  # before the work: records the code that ran
-    update, close = progress_bar(exp.name, not args.no_progress)
-    try:
-        res = run_variants(exp.variants, cfg, runs, steps, args.seed, workers, progress=update)
-    finally:
-        close()
-    res.experiment = exp
-    files = write_report(res, out, exp.name, prov)
-    print(markdown_table(summarize(res)))
-    print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
-    return 0
-
-
-def _cmd_beyond(args: argparse.Namespace) -> int:
-    from foresight.core.provenance import provenance
-    from orchestrator.sim.beyond import PARTS, markdown, part_rows, run_part, write_part
-
-    names = args.parts.split(",") if args.parts else ["speed", "fig5", "delay", "ablation"]
-    unknown = [p for p in names if p not in PARTS]
-    if unknown:
-        raise ConfigError(f"--parts: unknown {unknown}; known: {sorted(PARTS)}")
-    workers = _workers(args)
-    cfg = load_args_config(args)
-    out = args.out or Path("results") / ("beyond-quick" if args.quick else "beyond")
-    prov = provenance(workers=workers)  # before any work: the code that ran is the code imported now
-    for name in names:
-        part = PARTS[name]
-        runs = args.runs or (part.quick_runs if args.quick else part.runs)
-        steps = args.steps or (part.quick_steps if args.quick else part.steps)
-        say(f"beyond/{name}: {part.title}: {len(part.variants)} variants x R={runs} x T={steps}, "
-            f"seed {args.seed}, {workers} worker(s) -> {out / name}")
-        update, close = progress_bar(f"beyond/{name}", not args.no_progress)
+    size = dict(runs=args.runs, steps=args.steps, quick=args.quick)
+    for exp, dest in todo:
+        plan = exp.plan(cfg, **size)
+        heading = f"{exp.name}: " if args.name == "beyond" else ""
+        say(f"{heading}{plan.description}, seed {args.seed}, {workers} worker(s) -> {dest}")
+        update, close = progress_bar(exp.name, not args.no_progress)
         try:
-            res = run_part(part, cfg, runs, steps, args.seed, workers, progress=update)
+            res = run_experiment(exp, cfg, seed=args.seed, workers=workers, progress=update, **size)
         finally:
             close()
-        files = write_part(res, part, out / name, prov)
-        ref = "default" if name == "ablation" else "poly"
-        print(markdown(part_rows(res, ref), name, ref))
+        files = res.write(dest)
+        print(res.table())
         print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
-    return 0
-
-
-def _cmd_sensitivity(args: argparse.Namespace) -> int:
-    from orchestrator.sim.sensitivity import run_sensitivity
-
-    runs, steps = args.runs or (2 if args.quick else 10), args.steps or (100 if args.quick else 5000)
-    out = args.out or Path("results") / "sensitivity"
-    update, close = progress_bar("sensitivity", not args.no_progress)
-    try:
-        print(run_sensitivity(load_args_config(args), runs, steps, args.seed, _workers(args), out, progress=update))
-    finally:
-        close()
-    return 0
-
-
-def _cmd_scale(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    from foresight.core.provenance import provenance
-    from orchestrator.sim.scale_experiment import (
-        SCALE,
-        SCALE_QUICK,
-        rates,
-        run_scale,
-        scale_base,
-        write_scale_report,
-    )
-    from orchestrator.sim.scale_experiment import markdown_table as scale_table
-
-    proto = SCALE_QUICK if args.quick else SCALE
-    if args.steps:
-        proto = dataclasses.replace(proto, steps=args.steps)
-    if args.runs:
-        proto = dataclasses.replace(proto, big_runs=args.runs)
-    workers = _workers(args)
-    cfg = load_args_config(args)
-    out = args.out or Path("results") / ("scale-quick" if args.quick else "scale")
-    base = scale_base(cfg)
-    say(f"collisions at constant density ({base.density.robots} robots in radius {base.density.radius:g} with "
-        f"{base.density.obstacles} obstacles): n = {', '.join(map(str, proto.sizes))}, runs "
-        f"{', '.join(str(proto.runs(n)) for n in proto.sizes)}, T={proto.steps}, seed {args.seed}, "
-        f"{workers} worker(s) -> {out}")
-    prov = provenance(workers=workers)  # before the work: records the code that ran
-    update, close = progress_bar("scale", not args.no_progress)
-    try:
-        res = run_scale(proto, cfg, args.seed, workers, progress=update)
-    finally:
-        close()
-    files = write_scale_report(res, out, prov)
-    print(scale_table(rates(res)))
-    print(f"wall time {res.seconds:.1f} s; wrote " + ", ".join(str(p) for p in files.values()))
     return 0
 
 

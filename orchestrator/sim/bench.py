@@ -14,7 +14,8 @@ from foresight.core.params import Config
 from foresight.core.provenance import provenance
 
 from .batch import simulate
-from .experiments import EXPERIMENTS, run_variants
+from .experiments import EXPERIMENTS
+from .variants import run_variants
 
 __all__ = ["bench_sim"]
 

@@ -17,21 +17,18 @@ Parts, each a list of variants run with common random numbers (one base seed):
 
 from __future__ import annotations
 
-import csv
-import json
-from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from functools import partial
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from foresight.core.params import Config
+from .protocol import FILES, Experiment, ExperimentResult, Report
+from .variants import Variant
 
-from .experiments import ExperimentResult, Variant, run_variants
-from .report import write_runs
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-__all__ = ["PARTS", "Part", "markdown", "part_rows", "run_part", "write_part"]
+__all__ = ["PARTS", "markdown", "part_rows"]
 
 _POLY = (("prediction.scaling", "poly"), ("prediction.eta", 0.8))
 # The ablation and delay parts were made with the layer's first default margin, 1.2; they
@@ -39,17 +36,6 @@ _POLY = (("prediction.scaling", "poly"), ("prediction.eta", 0.8))
 _M12 = (("safety.margin", 1.2),)
 SPEEDS = (1.5, 3.0, 4.5)
 DELAYS = (0, 1, 2, 4)
-
-
-@dataclass(frozen=True)
-class Part:
-    name: str
-    title: str
-    variants: tuple[Variant, ...]
-    runs: int
-    steps: int
-    quick_runs: int
-    quick_steps: int
 
 
 def _speed_variants() -> tuple[Variant, ...]:
@@ -102,25 +88,6 @@ def _delay_variants() -> tuple[Variant, ...]:
     return tuple(out)
 
 
-PARTS: dict[str, Part] = {
-    "speed": Part("speed", "Collisions against obstacle speed (Fig. 8 protocol)", _speed_variants(),
-                  runs=50, steps=1000, quick_runs=4, quick_steps=300),
-    "fig5": Part("fig5", "Fig. 5 settings: n=80, m=3, speed 1.5x",
-                 (Variant("poly eta=0.8", "pred", _POLY, None, "poly"),
-                  Variant("safe", "safe", _POLY, None, "safe")),
-                 runs=20, steps=5000, quick_runs=2, quick_steps=500),
-    "ablation": Part("ablation", "The layer's knobs, one at a time", _ablation_variants(),
-                     runs=10, steps=1000, quick_runs=2, quick_steps=200),
-    "delay": Part("delay", "Collisions against sensing delay (n=80, m=3, speed 3x)", _delay_variants(),
-                  runs=20, steps=1000, quick_runs=2, quick_steps=300),
-}
-
-
-def run_part(part: Part, base: Config, runs: int, steps: int, seed: int, workers: int,
-             progress: Callable[[int, int], None] | None = None) -> ExperimentResult:
-    return run_variants(part.variants, base, runs, steps, seed, workers, progress=progress)
-
-
 def _reference(res: ExperimentResult, v: Variant, family: str) -> Variant | None:
     return next((u for u in res.variants if u.family == family and u.x == v.x), None)
 
@@ -151,6 +118,7 @@ def part_rows(res: ExperimentResult, reference: str = "poly") -> list[dict[str, 
 
 
 def markdown(rows: list[dict[str, Any]], xname: str, ref_name: str) -> str:
+    """The rows as a markdown table, `xname` heading the x column, against `ref_name`."""
     head = [xname, "variant", "runs", "steps", "collisions mean ± std", "total", "V (time mean)",
             f"V ratio vs {ref_name}", f"× fewer collisions than {ref_name}"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -164,27 +132,46 @@ def markdown(rows: list[dict[str, Any]], xname: str, ref_name: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_part(res: ExperimentResult, part: Part, out: Path, provenance: dict[str, Any]) -> dict[str, Path]:
-    """table.md, table.csv, collisions.csv (per run), provenance.json and the part's figure."""
-    out.mkdir(parents=True, exist_ok=True)
-    ref = "default" if part.name == "ablation" else "poly"
-    rows = part_rows(res, ref)
-    xname = {"speed": "speed", "delay": "d", "ablation": "speed"}.get(part.name, "")
-    files = {"table_md": out / "table.md", "table_csv": out / "table.csv", "runs_csv": out / "collisions.csv",
-             "provenance": out / "provenance.json"}
-    ref_name = "default" if ref == "default" else "paper's method"
-    files["table_md"].write_text(f"# {part.title}\n\n" + markdown(rows, xname, ref_name))
-    with files["table_csv"].open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
-        w.writeheader()
-        w.writerows(rows)
-    write_runs(res, files["runs_csv"])
-    prov = dict(provenance, experiment=f"beyond/{part.name}", seconds=res.seconds,
-                configs={label: c.to_dict() for label, c in res.configs.items()})
-    files["provenance"].write_text(json.dumps(prov, indent=2, default=str))
-    from .figures_beyond import plot_part  # matplotlib only when a report is written
+def _plot(name: str, res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    from . import figures_beyond  # matplotlib only when a figure is drawn
 
-    fig = plot_part(res, rows, part.name, out)
-    if fig is not None:
-        files["figure"] = fig
-    return files
+    draw = getattr(figures_beyond, f"plot_{name}")
+    fig: Figure = draw(res, rows)
+    return fig
+
+
+def _report(name: str, title: str) -> Report:
+    """A part's report: table.md (titled), table.csv, collisions.csv, provenance and the
+    part's figure (the ablation has none); rows against the paper's method (the ablation:
+    against the default layer)."""
+    ref = "default" if name == "ablation" else "poly"
+    xname = {"speed": "speed", "delay": "d", "ablation": "speed"}.get(name, "")
+    ref_name = "default" if ref == "default" else "paper's method"
+    return Report(
+        rows=lambda res: part_rows(res, ref),
+        markdown=lambda res, rows: f"# {title}\n\n" + markdown(rows, xname, ref_name),
+        printed=lambda res, rows: markdown(rows, name, ref),  # as it always printed
+        plot=None if name == "ablation" else partial(_plot, name),
+        figure=None if name == "ablation" else f"beyond_{name}.png",
+        files={k: FILES[k] for k in ("table_md", "table_csv", "runs_csv", "provenance")})
+
+
+def _part(name: str, title: str, variants: tuple[Variant, ...], runs: int, steps: int, quick_runs: int,
+          quick_steps: int) -> Experiment:
+    return Experiment(f"beyond/{name}", title, variants, runs=runs, steps=steps, quick_runs=quick_runs,
+                      quick_steps=quick_steps, report=_report(name, title))
+
+
+# part -> its experiment (named beyond/<part> in EXPERIMENTS)
+PARTS: dict[str, Experiment] = {
+    "speed": _part("speed", "Collisions against obstacle speed (Fig. 8 protocol)", _speed_variants(),
+                   runs=50, steps=1000, quick_runs=4, quick_steps=300),
+    "fig5": _part("fig5", "Fig. 5 settings: n=80, m=3, speed 1.5x",
+                  (Variant("poly eta=0.8", "pred", _POLY, None, "poly"),
+                   Variant("safe", "safe", _POLY, None, "safe")),
+                  runs=20, steps=5000, quick_runs=2, quick_steps=500),
+    "ablation": _part("ablation", "The layer's knobs, one at a time", _ablation_variants(),
+                      runs=10, steps=1000, quick_runs=2, quick_steps=200),
+    "delay": _part("delay", "Collisions against sensing delay (n=80, m=3, speed 3x)", _delay_variants(),
+                   runs=20, steps=1000, quick_runs=2, quick_steps=300),
+}

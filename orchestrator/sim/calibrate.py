@@ -17,7 +17,7 @@ from pathlib import Path
 from foresight.core.params import Config
 from foresight.core.provenance import provenance
 
-from .experiments import Variant, run_variants
+from .variants import Variant, run_variants
 
 __all__ = ["TARGETS", "calibrate"]
 

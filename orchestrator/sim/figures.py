@@ -1,8 +1,10 @@
-"""Figures in the paper's layout: collision table/bars on top, potential ratios below."""
+"""Figures in the paper's layout: collision table/bars on top, potential ratios below.
+
+Each function returns the matplotlib Figure; ExperimentResult.write saves and closes it.
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import matplotlib
@@ -10,10 +12,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
-from .experiments import ExperimentResult
+from .protocol import ExperimentResult
 
-__all__ = ["plot_experiment"]
+__all__ = ["COLORS", "plot_fig5", "plot_sweep"]
 
 COLORS = {"voro": "#d62728", "naive": "#1f77b4", "poly": "#2ca02c", "exp": "#9467bd"}
 
@@ -45,7 +48,9 @@ def _ratio_panel(ax, res: ExperimentResult, base_family: str, potential: str = "
     ax.legend(fontsize=7, ncol=3)
 
 
-def _fig5(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None:
+def plot_fig5(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    """Fig. 5: collisions per variant (with the predictive ones again on their own scale),
+    and below the potential ratios of ours over each baseline against time."""
     fig = plt.figure(figsize=(11, 7.5))
     gs = fig.add_gridspec(2, 2, height_ratios=[1, 1.1])
     ax = fig.add_subplot(gs[0, :])
@@ -68,8 +73,7 @@ def _fig5(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None
         _ratio_panel(a, res, fam)
         a.set_title(f"potential ratio, ours over {'Voro' if fam == 'voro' else 'Naiv'}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    return fig
 
 
 def _zoom_inset(ax, rows, labels, means, stds, colors) -> None:
@@ -90,7 +94,13 @@ def _zoom_inset(ax, rows, labels, means, stds, colors) -> None:
     ins.set_title("ours only, own scale (collisions per run)", fontsize=7)
 
 
-def _sweep(res: ExperimentResult, rows: list[dict[str, Any]], path: Path, xlabel: str, title: str) -> None:
+def plot_sweep(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    """Figs. 6-8: collisions against the swept quantity per method, and the potential ratios
+    of ours over each baseline (time mean) against it."""
+    exp = res.experiment
+    cfg = next(iter(res.configs.values()))
+    title = f"{exp.title}: T={cfg.run.steps}, R={rows[0]['runs']}, {exp.fixed}"
+    xlabel = exp.xlabel or "x"
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     for fam, lab in (("voro", "Voro"), ("naive", "Naiv"), ("poly", "ours (poly η=0.8)")):
         rs = [r for r in rows if r["family"] == fam]
@@ -110,15 +120,4 @@ def _sweep(res: ExperimentResult, rows: list[dict[str, Any]], path: Path, xlabel
     a2.set_ylabel("potential ratio (time mean)")
     a2.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-
-
-def plot_experiment(res: ExperimentResult, rows: list[dict[str, Any]], name: str, path: Path) -> None:
-    if name == "fig5":
-        _fig5(res, rows, path)
-    else:
-        exp = res.experiment
-        cfg = next(iter(res.configs.values()))
-        title = f"{exp.title if exp else name}: T={cfg.run.steps}, R={rows[0]['runs']}, {exp.fixed if exp else ''}"
-        _sweep(res, rows, path, exp.xlabel if exp and exp.xlabel else "x", title)
+    return fig

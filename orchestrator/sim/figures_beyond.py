@@ -1,18 +1,19 @@
-"""Figures of `foresight experiment beyond` (orchestrator/sim/beyond.py)."""
+"""Figures of `foresight experiment beyond` (orchestrator/sim/beyond.py), one per part
+(the ablation has none); each returns the matplotlib Figure, which the writer saves."""
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.figure import Figure
 
-from .experiments import ExperimentResult
+from .protocol import ExperimentResult
 
-__all__ = ["plot_part"]
+__all__ = ["plot_delay", "plot_fig5", "plot_speed"]
 
 STYLE = {"naive": ("Naiv", "#1f77b4", "s"), "poly": ("paper's method (poly η=0.8)", "#2ca02c", "o"),
          "safe": ("safe (field + evasive layer)", "#d62728", "^"), "bound": ("bound (true future)", "#7f7f7f", "v"),
@@ -31,7 +32,8 @@ def _lines(ax, rows: list[dict[str, Any]], floor: float) -> None:
         ax.errorbar(xs, ys, yerr=[r["collisions_std"] for r in rs], marker=mk, capsize=3, color=col, label=lab)
 
 
-def _speed(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None:
+def plot_speed(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    """The speed part: collisions (log) and the potential ratio to the paper's method against speed."""
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     steps, runs = rows[0]["steps"], rows[0]["runs"]
     floor = 0.5 / (runs * 1.0)  # zero drawn at half of one collision in all runs
@@ -50,11 +52,11 @@ def _speed(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> Non
     a2.set_ylabel("potential V ratio (time mean)")
     a2.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    return fig
 
 
-def _fig5(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None:
+def plot_fig5(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    """The Fig. 5 part: V(safe) / V(paper's method) against time."""
     ref = next(v for v in res.variants if v.family == "poly")
     var = next(v for v in res.variants if v.family == "safe")
     a, b = res.results[var.label], res.results[ref.label]
@@ -70,11 +72,11 @@ def _fig5(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None
     ax.set_xlabel("time step")
     ax.set_ylabel("potential ratio (±1 % dashed)")
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    return fig
 
 
-def _delay(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> None:
+def plot_delay(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    """The delay part: collisions against the sensing delay per variant family."""
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     runs, steps = rows[0]["runs"], rows[0]["steps"]
     _lines(ax, rows, 0.0)
@@ -84,16 +86,4 @@ def _delay(res: ExperimentResult, rows: list[dict[str, Any]], path: Path) -> Non
     ax.set_xticks(sorted({r["x"] for r in rows}))
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-
-
-def plot_part(res: ExperimentResult, rows: list[dict[str, Any]], name: str, out: Path) -> Path | None:
-    draw = {"speed": _speed, "fig5": _fig5, "delay": _delay}.get(name)
-    if draw is None:
-        return None
-    path = out / f"beyond_{name}.png"
-    draw(res, rows, path)
-    return path
-
-
+    return fig

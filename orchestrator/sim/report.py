@@ -1,17 +1,21 @@
-"""Tables (markdown + CSV), raw data and figures for an experiment's results."""
+"""The report of the paper's experiments (Figs. 5-8): their table rows, the markdown table
+(with the paper's Fig. 5 numbers beside ours) and their figures (orchestrator/sim/figures.py).
+The one writer (orchestrator/sim/protocol.py) puts them on disk."""
 
 from __future__ import annotations
 
-import csv
-import json
-from pathlib import Path
-from typing import Any
+import dataclasses
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .experiments import ExperimentResult, Variant
+from .protocol import ExperimentResult, Report
+from .variants import Variant
 
-__all__ = ["potential_ratio", "summarize", "write_events", "write_report", "write_runs"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["FIG5_REPORT", "PAPER_FIG5", "markdown_table", "potential_ratio", "summarize", "sweep_report"]
 
 # The paper's Fig. 5 numbers, shown side by side (never used by any computation).
 PAPER_FIG5 = {
@@ -35,6 +39,9 @@ def _baseline_for(res: ExperimentResult, v: Variant, family: str) -> Variant | N
 
 
 def summarize(res: ExperimentResult, potential: str = "V") -> list[dict[str, Any]]:
+    """One row per variant: collisions per run (mean, std), the time-mean potential and, for
+    the predictive variants, the ratios of the run-averaged potentials to each baseline's at
+    the same x (time mean; V and V_sensed)."""
     rows = []
     for v in res.variants:
         r = res.results[v.label]
@@ -61,6 +68,7 @@ def _fmt(x: float) -> str:
 
 
 def markdown_table(rows: list[dict[str, Any]], paper: dict | None = None) -> str:
+    """The rows as a markdown table; with `paper`, its numbers (label -> mean, std) beside ours."""
     has_x = any(r["x"] is not None for r in rows)
     head = (["x"] if has_x else []) + ["variant", "runs", "steps", "collisions mean ± std"]
     if paper:
@@ -80,58 +88,24 @@ def markdown_table(rows: list[dict[str, Any]], paper: dict | None = None) -> str
     return "\n".join(lines) + "\n"
 
 
-def write_runs(res: ExperimentResult, path: Path) -> None:
-    """collisions.csv: the collisions of every run of every variant (label, run, collisions)."""
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["label", "run", "collisions"])
-        for v in res.variants:
-            r = res.results[v.label]
-            for rid, c in zip(r.run_ids, r.collisions, strict=True):
-                w.writerow([v.label, int(rid), int(c)])
+def _plot_fig5(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    from .figures import plot_fig5  # matplotlib only when a figure is drawn
+
+    return plot_fig5(res, rows)
 
 
-def write_events(res: ExperimentResult, path: Path) -> None:
-    """events.csv: every collision of every run of every variant (label, run, step, robot, obstacle)."""
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["label", "run", "step", "robot", "obstacle"])
-        for v in res.variants:
-            for e in res.results[v.label].events:
-                w.writerow([v.label, *map(int, e)])
+def _plot_sweep(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    from .figures import plot_sweep
+
+    return plot_sweep(res, rows)
 
 
-def write_report(res: ExperimentResult, out: Path, name: str, provenance: dict[str, Any]) -> dict[str, Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    rows = summarize(res)
-    paper = PAPER_FIG5 if name == "fig5" else None
-    files = {"table_md": out / "table.md", "table_csv": out / "table.csv", "runs_csv": out / "collisions.csv",
-             "potential": out / "potential.npz", "provenance": out / "provenance.json",
-             "figure": out / f"{name}.png", "events": out / "events.csv"}
-    files["table_md"].write_text(markdown_table(rows, paper))
-    with files["table_csv"].open("w", newline="") as f:
-        keys = list(dict.fromkeys(k for r in rows for k in r))  # first appearance: same order every run
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    write_runs(res, files["runs_csv"])
-    write_events(res, files["events"])
-    arrays = {}
-    for i, v in enumerate(res.variants):
-        r = res.results[v.label]
-        arrays[f"v{i}_steps"] = r.metric_steps
-        for k, a in r.potential.items():
-            arrays[f"v{i}_{k}"] = a
-    np.savez_compressed(files["potential"], labels=np.array([v.label for v in res.variants]), **arrays)
-    prov = dict(provenance)
-    prov["experiment"] = name
-    prov["seconds"] = res.seconds
-    prov["configs"] = {label: c.to_dict() for label, c in res.configs.items()}
-    prov["seeds"] = {"base_seed": next(iter(res.configs.values())).run.seed,
-                     "derivation": "SeedSequence(base_seed, spawn_key=(run, stream)); stream 0 obstacles, "
-                                   "1 initial robots, 2 respawns"}
-    files["provenance"].write_text(json.dumps(prov, indent=2, default=str))
-    from .figures import plot_experiment  # matplotlib only when a report is written
+# table.md shows the paper's numbers beside ours; the printed table does not (it stays narrow)
+FIG5_REPORT = Report(rows=summarize, markdown=lambda res, rows: markdown_table(rows, PAPER_FIG5),
+                     printed=lambda res, rows: markdown_table(rows), plot=_plot_fig5, figure="fig5.png")
+SWEEP_REPORT = Report(rows=summarize, markdown=lambda res, rows: markdown_table(rows), plot=_plot_sweep)
 
-    plot_experiment(res, rows, name, files["figure"])
-    return files
+
+def sweep_report(name: str) -> Report:
+    """The report of a Fig. 6-8 sweep, its figure named after it."""
+    return dataclasses.replace(SWEEP_REPORT, figure=f"{name}.png")

@@ -15,20 +15,24 @@ treating the count as Poisson (normal approximation; for a count of 0 the upper 
 from __future__ import annotations
 
 import csv
-import json
+import dataclasses
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from foresight.core.params import Config
-from orchestrator.sim.experiments import ExperimentResult, Variant, run_variants
-from orchestrator.sim.report import write_events
 
-__all__ = ["SCALE", "SCALE_QUICK", "ScaleProtocol", "rates", "run_scale", "write_scale_report"]
+from .protocol import FILES, Experiment, ExperimentResult, Plan, Report, sized
+from .variants import Variant
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["SCALE", "SCALE_QUICK", "ScaleProtocol", "markdown_table", "rates", "scale_base", "scale_experiment"]
 
 FAMILIES = (("voro", "Voro", "voro", ()), ("naive", "Naiv", "naive", ()),
             ("poly", "ours (poly eta=0.8)", "pred", (("prediction.scaling", "poly"), ("prediction.eta", 0.8))))
@@ -36,14 +40,18 @@ FAMILIES = (("voro", "Voro", "voro", ()), ("naive", "Naiv", "naive", ()),
 
 @dataclass(frozen=True)
 class ScaleProtocol:
+    """The swarm sizes, steps per run, and the runs at the largest size."""
+
     sizes: tuple[int, ...]
     steps: int
     big_runs: int  # runs at the largest size; smaller sizes get proportionally more
 
     def runs(self, n: int) -> int:
+        """Runs at size n: about the same robot-steps at every size."""
         return max(1, round(self.big_runs * max(self.sizes) / n))
 
     def variants(self) -> list[Variant]:
+        """Voro, Naiv and ours at every size, each with its own number of runs."""
         out = []
         for n in self.sizes:
             for family, label, method, over in FAMILIES:
@@ -62,15 +70,6 @@ def scale_base(cfg: Config) -> Config:
     if not cfg.density.robots:
         cfg = cfg.replace(density__robots=80, density__radius=18.0, density__obstacles=3)
     return cfg.replace(run__full_potential=False)
-
-
-def run_scale(protocol: ScaleProtocol, cfg: Config, seed: int, workers: int,
-              progress: Callable[[int, int], None] | None = None) -> ExperimentResult:
-    res = run_variants(protocol.variants(), scale_base(cfg), runs=1, steps=protocol.steps, seed=seed,
-                       workers=workers, progress=progress)
-    res.meta["protocol"] = {"sizes": list(protocol.sizes), "steps": protocol.steps, "big_runs": protocol.big_runs,
-                            "runs": {n: protocol.runs(n) for n in protocol.sizes}}
-    return res
 
 
 def rates(res: ExperimentResult) -> list[dict[str, Any]]:
@@ -92,6 +91,7 @@ def rates(res: ExperimentResult) -> list[dict[str, Any]]:
 
 
 def markdown_table(rows: list[dict[str, Any]]) -> str:
+    """The rates as a markdown table: one line per n, the families side by side."""
     fams = [f for f, *_ in FAMILIES]
     labels = {f: next(r["label"] for r in rows if r["family"] == f) for f in fams}
     head = ["n", "m", "arena radius", "runs × steps"] + [f"{labels[f]}" for f in fams] + ["ours / Naiv", "ours / Voro"]
@@ -109,38 +109,9 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
             + "\n".join(lines) + "\n")
 
 
-def write_scale_report(res: ExperimentResult, out: Path, provenance: dict[str, Any]) -> dict[str, Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    rows = rates(res)
-    files = {"table_md": out / "table.md", "table_csv": out / "table.csv", "runs_csv": out / "collisions.csv",
-             "events": out / "events.csv", "provenance": out / "provenance.json", "figure": out / "scale.png"}
-    files["table_md"].write_text(markdown_table(rows))
-    with files["table_csv"].open("w", newline="") as f:
-        dw = csv.DictWriter(f, fieldnames=list(rows[0]))
-        dw.writeheader()
-        dw.writerows(rows)
-    with files["runs_csv"].open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["label", "n", "run", "collisions"])
-        for v in res.variants:
-            r = res.results[v.label]
-            for rid, c in zip(r.run_ids, r.collisions, strict=True):
-                w.writerow([v.label, res.configs[v.label].run.robots, int(rid), int(c)])
-    write_events(res, files["events"])
-    prov = dict(provenance)
-    prov["experiment"] = "scale"
-    prov["seconds"] = res.seconds
-    prov["protocol"] = res.meta.get("protocol")
-    prov["configs"] = {label: c.to_dict() for label, c in res.configs.items()}
-    prov["seeds"] = {"base_seed": next(iter(res.configs.values())).run.seed,
-                     "derivation": "SeedSequence(base_seed, spawn_key=(run, stream)); stream 0 obstacles, "
-                                   "1 initial robots, 2 respawns"}
-    files["provenance"].write_text(json.dumps(prov, indent=2, default=str))
-    plot_scale(rows, files["figure"], next(iter(res.configs.values())).run.steps)
-    return files
-
-
-def plot_scale(rows: list[dict[str, Any]], path: Path, steps: int) -> None:
+def plot_scale(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
+    """Collisions per robot per 1000 steps (95 % intervals) and V_sensed per robot against n."""
+    steps = next(iter(res.configs.values())).run.steps
     import matplotlib
 
     matplotlib.use("Agg")
@@ -168,5 +139,44 @@ def plot_scale(rows: list[dict[str, Any]], path: Path, steps: int) -> None:
     a2.set_ylabel("V_sensed per robot (time mean)")
     a2.set_title("sensed potential per robot")
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    return fig
+
+
+def write_runs(res: ExperimentResult, path: Path) -> None:
+    """collisions.csv with each variant's swarm size: label, n, run, collisions."""
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["label", "n", "run", "collisions"])
+        for v in res.variants:
+            r = res.results[v.label]
+            for rid, c in zip(r.run_ids, r.collisions, strict=True):
+                w.writerow([v.label, res.configs[v.label].run.robots, int(rid), int(c)])
+
+
+def _plan(full: ScaleProtocol, quick_protocol: ScaleProtocol, exp: Experiment, cfg: Config, runs: int | None,
+          steps: int | None, quick: bool) -> Plan:
+    """The protocol (quick or full), `steps` and `runs` (at the largest n) overriding it,
+    at the paper's density unless the config sets its own."""
+    proto = quick_protocol if quick else full
+    proto = dataclasses.replace(proto, steps=sized(steps, proto.steps, "steps"),
+                                big_runs=sized(runs, proto.big_runs, "runs"))
+    base = scale_base(cfg)
+    d = base.density
+    desc = (f"collisions at constant density ({d.robots} robots in radius {d.radius:g} with {d.obstacles} "
+            f"obstacles): n = {', '.join(map(str, proto.sizes))}, runs "
+            f"{', '.join(str(proto.runs(n)) for n in proto.sizes)}, T={proto.steps}")
+    meta = {"protocol": {"sizes": list(proto.sizes), "steps": proto.steps, "big_runs": proto.big_runs,
+                         "runs": {n: proto.runs(n) for n in proto.sizes}}}
+    # every variant has its own runs (proto.runs(n)): the plan's are those at the largest n
+    return Plan(base, tuple(proto.variants()), proto.big_runs, proto.steps, desc, meta)
+
+
+SCALE_REPORT = Report(rows=rates, markdown=lambda res, rows: markdown_table(rows), plot=plot_scale,
+                      figure="scale.png", files={k: FILES[k] for k in FILES if k != "potential"}, runs_csv=write_runs)
+
+
+def scale_experiment(full: ScaleProtocol = SCALE, quick: ScaleProtocol = SCALE_QUICK) -> Experiment:
+    """The scale experiment for these protocols (`quick=True` runs the second)."""
+    return Experiment("scale", "Collisions against n at constant density", tuple(full.variants()),
+                      runs=full.big_runs, steps=full.steps, quick_runs=quick.big_runs, quick_steps=quick.steps,
+                      report=SCALE_REPORT, planner=partial(_plan, full, quick))

@@ -2,20 +2,21 @@
 
 Each row perturbs one parameter away from the calibrated default and reruns Voro, Naiv and
 the paper's method (poly, eta = 0.8), all on the same seeds, so the table shows which open
-choice drives which difference from the paper.
+choice drives which difference from the paper. It runs as the experiment SENSITIVITY
+(orchestrator/sim/protocol.py) and writes sensitivity.md and sensitivity.json.
 """
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
+import dataclasses
+from typing import Any
 
 from foresight.core.params import Config
-from foresight.core.provenance import provenance
 
-from .experiments import Variant, run_variants
+from .protocol import Experiment, ExperimentResult, Plan, Report, paper_size
+from .variants import Variant
 
-__all__ = ["PERTURBATIONS", "run_sensitivity"]
+__all__ = ["PERTURBATIONS", "SENSITIVITY", "build_variants"]
 
 # (row label, dotted overrides, which methods it can affect)
 PERTURBATIONS: tuple[tuple[str, tuple[tuple[str, object], ...], tuple[str, ...]], ...] = (
@@ -41,6 +42,8 @@ _METHOD = {"voro": ("voro", ()), "naive": ("naive", ()),
 
 
 def build_variants(base: Config) -> list[tuple[str, str, Variant]]:
+    """(row label, method family, variant) of every row and method it can affect; the
+    collision radius rows perturb the base config's own radius."""
     rc = base.robot.collision_radius
     radius_rows = tuple((f"collision_radius = {rc + d:g}", (("robot.collision_radius", round(rc + d, 4)),),
                          ("voro", "naive", "poly")) for d in (-0.05, 0.05))
@@ -52,23 +55,38 @@ def build_variants(base: Config) -> list[tuple[str, str, Variant]]:
     return rows
 
 
-def run_sensitivity(base: Config, runs: int, steps: int, seed: int, workers: int, out: Path,
-                    progress=None) -> str:
-    prov = provenance()  # before the work: records the code that ran
-    rows = build_variants(base)
-    res = run_variants([v for _, _, v in rows], base, runs, steps, seed, workers, progress=progress)
+def _plan(exp: Experiment, cfg: Config, runs: int | None, steps: int | None, quick: bool) -> Plan:
+    """The rows are derived from the base config (its collision radius)."""
+    variants = tuple(v for _, _, v in build_variants(cfg))
+    return paper_size(dataclasses.replace(exp, variants=variants), cfg, runs, steps, quick)
+
+
+def _rows(res: ExperimentResult) -> list[dict[str, Any]]:
+    """One row per (perturbation, method): collisions per run (mean, std), V (time mean)."""
+    rows = []
+    for v in res.variants:
+        c = res.results[v.label].collisions
+        rows.append({"perturbation": v.label.rsplit(" | ", 1)[0], "method": v.family, "label": v.label,
+                     "collisions_mean": float(c.mean()), "collisions_std": float(c.std(ddof=1)) if len(c) > 1 else 0.0,
+                     "V_mean": float(res.results[v.label].potential["V"].mean())})
+    return rows
+
+
+def _tables(rows: list[dict[str, Any]]) -> tuple[dict[str, dict[str, tuple[float, float]]], dict[str, dict[str, float]]]:
     table: dict[str, dict[str, tuple[float, float]]] = {}
     potential: dict[str, dict[str, float]] = {}
-    for label, m, v in rows:
-        r = res.results[v.label]
-        c = r.collisions
-        table.setdefault(label, {})[m] = (float(c.mean()), float(c.std(ddof=1)) if len(c) > 1 else 0.0)
-        potential.setdefault(label, {})[m] = float(r.potential["V"].mean())
-    lines = [f"Collisions per run, mean ± std, and the time-mean potential V (R = {runs}, T = {steps}, "
-             f"seed {seed}; '=' means the row cannot change that method).", "",
+    for r in rows:
+        table.setdefault(r["perturbation"], {})[r["method"]] = (r["collisions_mean"], r["collisions_std"])
+        potential.setdefault(r["perturbation"], {})[r["method"]] = r["V_mean"]
+    return table, potential
+
+
+def _markdown(res: ExperimentResult, rows: list[dict[str, Any]]) -> str:
+    table, potential = _tables(rows)
+    lines = [f"Collisions per run, mean ± std, and the time-mean potential V (R = {res.runs}, T = {res.steps}, "
+             f"seed {res.seed}; '=' means the row cannot change that method).", "",
              "| perturbation | Voro | Naiv | ours (poly η=0.8) | V Voro | V Naiv | V ours |",
              "|---|---|---|---|---|---|---|"]
-    default = table["default"]
 
     def cell(cells: dict[str, tuple[float, float]], m: str) -> str:
         if m not in cells:
@@ -80,11 +98,21 @@ def run_sensitivity(base: Config, runs: int, steps: int, seed: int, workers: int
         pv = potential[label]
         vcells = " | ".join(f"{pv[m]:.1f}" if m in pv else "=" for m in ("voro", "naive", "poly"))
         lines.append(f"| {label} | {cell(cells, 'voro')} | {cell(cells, 'naive')} | {cell(cells, 'poly')} | {vcells} |")
-    text = "\n".join(lines) + "\n"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "sensitivity.md").write_text(text)
-    (out / "sensitivity.json").write_text(json.dumps(
-        {"table": table, "potential": potential, "default": default, "runs": runs, "steps": steps, "seed": seed,
-         "configs": {v.label: res.configs[v.label].to_dict() for _, _, v in rows},
-         "seconds": res.seconds, **prov}, indent=2, default=str))
-    return text
+    return "\n".join(lines) + "\n"
+
+
+def _record(res: ExperimentResult) -> dict[str, Any]:
+    """sensitivity.json: both tables, the size and seed, every config, the wall time and the provenance."""
+    table, potential = _tables(_rows(res))
+    return {"table": table, "potential": potential, "default": table["default"], "runs": res.runs,
+            "steps": res.steps, "seed": res.seed,
+            "configs": {label: c.to_dict() for label, c in res.configs.items()},
+            "seconds": res.seconds, **res.provenance}
+
+
+SENSITIVITY = Experiment(
+    "sensitivity", "One-at-a-time sensitivity to the open choices",
+    tuple(v for _, _, v in build_variants(Config())), runs=10, steps=5000, quick_runs=2, quick_steps=100,
+    report=Report(rows=_rows, markdown=_markdown, provenance=_record,
+                  files={"table_md": "sensitivity.md", "provenance": "sensitivity.json"}),
+    planner=_plan)

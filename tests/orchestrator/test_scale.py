@@ -6,15 +6,9 @@ import numpy as np
 import pytest
 
 from foresight.core.params import Config
+from orchestrator.sim.experiments import run_experiment
 from orchestrator.sim.scale import DEFAULT_SIZES, density_overrides, markdown, run_one, scale_config
-from orchestrator.sim.scale_experiment import (
-    SCALE,
-    SCALE_QUICK,
-    ScaleProtocol,
-    rates,
-    run_scale,
-    write_scale_report,
-)
+from orchestrator.sim.scale_experiment import SCALE, SCALE_QUICK, ScaleProtocol, scale_experiment
 
 
 @pytest.mark.parametrize("n", DEFAULT_SIZES)
@@ -41,8 +35,9 @@ def test_protocols_give_small_swarms_more_runs():
 
 def test_scale_experiment_rates_and_report(tmp_path):
     proto = ScaleProtocol(sizes=(20, 80), steps=40, big_runs=1)
-    res = run_scale(proto, Config().replace(robot__collision_radius=1.5), seed=3, workers=1)
-    rows = rates(res)
+    res = run_experiment(scale_experiment(proto, proto), Config().replace(robot__collision_radius=1.5), seed=3)
+    assert res.experiment.name == "scale" and res.runs == 1 and res.steps == 40
+    rows = res.rows()
     assert len(rows) == 6
     for r in rows:
         v = next(v for v in res.variants if v.label.startswith(r["label"]) and v.x == r["n"])
@@ -55,9 +50,10 @@ def test_scale_experiment_rates_and_report(tmp_path):
         assert (cfg.density.robots, cfg.run.full_potential) == (80, False)
         assert np.isnan(got.potential["V"]).all() and np.isfinite(got.potential["V_sensed"]).all()
     assert sum(r["collisions"] for r in rows) > 0, "the configuration must make collisions happen"
-    files = write_scale_report(res, tmp_path / "scale", {"git": None})
+    files = res.write(tmp_path / "scale")
     table = files["table_md"].read_text()
     assert "| 20 | 1 | 9.0 | 4 × 40 |" in table and "| 80 | 3 | 18.0 | 1 × 40 |" in table
     prov = json.loads(files["provenance"].read_text())
     assert prov["experiment"] == "scale" and prov["protocol"]["runs"] == {"20": 4, "80": 1}
     assert files["figure"].stat().st_size > 10_000
+    assert not (tmp_path / "scale" / "potential.npz").exists()  # the full-range potential is not sampled
