@@ -1,5 +1,5 @@
-"""The world process's own cost per lockstep tick, without Zenoh (`python -m world.bench`,
-or `foresight bench scale --world`).
+"""The world process's own cost per lockstep tick, without Zenoh (`foresight bench scale
+--world`, which runs it as its own process: `python -m world.bench '{"robots": [100, 250]}'`).
 
 For each N at the paper's density (arena radius 18 sqrt(N / 80), m = round(3 N / 80)
 obstacles) a WorldSession with a bus that only counts bytes, and the lockstep loop beside
@@ -12,11 +12,13 @@ walk of at most one step per robot, projected into the arena. Reported: CPU ms p
 of each part (process time: steadier than wall time on a shared machine), and ticks/s of
 the world alone (1 / their sum, and from wall time): the ceiling the world puts on a
 lockstep fleet of N robots, whatever the agents and the network do.
+
+The command's options are the CLI's (orchestrator/cli/sim.py); this process takes them as
+one JSON object (keys robots, ticks, full_potential, out; see DEFAULTS).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -34,7 +36,10 @@ from foresight.core.params import Config
 from .lockstep import LockstepWorld
 from .session import WorldSession
 
-__all__ = ["bench_world"]
+__all__ = ["DEFAULTS", "bench_world", "main", "markdown"]
+
+# what `python -m world.bench` runs without a spec (bench scale --world's defaults)
+DEFAULTS: dict[str, Any] = {"robots": [100, 250, 500, 1000], "ticks": 200, "full_potential": None, "out": None}
 
 
 class _CountingBus:
@@ -58,6 +63,7 @@ def _config(n: int, full_potential: bool | None) -> Config:
 
 
 def bench_world(n: int, ticks: int, full_potential: bool | None = None) -> dict[str, Any]:
+    """`ticks` ticks of the world's own work for n robots; the row (CPU ms per part, ticks/s)."""
     cfg = _config(n, full_potential)
     bus = _CountingBus()
     session = WorldSession(WorldOptions(run="bench"), bus, cfg)  # only bus.put is called
@@ -103,6 +109,7 @@ def bench_world(n: int, ticks: int, full_potential: bool | None = None) -> dict[
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
+    """The rows as a markdown table."""
     head = ("| N | m | full-range V | moves ms | advance ms | cells ms | tick ms CPU (wall) | world ticks/s CPU "
             "(wall) | cell messages / tick | KiB / tick | load (1 min) |")
     lines = [head, "|---" * 11 + "|"]
@@ -115,21 +122,26 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m world.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--robots", type=int, nargs="+", default=[100, 250, 500, 1000])
-    ap.add_argument("--ticks", type=int, default=200)
-    ap.add_argument("--no-full-potential", action="store_true",
-                    help="skip the full-range potential (run.full_potential = false)")
-    ap.add_argument("--out", help="also write the rows as JSON to this file")
-    args = ap.parse_args(argv)
+    """Run the bench for every N of the spec (argv[0], JSON; DEFAULTS without one): progress
+    on stderr, the table on stdout, the rows as JSON to spec["out"] if given."""
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        given = json.loads(argv[0]) if argv else {}
+        if len(argv) > 1 or not isinstance(given, dict) or not set(given) <= set(DEFAULTS):
+            raise ValueError
+    except ValueError:
+        print(f"python -m world.bench: give one JSON object with keys among {sorted(DEFAULTS)}, not {argv} "
+              "(the command is: foresight bench scale --world)", file=sys.stderr)
+        return 2
+    spec = {**DEFAULTS, **given}
     bench_world(10, 3)  # load the compiled kernels first
     rows = []
-    for n in args.robots:
+    for n in spec["robots"]:
         print(f"world N={n} ...", file=sys.stderr, flush=True)
-        rows.append(bench_world(n, args.ticks, False if args.no_full_potential else None))
+        rows.append(bench_world(n, spec["ticks"], spec["full_potential"]))
     print(markdown(rows), end="")
-    if args.out:
-        with open(args.out, "w") as f:
+    if spec["out"]:
+        with open(spec["out"], "w") as f:
             json.dump(rows, f, indent=1)
     return 0
 

@@ -161,9 +161,36 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_scale(args: argparse.Namespace) -> int:
-    from orchestrator.sim.scale import bench_scale
+    from orchestrator.sim.scale import bench_scale, bench_world, markdown
 
-    return bench_scale(args)
+    if args.world:
+        bench_world(robots=args.robots, ticks=args.ticks, full_potential=args.full_potential, timeout=args.timeout,
+                    out=args.out)
+        return 0
+    rows = bench_scale(sizes=args.sizes, methods=args.methods, steps=args.steps, runs=args.runs, seed=args.seed,
+                       timeout=args.timeout, full_potential=args.full_potential, out=args.out, say=say)
+    print(markdown(rows), end="")
+    print(f"load average (1, 5, 15 min) at the end: {os.getloadavg()}")
+    return 0
+
+
+def _add_bench_scale_args(p: argparse.ArgumentParser) -> None:
+    from orchestrator.sim.scale import BENCH_METHODS, DEFAULT_SIZES
+
+    p.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES), help="swarm sizes n")
+    p.add_argument("--methods", nargs="+", choices=list(BENCH_METHODS), default=["naive", "pred", "voro"],
+                   help="the cell-list methods (safe and bound run on the all-pairs step: docs/beyond.md)")
+    p.add_argument("--steps", "-T", type=int, default=200)
+    p.add_argument("--runs", "-R", type=int, default=2)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--timeout", type=float, default=3600.0, help="seconds per (method, n) child")
+    p.add_argument("--full-potential", action="store_true",
+                   help="also sample the full-range potential V (every pair of robots: quadratic in n)")
+    p.add_argument("--world", action="store_true",
+                   help="instead: the world process's own cost per tick for N robots (python -m world.bench)")
+    p.add_argument("--robots", type=int, nargs="+", default=[100, 250, 500, 1000], help="N for --world")
+    p.add_argument("--ticks", type=int, default=200, help="ticks per N for --world")
+    p.add_argument("--out", type=Path, help="write the rows and the machine as JSON here")
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -242,9 +269,7 @@ def add_commands(sub: Any, bench: Any) -> None:
     p.add_argument("--out", type=Path, help="write the results as JSON here")
     p.set_defaults(func=cmd_bench_sim)
 
-    from orchestrator.sim.scale import add_arguments as scale_arguments
-
     p = bench.add_parser("scale", help="µs per robot-step and peak memory against n at constant density; "
                                        "--world: the world process alone per tick")
-    scale_arguments(p)
+    _add_bench_scale_args(p)
     p.set_defaults(func=cmd_bench_scale)

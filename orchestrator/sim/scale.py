@@ -12,12 +12,12 @@ resident set that getrusage's ru_maxrss also reports, which includes the interpr
 numpy and numba: in brackets its RSS just before the timed call). The full-range potential (every pair of robots) is sampled only with
 `--full-potential`. Progress goes to stderr, the table to stdout.
 
-`--world` measures the world process instead (world/bench.py, in its own process).
+`--world` measures the world process instead (world/bench.py, in its own process). The
+command's arguments are the CLI's (orchestrator/cli/sim.py); this module does the work.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -25,16 +25,24 @@ import resource
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from foresight.core.params import METHODS, Config
+from foresight.core.provenance import provenance
 
 from .dense import DENSE_METHODS
 
-__all__ = ["DEFAULT_SIZES", "add_arguments", "bench_scale", "density_overrides", "markdown"]
+__all__ = ["BENCH_METHODS", "DEFAULT_SIZES", "bench_scale", "bench_world", "density_overrides", "markdown", "run_one"]
 
 DEFAULT_SIZES = (80, 320, 1280, 5120, 10240)
+# the cell-list methods (safe and bound run on the all-pairs step: docs/beyond.md)
+BENCH_METHODS = tuple(m for m in METHODS if m not in DENSE_METHODS)
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def density_overrides(n: int) -> dict[str, Any]:
@@ -87,6 +95,7 @@ def _child(method: str, n: int, steps: int, runs: int, seed: int, full_potential
 
 def run_one(method: str, n: int, steps: int, runs: int, seed: int, timeout: float,
             full_potential: bool = False) -> dict[str, Any]:
+    """One (method, n) timed in its own child process; its row."""
     cmd = [sys.executable, "-m", "orchestrator.sim.scale", "--child", method, str(n), str(steps), str(runs), str(seed),
            str(int(full_potential))]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
@@ -97,6 +106,7 @@ def run_one(method: str, n: int, steps: int, runs: int, seed: int, timeout: floa
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
+    """The rows as a markdown table (also the all-pairs code's "before" rows)."""
     head = ("| method | n | m | radius | full-range V | wall s | µs per robot-step | CPU µs per robot-step | "
             "peak RSS MiB (before the run) | collisions | load (1 min) |")
     lines = [head, "|---" * 11 + "|"]
@@ -109,80 +119,62 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES), help="swarm sizes n")
-    p.add_argument("--methods", nargs="+", choices=[m for m in METHODS if m not in DENSE_METHODS],
-                   default=["naive", "pred", "voro"],
-                   help="the cell-list methods (safe and bound run on the all-pairs step: docs/beyond.md)")
-    p.add_argument("--steps", "-T", type=int, default=200)
-    p.add_argument("--runs", "-R", type=int, default=2)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--timeout", type=float, default=3600.0, help="seconds per (method, n) child")
-    p.add_argument("--full-potential", action="store_true",
-                   help="also sample the full-range potential V (every pair of robots: quadratic in n)")
-    p.add_argument("--world", action="store_true",
-                   help="instead: the world process's own cost per tick for N robots (python -m world.bench)")
-    p.add_argument("--robots", type=int, nargs="+", default=[100, 250, 500, 1000], help="N for --world")
-    p.add_argument("--ticks", type=int, default=200, help="ticks per N for --world")
-    p.add_argument("--out", type=Path, help="write the rows and the machine as JSON here")
+def bench_world(*, robots: Sequence[int], ticks: int, full_potential: bool, timeout: float,
+                out: Path | None = None) -> None:
+    """The world alone, in its own process (`python -m world.bench`: the orchestrator never
+    imports the world), which prints its table to our stdout; with `out`, its rows and the
+    provenance are written there as JSON."""
+    prov = provenance()  # before the work: the code that ran
+    spec: dict[str, Any] = {"robots": list(robots), "ticks": ticks, "full_potential": full_potential}
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        spec["out"] = str(out.with_suffix(".rows.json"))
+    subprocess.run([sys.executable, "-m", "world.bench", json.dumps(spec)], timeout=timeout, check=True)
+    if out:
+        rows = json.loads(out.with_suffix(".rows.json").read_text())
+        out.write_text(json.dumps({"world_rows": rows, **prov}, indent=1, default=str))
+        out.with_suffix(".rows.json").unlink()
 
 
-def bench_world(args: argparse.Namespace) -> int:
-    """The world alone, in its own process (the orchestrator never imports the world)."""
-    cmd = [sys.executable, "-m", "world.bench", "--robots", *map(str, args.robots), "--ticks", str(args.ticks)]
-    if not args.full_potential:
-        cmd.append("--no-full-potential")
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        cmd += ["--out", str(args.out.with_suffix(".rows.json"))]
-    subprocess.run(cmd, timeout=args.timeout, check=True)  # the table goes to our stdout
-    if args.out:
-        from foresight.core.provenance import provenance
-
-        rows = json.loads(args.out.with_suffix(".rows.json").read_text())
-        args.out.write_text(json.dumps({"world_rows": rows, **provenance()}, indent=1, default=str))
-        args.out.with_suffix(".rows.json").unlink()
-    return 0
-
-
-def bench_scale(args: argparse.Namespace) -> int:
-    if args.world:
-        return bench_world(args)
-    from foresight.core.provenance import provenance
-
+def bench_scale(*, sizes: Sequence[int] = DEFAULT_SIZES, methods: Sequence[str] = ("naive", "pred", "voro"),
+                steps: int = 200, runs: int = 2, seed: int = 1, timeout: float = 3600.0,
+                full_potential: bool = False, out: Path | None = None,
+                say: Callable[[str], None] = _say) -> list[dict[str, Any]]:
+    """Every (method, n), each in its own child process; say(line) gets the progress. A size
+    that fails is said and skipped. With `out`, the rows so far and the provenance are
+    written there as JSON after every size. Returns the rows."""
     prov = provenance()  # before the work: the code that ran
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
-    print(f"full-range potential {'sampled' if args.full_potential else 'not sampled (run.full_potential = false)'}",
-          file=sys.stderr, flush=True)
-    for method in args.methods:
-        for n in args.sizes:
-            print(f"[{time.perf_counter() - t0:6.0f} s] {method} n={n} ...", file=sys.stderr, flush=True)
+    say(f"full-range potential {'sampled' if full_potential else 'not sampled (run.full_potential = false)'}")
+    for method in methods:
+        for n in sizes:
+            say(f"[{time.perf_counter() - t0:6.0f} s] {method} n={n} ...")
             try:
-                row = run_one(method, n, args.steps, args.runs, args.seed, args.timeout, args.full_potential)
+                row = run_one(method, n, steps, runs, seed, timeout, full_potential)
             except (RuntimeError, subprocess.TimeoutExpired) as e:  # say so, keep the other sizes
-                print(f"    failed: {e}", file=sys.stderr, flush=True)
+                say(f"    failed: {e}")
                 continue
-            print(f"    {row['wall_s']:.2f} s, {row['us_per_robot_step']:.2f} µs per robot-step, "
-                  f"peak {row['peak_rss_mib']:.0f} MiB", file=sys.stderr, flush=True)
+            say(f"    {row['wall_s']:.2f} s, {row['us_per_robot_step']:.2f} µs per robot-step, "
+                f"peak {row['peak_rss_mib']:.0f} MiB")
             rows.append(row)
-            if args.out:  # after every size: a long run that is stopped keeps what it measured
-                args.out.parent.mkdir(parents=True, exist_ok=True)
-                args.out.write_text(json.dumps({"rows": rows, **prov}, indent=1, default=str))
-    print(markdown(rows), end="")
-    print(f"load average (1, 5, 15 min) at the end: {os.getloadavg()}")
-    return 0
+            if out:  # after every size: a long run that is stopped keeps what it measured
+                out.parent.mkdir(parents=True, exist_ok=True)
+                out.write_text(json.dumps({"rows": rows, **prov}, indent=1, default=str))
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The child of run_one: `--child method n steps runs seed full_potential` (nothing else:
+    the command is `foresight bench scale`)."""
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["--child"]:
-        method, n, steps, runs, seed, full = argv[1], *map(int, argv[2:7])
-        print(json.dumps(_child(method, n, steps, runs, seed, bool(full))))
-        return 0
-    ap = argparse.ArgumentParser(prog="python -m orchestrator.sim.scale", description=__doc__.splitlines()[0])
-    add_arguments(ap)
-    return bench_scale(ap.parse_args(argv))
+    if argv[:1] != ["--child"] or len(argv) != 7:
+        print("python -m orchestrator.sim.scale is bench scale's child process; run: foresight bench scale",
+              file=sys.stderr)
+        return 2
+    method, n, steps, runs, seed, full = argv[1], *map(int, argv[2:7])
+    print(json.dumps(_child(method, n, steps, runs, seed, bool(full))))
+    return 0
 
 
 if __name__ == "__main__":

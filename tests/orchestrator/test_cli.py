@@ -134,3 +134,16 @@ def test_bench_scale_and_the_scale_experiment(tmp_path):
     assert "| 5120 | 192 | 144.0 | 1 × 10 |" in out.stdout
     for name in ("table.md", "table.csv", "collisions.csv", "events.csv", "provenance.json", "scale.png"):
         assert (tmp_path / "x" / name).stat().st_size > 0, name
+
+
+def test_bench_scale_world_runs_the_world_bench_in_its_own_process(tmp_path):
+    out = _run("bench", "scale", "--world", "--robots", "20", "--ticks", "2", "--out", str(tmp_path / "w.json"))
+    assert out.returncode == 0, out.stderr
+    assert "| 20 | 1 | no |" in out.stdout and "world N=20" in out.stderr
+    rec = json.loads((tmp_path / "w.json").read_text())
+    assert [r["n"] for r in rec["world_rows"]] == [20] and "revision" in rec["git"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["w.json"]  # the child's rows file is gone
+    # its arguments are the CLI's: the child takes one spec, not options of its own
+    child = subprocess.run([sys.executable, "-m", "world.bench", "--robots", "20"], capture_output=True, text=True,
+                           timeout=60)
+    assert child.returncode == 2 and "foresight bench scale --world" in child.stderr
