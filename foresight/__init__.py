@@ -30,6 +30,14 @@ The batch simulator, in one process (``orchestrator.sim``)
     ``StepState`` per step 0..T: ``robots`` (R, n, 2), ``obstacles`` (R, m, 2),
     ``collisions`` (C, 3), ``potential`` (R,) or None, ``predictions`` (method "pred").
 
+Experiments, each through one protocol (``orchestrator.sim.experiments``)
+    ``run_experiment(name, cfg=None, *, runs=None, steps=None, seed=2012, workers=1,
+    quick=False, progress=None)`` -> ``ExperimentResult``: ``experiment``, ``provenance``
+    (taken before the work), ``configs`` and ``results`` {label: BatchResult},
+    ``rows()``, ``table()``, ``figure()`` and ``write(out_dir)``: the files
+    ``foresight experiment NAME`` writes. ``EXPERIMENTS``: name (fig5 ... fig8,
+    sensitivity, scale, beyond/speed ...) -> ``Experiment``; the paper's size by default.
+
 A fleet, one OS process per robot over Zenoh on 127.0.0.1 (``orchestrator.fleet``)
     ``launch(cfg, LaunchOptions(...))`` -> the summary dict; the run's files are in
     ``summary["run_dir"]`` (``runs/<run-id>/`` under ``LaunchOptions.out_root``).
@@ -71,6 +79,9 @@ except PackageNotFoundError:  # a source tree on sys.path without an install
 _LAZY: dict[str, str] = {
     "BatchResult": "orchestrator.sim.result",
     "simulate": "orchestrator.sim.batch",
+    "run_experiment": "orchestrator.sim.experiments",
+    "ExperimentResult": "orchestrator.sim.protocol",
+    "EXPERIMENTS": "orchestrator.sim.experiments",
     "StepState": "foresight.core.scene",
     "LaunchOptions": "orchestrator.fleet.launch",
     "launch": "orchestrator.fleet.launch",
@@ -91,6 +102,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, eagerly
     from orchestrator.fleet.attach import attach
     from orchestrator.fleet.launch import LaunchOptions, launch
     from orchestrator.sim.batch import simulate
+    from orchestrator.sim.experiments import EXPERIMENTS, run_experiment
+    from orchestrator.sim.protocol import ExperimentResult
     from orchestrator.sim.result import BatchResult
     from orchestrator.view.record import McapRecorder
     from orchestrator.view.render import Recording, render, snapshot
@@ -98,9 +111,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, eagerly
     from orchestrator.view.replay import record_run, replay_run
 
 __all__ = [
+    "EXPERIMENTS",
     "BatchResult",
     "Config",
     "ConfigError",
+    "ExperimentResult",
     "ForesightError",
     "LaunchOptions",
     "McapRecorder",
@@ -115,6 +130,7 @@ __all__ = [
     "record_run",
     "render",
     "replay_run",
+    "run_experiment",
     "simulate",
     "snapshot",
 ]

@@ -24,7 +24,15 @@ from .scale_experiment import scale_experiment
 from .sensitivity import SENSITIVITY
 from .variants import Variant, run_variants
 
-__all__ = ["EXPERIMENTS", "Experiment", "ExperimentResult", "Variant", "run_experiment", "run_variants"]
+__all__ = ["EXPERIMENTS", "Experiment", "ExperimentResult", "Experiments", "Variant", "run_experiment",
+           "run_variants"]
+
+
+class Experiments(dict[str, Experiment]):
+    """Every experiment by name: fig5 ... fig8 (the paper's figures), sensitivity, scale
+    (collisions against n at constant density) and beyond/speed, beyond/fig5, beyond/delay,
+    beyond/ablation (docs/beyond.md). Each value is an Experiment: its variants, the paper's
+    size and a quick one, and how it reports."""
 
 
 def _baselines(x: float | None = None, extra: tuple = ()) -> list[Variant]:
@@ -51,7 +59,7 @@ def _sweep(name: str, title: str, key: str, values, xname: str, xlabel: str, fix
                       report=sweep_report(name), xname=xname, xlabel=xlabel, fixed=fixed)
 
 
-EXPERIMENTS: dict[str, Experiment] = {
+EXPERIMENTS = Experiments({
     "fig5": Experiment(
         "fig5", "Effect of the scaling function (Fig. 5)",
         tuple(_baselines() + [_exp(a) for a in (0.4, 0.6, 0.8)]
@@ -66,7 +74,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "sensitivity": SENSITIVITY,
     "scale": scale_experiment(),
     **{exp.name: exp for exp in PARTS.values()},
-}
+})
 
 
 def run_experiment(name: str | Experiment, cfg: Config | None = None, *, runs: int | None = None,

@@ -105,7 +105,7 @@ def write_events(res: ExperimentResult, path: Path) -> None:
 
 def _write_potential(res: ExperimentResult, path: Path) -> None:
     """potential.npz: every variant's sampled potentials (v<i>_<name>) and sample steps (v<i>_steps)."""
-    arrays = {}
+    arrays: dict[str, Any] = {}
     for i, v in enumerate(res.variants):
         r = res.results[v.label]
         arrays[f"v{i}_steps"] = r.metric_steps

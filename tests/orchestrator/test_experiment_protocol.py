@@ -5,6 +5,7 @@ import json
 import matplotlib.pyplot as plt
 import pytest
 
+import foresight
 from foresight.core.errors import ForesightError
 from foresight.core.params import Config
 from orchestrator.cli import main
@@ -69,3 +70,8 @@ def test_bad_names_and_sizes_are_our_errors():
         run_experiment("fig9")
     with pytest.raises(ForesightError, match="steps 0"):
         run_experiment("fig5", steps=0)
+
+
+def test_the_front_door_offers_the_protocol():
+    assert foresight.run_experiment is run_experiment and foresight.EXPERIMENTS is EXPERIMENTS
+    assert foresight.ExperimentResult is type(run_experiment("beyond/fig5", runs=1, steps=3))
