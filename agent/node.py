@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from foresight.bus import BusLike
 from foresight.bus.clock import Clock
 from foresight.bus.faults import FaultyBus, windows_from_json
 from foresight.core.nodeopts import AgentOptions, NodeOptionsError
@@ -32,21 +33,21 @@ def fault_windows(opts: AgentOptions):
         raise NodeOptionsError(f"faults (--faults-json): {e}") from None
 
 
-async def ask_to_join(opts: AgentOptions, bus) -> tuple[dict[str, Any], Any]:
+async def ask_to_join(opts: AgentOptions, bus: BusLike) -> tuple[dict[str, Any], Any]:
     """Only the join query, on a session of its own (a joiner's): (reply, config), for
     `run_agent(..., answer=...)` on the session of the robot the world named."""
     return await AgentSession(opts, bus).ask()
 
 
-async def run_agent(opts: AgentOptions, bus, clock: Clock | None = None,
+async def run_agent(opts: AgentOptions, bus: BusLike, clock: Clock | None = None,
                     answer: tuple[dict[str, Any], Any] | None = None) -> str:
     """Join the run on `bus` (answer: the world's join reply, already got: `ask_to_join`) and
     follow it to the end; returns the exit reason (see above)."""
     windows, seed = fault_windows(opts)
     session = AgentSession(opts, bus, clock)
     if windows:
-        session.bus = FaultyBus(bus, windows, seed, lambda: session.t)
-        session.faults = session.bus.counters
+        faulty = FaultyBus(bus, windows, seed, lambda: session.t)
+        session.bus, session.faults = faulty, faulty.counters
     reason = "stopped"
     try:
         await session.join(answer)

@@ -26,8 +26,9 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 from foresight import wire
-from foresight.bus import Inbox, Sample
+from foresight.bus import BusLike, Inbox, Sample
 from foresight.bus.clock import Clock, LoopClock
+from foresight.bus.faults import FaultCounters
 from foresight.core.errors import ForesightError
 from foresight.core.inbound import receive
 from foresight.core.nodeopts import AgentOptions
@@ -89,7 +90,7 @@ class CellSink(Protocol):
 
 
 class AgentSession:
-    def __init__(self, opts: AgentOptions, bus, clock: Clock | None = None) -> None:
+    def __init__(self, opts: AgentOptions, bus: BusLike, clock: Clock | None = None) -> None:
         self.o = opts
         self.bus = bus
         self.clock = clock or LoopClock()  # deadlines, periods, and the `time` stamps we send
@@ -116,7 +117,7 @@ class AgentSession:
         self.world_gone_since: float | None = None
         self.rings: dict[tuple[str, tuple[int, int]], Any] = {}  # ("view" | "pose", cell) -> ring
         self._blocks: dict[tuple[int, int], frozenset[tuple[int, int]]] = {}  # cell -> its view block
-        self.faults = None  # counters of a FaultyBus, when faults are injected
+        self.faults: FaultCounters | None = None  # counters of a FaultyBus, when faults are injected
         self.cpu_start: tuple[float, float] | None = None  # process and thread CPU when the run started
         self._logged: set[str] = set()
 

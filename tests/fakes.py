@@ -1,90 +1,103 @@
-"""Stand-ins for a node's surroundings: `FakeBus` (foresight.bus.Bus: records what a node declares
-and puts; delivers only what a test queues in a ring, `FakeBus.deliver`, or answers to a
-query, `FakeBus.answer`) and `ManualClock` (foresight.bus.clock: time moves when the test says)."""
+"""Stand-ins for a node's surroundings: `FakeBus` (a foresight.bus.BusLike, checked by mypy:
+records what a node declares and puts; delivers only what a test queues in a ring,
+`FakeBus.deliver`, or answers to a query, `FakeBus.answer`) and `ManualClock`
+(foresight.bus.clock: time moves when the test says)."""
 
 from __future__ import annotations
 
 import asyncio
 import heapq
 import itertools
+from typing import TYPE_CHECKING
 
-from foresight.bus import IncomingQuery, Sample
+from foresight.bus import Inbox, IncomingQuery, Receiver, Sample
+
+if TYPE_CHECKING:
+    from foresight.bus import BusLike
+    from foresight.bus.clock import Clock
 
 
 class FakeHandle:
-    def __init__(self, bus, kind, key):
+    """A declaration: listed in its bus's `declared` until undeclared."""
+
+    def __init__(self, bus: FakeBus, kind: str, key: str) -> None:
         self.bus, self.kind, self.key = bus, kind, key
         bus.declared.append((kind, key))
 
-    def undeclare(self):
+    def undeclare(self) -> None:
         self.bus.declared.remove((self.kind, self.key))
 
 
 class FakeRing(FakeHandle):
     """A ring subscription: tests append Samples to `queued`; drain() takes them."""
 
-    def __init__(self, bus, key):
+    def __init__(self, bus: FakeBus, key: str) -> None:
         super().__init__(bus, "ring", key)
-        self.queued = []
+        self.queued: list[Sample] = []
 
-    def drain(self):
+    def drain(self) -> list[Sample]:
         out, self.queued = self.queued, []
         return out
 
 
 class FakeBus:
-    def __init__(self):
+    """A bus that sends nothing: see the module doc."""
+
+    def __init__(self) -> None:
         self.declared: list[tuple[str, str]] = []
         self.puts: list[tuple[str, bytes]] = []
         self.rings: dict[str, FakeRing] = {}
         self.answers: dict[str, list[bytes]] = {}
-        self.inboxes: dict[str, object] = {}  # key expression -> the inbox it was subscribed with
+        self.inboxes: dict[str, Receiver] = {}  # key expression -> the inbox it was subscribed with
 
-    def subscribe(self, keyexpr, inbox, urgent=True):
+    def subscribe(self, keyexpr: str, inbox: Receiver, urgent: bool = True,
+                  max_payload: int | None = None) -> FakeHandle:
         self.inboxes[keyexpr] = inbox
         return FakeHandle(self, "sub", keyexpr)
 
-    def answer(self, keyexpr, payload):
+    def answer(self, keyexpr: str, payload: bytes) -> None:
         """A reply to the next get on keyexpr."""
         self.answers.setdefault(keyexpr, []).append(payload)
 
-    async def get(self, selector, payload=None, timeout=5.0):
+    async def get(self, selector: str, payload: bytes | None = None, timeout: float = 5.0) -> list[Sample]:
         return [Sample(selector, p) for p in self.answers.pop(selector, [])]
 
-    def ring(self, keyexpr, capacity=64):
+    def ring(self, keyexpr: str, capacity: int = 64) -> FakeRing:
         ring = self.rings[keyexpr] = FakeRing(self, keyexpr)
         return ring
 
-    def deliver(self, sample):
+    def deliver(self, sample: Sample) -> None:
         """Queue a sample in the ring whose key it is (as the router would)."""
         self.rings[sample.key].queued.append(sample)
 
-    def queryable(self, keyexpr, inbox):
+    def queryable(self, keyexpr: str, inbox: Inbox) -> FakeHandle:
         return FakeHandle(self, "queryable", keyexpr)
 
-    def watch_liveliness(self, keyexpr, inbox, history=True):
+    def watch_liveliness(self, keyexpr: str, inbox: Inbox, history: bool = True) -> FakeHandle:
         return FakeHandle(self, "liveliness", keyexpr)
 
-    def declare_token(self, key):
+    def declare_token(self, key: str) -> FakeHandle:
         return FakeHandle(self, "token", key)
 
-    def put(self, key, payload, drop=False):
+    def put(self, key: str, payload: bytes, drop: bool = False) -> None:
         self.puts.append((key, bytes(payload)))
 
-    def subs(self, kind="sub"):
+    def subs(self, kind: str = "sub") -> list[str]:
         return sorted(k for kd, k in self.declared if kd == kind)
 
 
 class FakeQuery(IncomingQuery):
-    def __init__(self, key, payload):
-        super().__init__(None, key, payload)
+    """A query whose replies are kept (`replies`) and whose closing is noted (`closed`)."""
+
+    def __init__(self, key: str, payload: bytes) -> None:
+        super().__init__(None, key, payload)  # type: ignore[arg-type]  # no zenoh query behind it
         self.replies: list[tuple[str, bytes]] = []
         self.closed = False
 
-    def reply(self, key, payload):
+    def reply(self, key: str, payload: bytes) -> None:
         self.replies.append((key, payload))
 
-    def close(self):
+    def close(self) -> None:
         self.closed = True
 
 
@@ -95,7 +108,7 @@ class ManualClock:
 
     def __init__(self, start: float = 1000.0) -> None:
         self.t = start
-        self._sleepers: list[tuple[float, int, asyncio.Future]] = []
+        self._sleepers: list[tuple[float, int, asyncio.Future[None]]] = []
         self._order = itertools.count()
 
     def now(self) -> float:
@@ -105,7 +118,7 @@ class ManualClock:
         if t <= self.t:
             await asyncio.sleep(0)
             return
-        fut = asyncio.get_running_loop().create_future()
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         heapq.heappush(self._sleepers, (t, next(self._order), fut))
         await fut
 
@@ -125,3 +138,11 @@ class ManualClock:
             await self.settle()
         self.t = end
         await self.settle()
+
+
+if TYPE_CHECKING:  # for mypy (pyproject.toml checks this file): the fakes are what they stand for
+    def _is_a_bus(bus: FakeBus) -> BusLike:
+        return bus
+
+    def _is_a_clock(clock: ManualClock) -> Clock:
+        return clock

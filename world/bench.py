@@ -22,12 +22,12 @@ import math
 import os
 import sys
 import time
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from foresight import wire
-from foresight.bus import Sample
+from foresight.bus import BusLike, Sample
 from foresight.core.nodeopts import WorldOptions
 from foresight.core.params import Config
 
@@ -38,7 +38,8 @@ __all__ = ["bench_world"]
 
 
 class _CountingBus:
-    """Stands in for foresight.bus.Bus: every put is counted, nothing is sent."""
+    """Stands in for foresight.bus.Bus where the bench calls it (`put` only): every put is
+    counted, nothing is sent."""
 
     def __init__(self) -> None:
         self.puts = 0
@@ -60,7 +61,8 @@ def _config(n: int, full_potential: bool | None) -> Config:
 def bench_world(n: int, ticks: int, full_potential: bool | None = None) -> dict[str, Any]:
     cfg = _config(n, full_potential)
     bus = _CountingBus()
-    session = WorldSession(WorldOptions(run="bench"), bus, cfg)  # only bus.put is called
+    # only bus.put is called: the bench never declares, so no other BusLike member is needed
+    session = WorldSession(WorldOptions(run="bench"), cast(BusLike, bus), cfg)
     loop = LockstepWorld(session)  # the session hands it the moves
     sim = session.sim
     for _ in range(n):

@@ -11,6 +11,7 @@ import json
 import logging
 from typing import Any
 
+from foresight.bus import BusLike
 from foresight.bus.clock import Clock
 from foresight.core.nodeopts import NodeOptionsError, WorldOptions
 from foresight.core.params import Config, ConfigError, config_from_mapping
@@ -36,7 +37,7 @@ def load_config(opts: WorldOptions) -> Config:
         raise NodeOptionsError(f"config_json (--config-json) {path}: {what}") from None
 
 
-async def run_world(opts: WorldOptions, bus, cfg: Config | None = None, clock: Clock | None = None) -> dict[str, Any]:
+async def run_world(opts: WorldOptions, bus: BusLike, cfg: Config | None = None, clock: Clock | None = None) -> dict[str, Any]:
     """Run the world of one run on `bus`; returns its summary (also world.json in opts.out)."""
     session = WorldSession(opts, bus, load_config(opts) if cfg is None else cfg, clock)
     loop = RealtimeWorld(session) if opts.clock == "realtime" else LockstepWorld(session)

@@ -22,7 +22,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from foresight import wire
-from foresight.bus import Inbox, IncomingQuery, Sample
+from foresight.bus import BusLike, Inbox, IncomingQuery, Sample
 from foresight.bus.clock import Clock, LoopClock, wait_inbox
 from foresight.core.inbound import receive
 from foresight.core.nodeopts import WorldOptions
@@ -61,7 +61,7 @@ class MoveSink(Protocol):
 
 
 class WorldSession:
-    def __init__(self, opts: WorldOptions, bus, cfg: Config, clock: Clock | None = None) -> None:
+    def __init__(self, opts: WorldOptions, bus: BusLike, cfg: Config, clock: Clock | None = None) -> None:
         self.o = opts
         self.bus = bus
         self.cfg = cfg

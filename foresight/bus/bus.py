@@ -32,6 +32,7 @@ import zenoh
 from foresight.core.errors import ForesightError
 
 from .config import BusConfig
+from .protocol import Receiver
 
 __all__ = ["Bus", "BusError", "Inbox", "IncomingQuery", "Ring", "Sample"]
 
@@ -191,7 +192,7 @@ class Inbox:
         return await self.get()
 
 
-def _sample_handoff(inbox: Inbox, urgent: bool, max_payload: int | None = None) -> Callable[[zenoh.Sample], None]:
+def _sample_handoff(inbox: Receiver, urgent: bool, max_payload: int | None = None) -> Callable[[zenoh.Sample], None]:
     push, put, delete = inbox.push, zenoh.SampleKind.PUT, "delete"
 
     def on_sample(s: zenoh.Sample) -> None:
@@ -302,7 +303,7 @@ class Bus:
         return str(self.session.zid())
 
     # -- pub/sub ----------------------------------------------------------------------
-    def subscribe(self, keyexpr: str, inbox: Inbox, urgent: bool = True, max_payload: int | None = None) -> _Handle:
+    def subscribe(self, keyexpr: str, inbox: Receiver, urgent: bool = True, max_payload: int | None = None) -> _Handle:
         """Samples go to `inbox`; urgent ones wake a waiting consumer at once, the others
         only count towards the batch it waits for (`Inbox.wait(want=...)`). A payload over
         max_payload bytes (the kind's wire limit) is counted (`Inbox.oversize`) and dropped."""

@@ -1,6 +1,6 @@
 """Message faults in a node's own bus layer: drop or delay a share of what it sends or receives.
 
-`FaultyBus(bus, windows, seed, now)` wraps a `Bus`. Each window applies from tick `from`
+`FaultyBus(bus, windows, seed, now)` wraps a bus (any `BusLike`: a `Bus`, or a test's fake). Each window applies from tick `from`
 to tick `until` (exclusive; None = to the end) of the node's clock `now()`:
 
 - ``drop_out`` / ``drop_in``: probability that a put / a delivered sample is dropped;
@@ -21,13 +21,14 @@ import random
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
-from .bus import Bus, BusError, Inbox
+from .bus import BusError, Inbox, Sample
+from .protocol import BusLike, Handle, Receiver, RingLike
 
-__all__ = ["FaultWindow", "FaultyBus", "windows_from_json"]
+__all__ = ["FaultCounters", "FaultWindow", "FaultyBus", "windows_from_json"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -69,7 +70,9 @@ def windows_from_json(spec: dict[str, Any]) -> tuple[list[FaultWindow], int]:
     return out, int(spec.get("seed", 0))
 
 
-class _Counters:
+class FaultCounters:
+    """What a FaultyBus did: messages dropped and delayed, each way (a robot's stats report them)."""
+
     def __init__(self) -> None:
         self.dropped_out = self.dropped_in = self.delayed_out = self.delayed_in = 0
 
@@ -78,17 +81,19 @@ class _Counters:
 
 
 class FaultyBus:
-    """The `Bus` interface, with faults. Everything not overridden goes to the inner bus."""
+    """The `BusLike` interface, with faults. What faults leave alone goes to the inner bus:
+    the rest of `BusLike` explicitly, anything else (a test fake's extras) by name."""
 
-    def __init__(self, bus: Bus, windows: Iterable[FaultWindow], seed: int, now: Callable[[], int]) -> None:
+    def __init__(self, bus: BusLike, windows: Iterable[FaultWindow], seed: int, now: Callable[[], int]) -> None:
         self._bus = bus
         self._windows = list(windows)
         self._rng = random.Random(seed)
         self._now = now
-        self.counters = _Counters()
+        self.counters = FaultCounters()
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._bus, name)
+    if not TYPE_CHECKING:  # hidden from mypy, which then sees whether BusLike is all here
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self._bus, name)
 
     def _window(self) -> FaultWindow | None:
         t = self._now()
@@ -120,19 +125,42 @@ class FaultyBus:
             self.counters.dropped_out += 1
 
     # -- incoming --------------------------------------------------------------------
-    def subscribe(self, keyexpr: str, inbox: Inbox, urgent: bool = True) -> Any:
-        return self._bus.subscribe(keyexpr, _FaultyInbox(self, inbox), urgent)  # type: ignore[arg-type]  # an Inbox by duck typing: bind + push
+    def subscribe(self, keyexpr: str, inbox: Receiver, urgent: bool = True,
+                  max_payload: int | None = None) -> Handle:
+        return self._bus.subscribe(keyexpr, _FaultyInbox(self, inbox), urgent, max_payload)
 
     def ring(self, keyexpr: str, capacity: int = 64) -> _FaultyRing:
         return _FaultyRing(self, self._bus.ring(keyexpr, capacity))
+
+    # -- untouched: joining and liveliness (a fault plan's kill / stop act on those) ----
+    def queryable(self, keyexpr: str, inbox: Inbox) -> Handle:
+        return self._bus.queryable(keyexpr, inbox)
+
+    async def get(self, selector: str, payload: bytes | None = None, timeout: float = 5.0) -> list[Sample]:
+        return await self._bus.get(selector, payload, timeout)
+
+    def declare_token(self, key: str) -> Handle:
+        return self._bus.declare_token(key)
+
+    def watch_liveliness(self, keyexpr: str, inbox: Inbox, history: bool = True) -> Handle:
+        return self._bus.watch_liveliness(keyexpr, inbox, history)
 
 
 class _FaultyInbox:
     """Stands between a subscription's hand-off (on a Zenoh thread) and the real inbox."""
 
-    def __init__(self, fb: FaultyBus, inbox: Inbox) -> None:
+    def __init__(self, fb: FaultyBus, inbox: Receiver) -> None:
         self._fb, self._inbox = fb, inbox
         self._loop: asyncio.AbstractEventLoop | None = None
+
+    @property
+    def oversize(self) -> int:
+        """The real inbox's count: what the hand-off drops for size is dropped before us."""
+        return self._inbox.oversize
+
+    @oversize.setter
+    def oversize(self, n: int) -> None:
+        self._inbox.oversize = n
 
     def bind(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
@@ -156,12 +184,14 @@ class _FaultyInbox:
 
 
 class _FaultyRing:
-    def __init__(self, fb: FaultyBus, ring: Any) -> None:
+    """A ring subscription whose samples are dropped or held back as they are drained."""
+
+    def __init__(self, fb: FaultyBus, ring: RingLike) -> None:
         self._fb, self._ring = fb, ring
-        self._held: list[tuple[float, Any]] = []  # (due, sample), delayed deliveries
+        self._held: list[tuple[float, Sample]] = []  # (due, sample), delayed deliveries
         self.key = ring.key
 
-    def drain(self) -> list[Any]:
+    def drain(self) -> list[Sample]:
         fb, now = self._fb, time.monotonic()
         out = [s for due, s in self._held if due <= now]
         self._held = [(due, s) for due, s in self._held if due > now]

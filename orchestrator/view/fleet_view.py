@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -48,6 +48,9 @@ from foresight.core.params import Config
 from foresight.core.scene import StepState
 
 from .replay import PredictionTracker
+
+if TYPE_CHECKING:  # the view itself never opens a session (no zenoh imported for it)
+    from foresight.bus import BusLike, RingLike
 
 __all__ = ["FleetView"]
 
@@ -88,7 +91,7 @@ class FleetView:
         self.tracker = PredictionTracker(cfg, cfg.run.robots) if cfg.run.method == "pred" else None
         self._arena = make_arena(cfg.arena)
         self._keys = wire.KeyCache(run)
-        self._ring = None
+        self._ring: RingLike | None = None
         self._cells: dict[int, dict[Cell, tuple]] = {}  # tick -> cell -> (robot ids, xy, obstacle ids, xy)
         self._hits: dict[int, list[tuple[int, int, int]]] = {}
         self._open: _Tick | None = None
@@ -117,7 +120,7 @@ class FleetView:
         potential_terms(np.zeros((1, 1, 2)), np.zeros((1, self.m, 2)), self._arena, self.cfg.potential,
                         self.cfg.robot.sensing_range)
 
-    def attach(self, bus) -> None:
+    def attach(self, bus: BusLike) -> None:
         """Subscribe to every cell state of the run, into a ring (see the module doc)."""
         capacity = RING_TICKS * (self.cfg.run.robots + self.m + 8)
         self._ring = bus.ring(wire.cell_all(self.run), capacity)

@@ -207,9 +207,9 @@ def test_faulty_bus_drops_and_delays_on_its_own_clock():
     from tests.fakes import FakeBus
 
     class Capturing(FakeBus):
-        def subscribe(self, keyexpr, inbox, urgent=True):
+        def subscribe(self, keyexpr, inbox, urgent=True, max_payload=None):
             self.inbox = inbox  # what the hand-off would push into
-            return super().subscribe(keyexpr, inbox, urgent)
+            return super().subscribe(keyexpr, inbox, urgent, max_payload)
 
     async def go():
         loop = asyncio.get_running_loop()
