@@ -13,9 +13,10 @@ once through the view of its own cell (``swarm/<run>/view/<cx>/<cy>``, `view_blo
 Payloads are msgpack maps with string keys. Every one carries ``v`` (schema version,
 `VERSION`), ``seq`` (the sender's message counter) and ``time`` (sender wall clock, s).
 Floats are float64 (msgpack keeps them bit-exact); ints are plain ints. `decode` returns a
-plain dict, checks types, bounds, sizes and finiteness and raises `WireError` and nothing
-else; unknown extra fields are ignored (a newer minor sender), a different ``v`` is
-rejected.
+plain dict, typed as its kind's schema (`TickMsg`, ...: TypedDicts; the fixed-length rows in
+them are named tuples, `TickCell`, `CellState`, `Respawn`, `LogEntry`), checks types,
+bounds, sizes and finiteness and raises `WireError` and nothing else; unknown extra fields
+are ignored (a newer minor sender), a different ``v`` is rejected.
 """
 
 from .codec import SeqTracker, decode, encode
@@ -55,7 +56,34 @@ from .keys import (
     view_block,
     view_key,
 )
-from .schemas import KINDS, MAX_LIST, MAX_PAGE, SCHEMAS, VERSION
+from .schemas import (
+    KINDS,
+    MAX_LIST,
+    MAX_PAGE,
+    SCHEMAS,
+    VERSION,
+    CellMsg,
+    CellState,
+    CollisionMsg,
+    EventKind,
+    EventMsg,
+    EventPageMsg,
+    EventQueryMsg,
+    JoinedMsg,
+    JoinReplyMsg,
+    JoinRequestMsg,
+    LogEntry,
+    LostMsg,
+    Message,
+    MoveMsg,
+    PoseMsg,
+    ReadyMsg,
+    Respawn,
+    RespawnMsg,
+    TickCell,
+    TickMsg,
+    ViewMsg,
+)
 
 __all__ = [
     "EVENTS",
@@ -69,9 +97,30 @@ __all__ = [
     "SCHEMAS",
     "VERSION",
     "Cell",
+    "CellMsg",
+    "CellState",
+    "CollisionMsg",
+    "EventKind",
+    "EventMsg",
+    "EventPageMsg",
+    "EventQueryMsg",
+    "JoinReplyMsg",
+    "JoinRequestMsg",
+    "JoinedMsg",
     "Key",
     "KeyCache",
+    "LogEntry",
+    "LostMsg",
+    "Message",
+    "MoveMsg",
+    "PoseMsg",
+    "ReadyMsg",
+    "Respawn",
+    "RespawnMsg",
     "SeqTracker",
+    "TickCell",
+    "TickMsg",
+    "ViewMsg",
     "WireError",
     "alive_key",
     "alive_sub",

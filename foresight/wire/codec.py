@@ -4,7 +4,9 @@ Decoding is one msgspec call per message (the schema's types and bounds are chec
 while the bytes are read) plus the few checks across fields of `schemas.POST`; a payload
 with fields the schema does not know is also read whole by msgpack-python, so what msgspec
 skips obeys the rules it always did (`_vet_skipped`). Every failure, whatever the bytes,
-is a `WireError`. Encoding writes the same bytes as
+is a `WireError`. What `decode` returns is typed by its kind (the overloads below: `decode("tick",
+...)` is a `TickMsg`), so a reader's field names and row fields are checked by mypy.
+Encoding writes the same bytes as
 ``msgpack.packb(msg, use_bin_type=True)`` (ints in their shortest form, floats as float64,
 str as str, map keys in the order given) and then decodes them, so a sender never puts
 on the wire what a receiver would refuse.
@@ -14,13 +16,34 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, Literal, overload
 
 import msgpack
 import msgspec
 
 from .errors import WireError
-from .schemas import POST, SCHEMAS, VERSION
+from .schemas import (
+    POST,
+    SCHEMAS,
+    VERSION,
+    CellMsg,
+    CollisionMsg,
+    EventKind,
+    EventMsg,
+    EventPageMsg,
+    EventQueryMsg,
+    JoinedMsg,
+    JoinReplyMsg,
+    JoinRequestMsg,
+    LostMsg,
+    Message,
+    MoveMsg,
+    PoseMsg,
+    ReadyMsg,
+    RespawnMsg,
+    TickMsg,
+    ViewMsg,
+)
 
 
 def _to_plain(obj: Any) -> Any:
@@ -43,7 +66,41 @@ def _unknown(kind: Any) -> WireError:
     return WireError(f"unknown message kind {kind!r:.80}")
 
 
-def decode(kind: str, data: bytes) -> dict[str, Any]:
+# one overload per kind: a static type only (msgspec builds the dicts and named tuples the
+# schema names; nothing is converted at run time)
+@overload
+def decode(kind: Literal["cell"], data: bytes) -> CellMsg: ...
+@overload
+def decode(kind: Literal["view"], data: bytes) -> ViewMsg: ...
+@overload
+def decode(kind: Literal["tick"], data: bytes) -> TickMsg: ...
+@overload
+def decode(kind: Literal["move"], data: bytes) -> MoveMsg: ...
+@overload
+def decode(kind: Literal["respawn"], data: bytes) -> RespawnMsg: ...
+@overload
+def decode(kind: Literal["ready"], data: bytes) -> ReadyMsg: ...
+@overload
+def decode(kind: Literal["join_request"], data: bytes) -> JoinRequestMsg: ...
+@overload
+def decode(kind: Literal["join_reply"], data: bytes) -> JoinReplyMsg: ...
+@overload
+def decode(kind: Literal["pose"], data: bytes) -> PoseMsg: ...
+@overload
+def decode(kind: Literal["collision"], data: bytes) -> CollisionMsg: ...
+@overload
+def decode(kind: Literal["lost"], data: bytes) -> LostMsg: ...
+@overload
+def decode(kind: Literal["joined"], data: bytes) -> JoinedMsg: ...
+@overload
+def decode(kind: Literal["event_query"], data: bytes) -> EventQueryMsg: ...
+@overload
+def decode(kind: Literal["event_page"], data: bytes) -> EventPageMsg: ...
+@overload
+def decode(kind: EventKind, data: bytes) -> EventMsg: ...
+@overload
+def decode(kind: str, data: bytes) -> Message: ...
+def decode(kind: str, data: bytes) -> Any:
     """Parse and validate one payload of `kind`; raises WireError on anything wrong."""
     try:
         limit, dec, post = _KINDS[kind]

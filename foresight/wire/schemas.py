@@ -5,19 +5,22 @@ in the schema are skipped (a newer minor sender), a missing one, a wrong type or
 out of its bounds is a `msgspec.ValidationError` (foresight.wire.codec turns it into
 `WireError`). What a type cannot say is checked after decoding, in `POST`: ids strictly
 ascending, one x, y pair per id. docs/protocol.md, sections 4 and 5, is the same in prose.
+The schema of a kind is also the static type of what `decode` returns for it.
 
 Conventions, the same in every schema:
 - bool and int are distinct on the wire (msgpack has both): True is not an int.
 - `Float` is finite: the bounds ±DBL_MAX reject NaN and ±inf (every comparison with NaN
   fails). An int is accepted where a float is expected and decodes as a float.
-- A pair like `pos` decodes as a list, as msgpack-python did; the mixed-type entries of a
-  tick (`cells`, `respawns`) decode as tuples and `POST` turns them back into lists.
+- A pair like `pos` and every list of one type decode as lists, as msgpack-python did; the
+  fixed-length entries of mixed types (a view's and a tick's `cells`, a tick's `respawns`,
+  an event page's `events`) decode as named tuples (`CellState`, `TickCell`, `Respawn`,
+  `LogEntry`): an array on the wire, read by field name.
 """
 
 import operator
 import sys
 from collections.abc import Callable
-from typing import Annotated, Any, Literal, NotRequired, TypedDict, get_args
+from typing import Annotated, Any, Literal, NamedTuple, NotRequired, TypedDict, get_args
 
 from msgspec import Meta
 
@@ -75,9 +78,17 @@ class CellMsg(Common):
     robot_time: NotRequired[Times]
 
 
-# one cell's state inside a view: [cx, cy, robot ids, robot_xy, obstacle ids, obstacle_xy],
-# the fields of a `cell` message as an array (no map: nothing unknown can hide inside)
-CellState = tuple[CellC, CellC, Ids, Coords, Ids, Coords]
+class CellState(NamedTuple):
+    """One cell's state inside a view, [cx, cy, robots, robot_xy, obstacles, obstacle_xy] on
+    the wire: the fields of a `cell` message as an array (no map: nothing unknown can hide
+    inside)."""
+
+    cx: CellC
+    cy: CellC
+    robots: Ids
+    robot_xy: Coords
+    obstacles: Ids
+    obstacle_xy: Coords
 
 
 class ViewMsg(Common):
@@ -93,13 +104,30 @@ class ViewMsg(Common):
     robot_time: NotRequired[Annotated[list[Times], Meta(max_length=MAX_LIST)]]
 
 
+class TickCell(NamedTuple):
+    """An occupied cell in a tick, [cx, cy, robots, obstacles] on the wire."""
+
+    cx: CellC
+    cy: CellC
+    robots: Ids
+    obstacles: Ids
+
+
+class Respawn(NamedTuple):
+    """A robot's new life in a tick, [id, x, y] on the wire: it starts at (x, y) at t."""
+
+    id: Id
+    x: Float
+    y: Float
+
+
 class TickMsg(Common):
     """The world's tick: who is in which cell, who starts a new life at t; end: run over."""
 
     t: Tick
     end: bool
-    cells: Annotated[list[tuple[CellC, CellC, Ids, Ids]], Meta(max_length=MAX_LIST)]
-    respawns: Annotated[list[tuple[Id, Float, Float]], Meta(max_length=MAX_LIST)]  # [id, x, y]
+    cells: Annotated[list[TickCell], Meta(max_length=MAX_LIST)]
+    respawns: Annotated[list[Respawn], Meta(max_length=MAX_LIST)]
 
 
 class MoveMsg(Common):
@@ -188,20 +216,30 @@ class EventQueryMsg(Common):
 
 EVENT_BYTES = 512  # == SCHEMAS["collision" | "lost" | "joined"][0], checked below
 EventKind = Literal["collision", "lost", "joined"]  # == keys.EVENTS, checked below
+EventMsg = CollisionMsg | LostMsg | JoinedMsg  # what an event's payload decodes into
+
+
+class LogEntry(NamedTuple):
+    """One event of the world's event log, [kind, payload] on the wire: the payload exactly
+    as published on event_key(kind), decoded (and validated) as its kind by the reader."""
+
+    kind: EventKind
+    payload: Annotated[bytes, Meta(max_length=EVENT_BYTES)]
 
 
 class EventPageMsg(Common):
     """World -> orchestrator: the reply to an event_query. `events` are the log's entries
-    since, since + 1, ...: each [kind, the event's payload exactly as published on
-    event_key(kind)] (each decoded, and validated, as its kind by the reader); `total` is
-    how many events the log held when the world answered (the next page starts at
-    since + len(events); there is more while that is below total)."""
+    since, since + 1, ...; `total` is how many events the log held when the world answered
+    (the next page starts at since + len(events); there is more while that is below total)."""
 
     since: Tick
     total: Tick
-    events: Annotated[list[tuple[EventKind, Annotated[bytes, Meta(max_length=EVENT_BYTES)]]],
-                      Meta(max_length=MAX_PAGE)]
+    events: Annotated[list[LogEntry], Meta(max_length=MAX_PAGE)]
 
+
+# what decode returns, whatever the kind (each kind's own type: codec.decode's overloads)
+Message = (CellMsg | ViewMsg | TickMsg | MoveMsg | RespawnMsg | ReadyMsg | JoinRequestMsg | JoinReplyMsg
+           | PoseMsg | CollisionMsg | LostMsg | JoinedMsg | EventQueryMsg | EventPageMsg)
 
 # kind -> (max payload bytes, schema)
 SCHEMAS: dict[str, tuple[int, type]] = {
@@ -234,7 +272,7 @@ def _ascending(ids: list[int]) -> bool:
     return len(ids) < 2 or all(map(_lt, ids, ids[1:]))
 
 
-def _cell_post(msg: dict[str, Any]) -> dict[str, Any]:
+def _cell_post(msg: CellMsg) -> CellMsg:
     robots, obstacles = msg["robots"], msg["obstacles"]
     if len(msg["robot_xy"]) != 2 * len(robots) or len(msg["obstacle_xy"]) != 2 * len(obstacles):
         raise WireError("cell: need one x, y pair per robot and per obstacle (flat lists of x, y pairs)")
@@ -245,12 +283,12 @@ def _cell_post(msg: dict[str, Any]) -> dict[str, Any]:
     return msg
 
 
-def _view_post(msg: dict[str, Any]) -> dict[str, Any]:
+def _view_post(msg: ViewMsg) -> ViewMsg:
     cells = msg["cells"]
     times = msg.get("robot_time")
     if times is not None and len(times) != len(cells):
         raise WireError("view: need one robot_time list per cell")
-    last = None
+    last: tuple[int, int] | None = None
     lt = _lt
     for i, (cx, cy, robots, rxy, obstacles, oxy) in enumerate(cells):  # one robot takes one a tick: inlined
         n = len(robots)
@@ -263,27 +301,24 @@ def _view_post(msg: dict[str, Any]) -> dict[str, Any]:
         if last is not None and (cx, cy) <= last:
             raise WireError(f"view: expected cells in strictly ascending (cx, cy) order, got {(cx, cy)} after {last}")
         last = (cx, cy)
-    msg["cells"] = list(map(list, cells))
     return msg
 
 
-def _tick_post(msg: dict[str, Any]) -> dict[str, Any]:
+def _tick_post(msg: TickMsg) -> TickMsg:
     respawns = msg["respawns"]
-    if len(respawns) > 1 and not _ascending([r[0] for r in respawns]):
+    if len(respawns) > 1 and not _ascending([r.id for r in respawns]):
         raise WireError(f"tick.respawns: expected ids in strictly ascending order, got {respawns!r:.80}")
-    msg["cells"] = list(map(list, msg["cells"]))
-    msg["respawns"] = list(map(list, respawns))
     return msg
 
 
-def _page_post(msg: dict[str, Any]) -> dict[str, Any]:
+def _page_post(msg: EventPageMsg) -> EventPageMsg:
     events = msg["events"]
     if events and msg["since"] + len(events) > msg["total"]:
         raise WireError(f"event_page: events {msg['since']}..{msg['since'] + len(events) - 1} "
                         f"past the log's total {msg['total']}")
-    msg["events"] = list(map(list, events))
     return msg
 
 
-POST: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {"cell": _cell_post, "view": _view_post,
-                                                               "tick": _tick_post, "event_page": _page_post}
+# kind -> its check across fields (the message itself, checked, or WireError)
+POST: dict[str, Callable[[Any], Any]] = {"cell": _cell_post, "view": _view_post, "tick": _tick_post,
+                                         "event_page": _page_post}

@@ -178,7 +178,7 @@ class Attach:
             self._catch_up_due = True  # it came up, or came back (a router restart): read what was missed
         self._record({"event": "liveliness", "role": role, "id": ident, "alive": alive})
 
-    def _on_tick(self, msg: dict[str, Any]) -> None:
+    def _on_tick(self, msg: wire.TickMsg) -> None:
         mon = self.mon
         if msg["end"]:
             self._catch_up_due = True  # a last look at the log before the world exits

@@ -322,7 +322,7 @@ class _Supervisor:
                 async with asyncio.timeout(left):
                     return await inbox.get()
 
-    def _on_tick(self, msg: dict[str, Any]) -> None:
+    def _on_tick(self, msg: wire.TickMsg) -> None:
         if msg["end"]:
             return
         if self.faults is not None:

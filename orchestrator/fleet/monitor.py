@@ -46,7 +46,7 @@ class RunMonitor:
     """
 
     def __init__(self, run: str, *, clock: Callable[[], float] = time.monotonic,
-                 on_tick: Callable[[dict[str, Any]], None] | None = None, on_event: EventHook | None = None,
+                 on_tick: Callable[[wire.TickMsg], None] | None = None, on_event: EventHook | None = None,
                  on_liveliness: Callable[[str, str, bool], None] | None = None,
                  store: EventStore | None = None) -> None:
         self.run = wire.check_run_id(run)
@@ -99,7 +99,7 @@ class RunMonitor:
         return {"collision": self.collisions, "lost": self.lost, "joined": self.joined}
 
     @staticmethod
-    def _ident(kind: str, msg: dict[str, Any]) -> Any:
+    def _ident(kind: str, msg: wire.EventMsg | dict[str, Any]) -> Any:
         return (msg["tick"], msg["robot"]) if kind == "collision" else msg["robot"]
 
     # -- inbound ---------------------------------------------------------------------
@@ -146,7 +146,7 @@ class RunMonitor:
         if self.on_liveliness is not None:
             self.on_liveliness(role, ident, alive)
 
-    def _tick(self, msg: dict[str, Any]) -> None:
+    def _tick(self, msg: wire.TickMsg) -> None:
         t = msg["t"]
         if self.tick is not None and t <= self.tick:
             self.duplicates += 1  # not newer than the last one: stale or replayed
@@ -161,7 +161,7 @@ class RunMonitor:
             self.ticks_seen += 1
             if self.first_tick is None:
                 self.first_tick = t
-            ids = [rid for cell in msg["cells"] for rid in cell[2]]
+            ids = [rid for cell in msg["cells"] for rid in cell.robots]
             self.active_ids.update(ids)
             self.active_last = len(ids)
             if self.first_tick_time is None:
@@ -226,14 +226,14 @@ class RunMonitor:
         except wire.WireError as e:
             self._bad("event_page", e)
             return None
-        for kind, data in page["events"]:
+        for entry in page["events"]:
             try:
-                self._event(kind, wire.decode(kind, data), live=False)
+                self._event(entry.kind, wire.decode(entry.kind, entry.payload), live=False)
             except wire.WireError as e:
-                self._bad(f"logged {kind}", e)
+                self._bad(f"logged {entry.kind}", e)
         return since + len(page["events"]), page["total"]
 
-    def _event(self, kind: str, msg: dict[str, Any], live: bool = True) -> None:
+    def _event(self, kind: str, msg: wire.EventMsg, live: bool = True) -> None:
         if kind == "collision" and live:
             self.collision_messages += 1
         store, ident = self._stores[kind], self._ident(kind, msg)

@@ -50,7 +50,7 @@ from foresight.core.scene import StepState
 from .replay import PredictionTracker
 
 if TYPE_CHECKING:  # the view itself never opens a session (no zenoh imported for it)
-    from foresight.bus import BusLike, RingLike
+    from foresight.bus import BusLike, RingLike, Sample
 
 __all__ = ["FleetView"]
 
@@ -92,7 +92,8 @@ class FleetView:
         self._arena = make_arena(cfg.arena)
         self._keys = wire.KeyCache(run)
         self._ring: RingLike | None = None
-        self._cells: dict[int, dict[Cell, tuple]] = {}  # tick -> cell -> (robot ids, xy, obstacle ids, xy)
+        # tick -> cell -> (robot ids, xy, obstacle ids, xy)
+        self._cells: dict[int, dict[Cell, tuple[list[int], list[float], list[int], list[float]]]] = {}
         self._hits: dict[int, list[tuple[int, int, int]]] = {}
         self._open: _Tick | None = None
         self._done: int | None = None  # the last tick assembled
@@ -126,7 +127,7 @@ class FleetView:
         self._ring = bus.ring(wire.cell_all(self.run), capacity)
 
     # -- input ---------------------------------------------------------------------------
-    def take_cells(self, samples: Iterable) -> None:
+    def take_cells(self, samples: Iterable[Sample]) -> None:
         """Cell-state samples (key, payload), in arrival order."""
         for s in samples:
             try:
@@ -164,7 +165,7 @@ class FleetView:
         else:
             self._hits.setdefault(msg["tick"], []).append((0, msg["robot"], msg["obstacle"]))
 
-    def on_tick(self, msg: dict[str, Any]) -> None:
+    def on_tick(self, msg: wire.TickMsg) -> None:
         """A decoded `tick`: assemble what is due."""
         self._drain()
         t = msg["t"]
@@ -179,11 +180,11 @@ class FleetView:
             self.missed += t - self._last_tick - 1
         self._first = t if self._first is None else self._first
         self._last_tick = t
-        respawned = [r[0] for r in msg["respawns"]]
+        respawned = [r.id for r in msg["respawns"]]
         if any(r > self.max_id for r in respawned):
             self.malformed += 1
             return
-        self._open = _Tick(t, {(c[0], c[1]) for c in msg["cells"]}, respawned)
+        self._open = _Tick(t, {(c.cx, c.cy) for c in msg["cells"]}, respawned)
         self._assemble_if_complete()
 
     # -- output --------------------------------------------------------------------------

@@ -54,6 +54,24 @@ def _same(a, b):
     return np.array_equal(np.asarray(a, dtype=object), np.asarray(b, dtype=object))
 
 
+def test_rows_decode_as_named_tuples_read_by_field():
+    view = wire.decode("view", wire.encode("view", seq=1, time=0.0, **GOOD["view"]))
+    first = view["cells"][0]
+    assert type(first) is wire.CellState and (first.cx, first.cy) == (-1, 0)
+    assert (first.robots, first.robot_xy, first.obstacles, first.obstacle_xy) == (
+        [2, 7], [-0.5, 0.1, -7.9, 2.5], [0], [-2.0, -0.0])
+    tick = wire.decode("tick", wire.encode("tick", seq=1, time=0.0, **GOOD["tick"]))
+    assert [type(c) for c in tick["cells"]] == [wire.TickCell] * 2 and tick["cells"][0].robots == [1, 4]
+    (r,) = tick["respawns"]
+    assert type(r) is wire.Respawn and (r.id, r.x, r.y) == (4, 1.5, -2.25)
+    page = wire.decode("event_page", wire.encode("event_page", seq=1, time=0.0, **GOOD["event_page"]))
+    assert [(type(e), e.kind) for e in page["events"]] == [(wire.LogEntry, "lost"), (wire.LogEntry, "joined")]
+    assert wire.decode("lost", page["events"][0].payload)["reason"] == "liveliness"
+    # a named tuple encodes as the array it came from: the same bytes as the lists
+    assert wire.encode("tick", seq=1, time=0.0, **{**GOOD["tick"], "cells": tick["cells"], "respawns": [r]}) \
+        == wire.encode("tick", seq=1, time=0.0, **GOOD["tick"])
+
+
 @given(st.floats(allow_nan=False, allow_infinity=False), st.floats(allow_nan=False, allow_infinity=False))
 @settings(max_examples=200, deadline=None)
 def test_floats_are_bit_exact(x, y):
@@ -234,6 +252,9 @@ OLD_FIELDS = {
     "tick": dict(t=9, end=False, cells=[[-3, 2, [1, 4], [0]], [0, 0, [], [1]]], respawns=[[4, 1.5, -2.25]]),
     "lost": dict(tick=5, robot=1, reason="never joined é"),
 }
+# what the rows of OLD_FIELDS decode into (the rest decodes into what was sent)
+OLD_ROWS = {("tick", "cells"): [wire.TickCell(-3, 2, [1, 4], [0]), wire.TickCell(0, 0, [], [1])],
+            ("tick", "respawns"): [wire.Respawn(4, 1.5, -2.25)]}
 
 
 @pytest.mark.parametrize("kind", sorted(OLD_BYTES))
@@ -243,8 +264,10 @@ def test_bytes_of_the_previous_encoder(kind):
     msg = wire.decode(kind, old)
     assert list(msg) == ["v", "seq", "time", *OLD_FIELDS[kind]]  # the wire's order, as before
     for k, v in OLD_FIELDS[kind].items():
-        want = v.tolist() if isinstance(v, np.ndarray) else v
+        want = OLD_ROWS.get((kind, k), v.tolist() if isinstance(v, np.ndarray) else v)
         assert msg[k] == want and type(msg[k]) is type(want), k
+        if (kind, k) in OLD_ROWS:
+            assert [type(r) for r in msg[k]] == [type(r) for r in want], k
     if kind == "cell":  # an int where a float goes reads as that float, in lists too
         assert [type(x) for x in msg["obstacle_xy"]] == [float, float]
     if kind == "move":

@@ -8,7 +8,9 @@
     out independently of foresight.wire (SPEC below), so the schemas' bounds are checked against
     the document's, not against themselves; every bound is also tried one by one;
 (b) any valid message encodes into the bytes msgpack-python writes for it (the encoder
-    the wire had before msgspec) and decodes back to itself, types and float bits included;
+    the wire had before msgspec) and decodes back to itself, types and float bits included
+    (a row, the fixed-length array of mixed types in a view, a tick or an event page, comes
+    back as its schema's named tuple);
 (c) every key parser: any string parses into a key that builds back into the same string,
     or raises WireError.
 """
@@ -258,8 +260,15 @@ def _expected(kind: str, msg: dict) -> dict:
     return {k: v for k, v in msg.items() if k in COMMON or k in req or k in opt}
 
 
+# the named tuples rows decode into (each of its own length: the length names the row)
+ROWS = (wire.CellState, wire.TickCell, wire.Respawn, wire.LogEntry)
+
+
 def _same(a: Any, b: Any) -> bool:
-    """Equal, with equal types and float bits (-0.0 is not 0.0)."""
+    """Equal, with equal types and float bits (-0.0 is not 0.0); a row sent as a list
+    comes back as a named tuple."""
+    if type(a) in ROWS and type(b) is list:
+        return len(a) == len(b) and all(map(_same, a, b))
     if type(a) is not type(b):
         return False
     if type(a) is float:
@@ -275,6 +284,8 @@ def _decoded_as(got: Any, sent: Any) -> bool:
     """`_same`, except that an int sent where a float goes comes back as that float."""
     if type(got) is float and type(sent) is int:
         return got == float(sent)  # rounded as any int to float (2**53 + 1 included)
+    if type(got) in ROWS and type(sent) is list:
+        return len(got) == len(sent) and all(map(_decoded_as, got, sent))
     if type(got) is not type(sent):
         return False
     if type(got) is list:
