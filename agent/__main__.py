@@ -40,7 +40,7 @@ async def amain(argv: list[str] | None) -> int:
             if user is None:  # a pool of robot credentials: the world names our id first
                 async with Bus(dataclasses.replace(bus_config, auth_user=auth.JOINER)) as joiner:
                     answer = await ask_to_join(opts, joiner)
-                user = auth.robot_user(answer[0]["id"])
+                user = auth.robot_user(answer.id)
             bus_config = dataclasses.replace(bus_config, auth_user=user)
         async with Bus(bus_config) as bus:
             return _CODES.get(await run_agent(opts, bus, answer=answer), 1)

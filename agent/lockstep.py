@@ -15,7 +15,6 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from typing import Any
 
 from foresight import wire
 from foresight.bus.clock import wait_inbox
@@ -32,14 +31,14 @@ _POLL = (0.0005, 0.008)  # first and longest re-check interval while a cell stat
 class LockstepLoop:
     def __init__(self, session: AgentSession) -> None:
         self.s = session
-        # t -> cell -> its state [cx, cy, robots, robot_xy, obstacles, obstacle_xy], from the views of t
-        self.snaps: dict[int, dict[tuple[int, int], list[Any]]] = {}
+        # t -> cell -> its state, from the views of t
+        self.snaps: dict[int, dict[tuple[int, int], wire.CellState]] = {}
         self.views: dict[int, set[tuple[int, int]]] = {}  # t -> the cells whose view of t came
         self.was_member = False
         session.sink = self
 
     # -- what the session hands us ---------------------------------------------------
-    def view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
+    def view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None:
         t, floor = msg["t"], self.s.t
         if not floor <= t <= floor + _WINDOW:
             self.s.stats.stale += 1
@@ -51,15 +50,15 @@ class LockstepLoop:
         seen.add(cell)
         frame = self.snaps.setdefault(t, {})
         for state in msg["cells"]:  # two views of one tick agree on the cells they share
-            frame.setdefault((state[0], state[1]), state)
+            frame.setdefault((state.cx, state.cy), state)
 
-    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None:
+    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
         raise wire.WireError("a pose on the lockstep clock")  # never subscribed: the session refuses it first
 
     # -- waiting ---------------------------------------------------------------------
     def _newer(self, t: int) -> bool:
         tick = self.s.latest_tick
-        return tick["t"] > t or tick["end"]
+        return tick is not None and (tick["t"] > t or tick["end"])
 
     async def until(self, done: Callable[[], bool], deadline: float, poll: bool) -> bool:
         """Handle inbox items (and, with poll, re-drain the rings with a short backoff)
@@ -92,15 +91,17 @@ class LockstepLoop:
             if not await self.until(new_tick, s.clock.now() + s.o.idle_timeout, poll=False):
                 return "idle timeout"
             tick = s.latest_tick
+            assert tick is not None  # new_tick() held
             if tick["end"]:
                 return "end"
             done_t = tick["t"]
             if not await self.tick(tick):
                 return "removed"
 
-    async def tick(self, tick: dict[str, Any]) -> bool:
+    async def tick(self, tick: wire.TickMsg) -> bool:
         """One tick; False when the world no longer counts us."""
         s, r, t = self.s, self.s.robot, tick["t"]
+        assert r is not None  # the loop runs once the session has joined
         c_tick = time.thread_time()
         if s.stats.first_tick < 0:  # the run's CPU counts from our first move's tick
             s.cpu_start = (time.process_time(), c_tick)
@@ -109,15 +110,15 @@ class LockstepLoop:
             del self.snaps[k]
         for k in [k for k in self.views if k < t]:
             del self.views[k]
-        for rid, x, y in tick["respawns"]:
-            if rid == r.id:  # normally done already, on the respawn order
-                s.apply_respawn(t, (x, y))
+        for new_life in tick["respawns"]:
+            if new_life.id == r.id:  # normally done already, on the respawn order
+                s.apply_respawn(t, (new_life.x, new_life.y))
         occupied: set[tuple[int, int]] = set()
         mine = None
-        for cx, cy, rob, _ in tick["cells"]:
-            occupied.add((cx, cy))
-            if mine is None and r.id in rob:
-                mine = (cx, cy)
+        for cell in tick["cells"]:
+            occupied.add((cell.cx, cell.cy))
+            if mine is None and r.id in cell.robots:
+                mine = (cell.cx, cell.cy)
         if mine is None:
             if self.was_member:
                 log.warning("tick %d: the world no longer counts robot %d", t, r.id)
@@ -126,7 +127,8 @@ class LockstepLoop:
         self.was_member = True
         s.collect()
         frame = self.snaps.setdefault(t, {})
-        deadline = s.clock.now() + s.pose_deadline
+        terms = s.terms
+        deadline = s.clock.now() + terms.pose_deadline
         # where the world says we are (our move, or where we were if it was not accepted)
         if not await self.until(lambda: mine in frame or self._newer(t), deadline, poll=True):
             s.stats.pose_timeouts += 1
@@ -134,14 +136,15 @@ class LockstepLoop:
         if self._newer(t):
             s.stats.skipped += 1  # the world moved on without us; follow it
             return True
-        _, _, robots, robot_xy, _, _ = frame[mine]
-        k = robots.index(r.id) if r.id in robots else None
-        if k is None:  # the tick puts us in this cell, its state does not: garbage
+        here = frame[mine]
+        robots, robot_xy = here.robots, here.robot_xy
+        i = robots.index(r.id) if r.id in robots else None
+        if i is None:  # the tick puts us in this cell, its state does not: garbage
             s.malformed("cell", wire.WireError(f"tick {t}: robot {r.id} missing from the state of cell {mine}"))
             s.stats.pose_timeouts += 1
             return True
-        r.place(robot_xy[2 * k:2 * k + 2])
-        need = [c for c in wire.cells_covering(r.pos, s.sensing_range, s.cell_size) if c in occupied]
+        r.place(robot_xy[2 * i:2 * i + 2])
+        need = [c for c in wire.cells_covering(r.pos, terms.sensing_range, terms.cell_size) if c in occupied]
         if not await self.until(lambda: all(c in frame for c in need) or self._newer(t), deadline, poll=True):
             s.stats.pose_timeouts += 1  # go on with what arrived
         if self._newer(t):
@@ -154,10 +157,10 @@ class LockstepLoop:
         for c in need:
             state = frame.get(c)
             if state is not None:
-                ids += state[2]
-                xy += state[3]
-                oids += state[4]
-                oxy += state[5]
+                ids += state.robots
+                xy += state.robot_xy
+                oids += state.obstacles
+                oxy += state.obstacle_xy
         c0 = time.thread_time()
         new = r.step_flat(t, ids, xy, oids, oxy)
         c1 = time.thread_time()

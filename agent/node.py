@@ -9,7 +9,6 @@ JoinError and WorldGone are raised. Counters are written on every way out.
 from __future__ import annotations
 
 import json
-from typing import Any
 
 from foresight.bus import BusLike
 from foresight.bus.clock import Clock
@@ -19,6 +18,7 @@ from foresight.core.nodeopts import AgentOptions, NodeOptionsError
 from .lockstep import LockstepLoop
 from .realtime import RealtimeLoop
 from .session import AgentSession, JoinError, WorldGone
+from .terms import JoinTerms
 
 __all__ = ["JoinError", "WorldGone", "ask_to_join", "fault_windows", "run_agent"]
 
@@ -33,15 +33,15 @@ def fault_windows(opts: AgentOptions):
         raise NodeOptionsError(f"faults (--faults-json): {e}") from None
 
 
-async def ask_to_join(opts: AgentOptions, bus: BusLike) -> tuple[dict[str, Any], Any]:
-    """Only the join query, on a session of its own (a joiner's): (reply, config), for
+async def ask_to_join(opts: AgentOptions, bus: BusLike) -> JoinTerms:
+    """Only the join query, on a session of its own (a joiner's): the terms granted, for
     `run_agent(..., answer=...)` on the session of the robot the world named."""
     return await AgentSession(opts, bus).ask()
 
 
 async def run_agent(opts: AgentOptions, bus: BusLike, clock: Clock | None = None,
-                    answer: tuple[dict[str, Any], Any] | None = None) -> str:
-    """Join the run on `bus` (answer: the world's join reply, already got: `ask_to_join`) and
+                    answer: JoinTerms | None = None) -> str:
+    """Join the run on `bus` (answer: the terms the world granted, already got: `ask_to_join`) and
     follow it to the end; returns the exit reason (see above)."""
     windows, seed = fault_windows(opts)
     session = AgentSession(opts, bus, clock)
@@ -51,7 +51,7 @@ async def run_agent(opts: AgentOptions, bus: BusLike, clock: Clock | None = None
     reason = "stopped"
     try:
         await session.join(answer)
-        loop = RealtimeLoop(session) if session.mode == "realtime" else LockstepLoop(session)
+        loop = RealtimeLoop(session) if session.terms.clock == "realtime" else LockstepLoop(session)
         reason = await loop.run()
         return reason
     except JoinError as e:

@@ -22,7 +22,6 @@ loop's monotonic clock by default, a test's own clock when it drives the loop.
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 
@@ -53,7 +52,7 @@ class RealtimeLoop:
         session.sink = self
 
     # -- what the session hands us (on the loop): keep the newest per sender -----------
-    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None:
+    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
         rid = args[2]
         if msg["id"] != rid:
             raise wire.WireError(f"pose of robot {msg['id']} on the key of robot {rid}")
@@ -66,13 +65,14 @@ class RealtimeLoop:
             self.prev[rid] = old
         self.nbrs[rid] = (t, pos)
 
-    def view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
+    def view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None:
         cells, times = msg["cells"], msg.get("robot_time")
-        too_old = self.s.clock.now() - self.s.expire  # a silent robot's pose, relayed again
+        too_old = self.s.clock.now() - self.s.terms.expire  # a silent robot's pose, relayed again
         k = msg["t"]  # the world period: its views make one obstacle sample, timed by the first
-        if any(state[4] for state in cells) and (self.obs is None or k > self.obs[0]):
+        if any(state.obstacles for state in cells) and (self.obs is None or k > self.obs[0]):
             self.obs = (k, msg["time"], {})
-        for i, (_, _, robots, xy, obstacles, oxy) in enumerate(cells):
+        for i, state in enumerate(cells):
+            robots, xy, obstacles, oxy = state.robots, state.robot_xy, state.obstacles, state.obstacle_xy
             if robots:  # relayed by the world, with their sample times
                 for j, (rid, t) in enumerate(zip(robots, times[i] if times else [msg["time"]] * len(robots),
                                                  strict=True)):
@@ -86,8 +86,8 @@ class RealtimeLoop:
     def control(self) -> None:
         s, r = self.s, self.s.robot
         now = s.clock.now()
-        rate = s.rate
-        for rid in [k for k, (t, _) in self.nbrs.items() if now - t > s.expire]:
+        rate, expire = s.terms.rate, s.terms.expire
+        for rid in [k for k, (t, _) in self.nbrs.items() if now - t > expire]:
             del self.nbrs[rid]  # not heard from: gone, stopped, or out of our cells
             self.prev.pop(rid, None)
             self.expired += 1
@@ -126,14 +126,15 @@ class RealtimeLoop:
         compensation extrapolates it over the data's age), so the records are timed on the
         grid: the least stamp - k / rate seen is the epoch. A world that fell a whole period
         behind restarts its deadlines later; then the epoch moves up with it."""
-        x = stamp - k / self.s.rate
-        if self.epoch is None or x < self.epoch or x > self.epoch + 1.0 / self.s.rate:
+        rate = self.s.terms.rate
+        x = stamp - k / rate
+        if self.epoch is None or x < self.epoch or x > self.epoch + 1.0 / rate:
             self.epoch = x
-        return self.epoch + k / self.s.rate
+        return self.epoch + k / rate
 
-    def _on_tick(self, tick: dict[str, Any]) -> str | None:
+    def _on_tick(self, tick: wire.TickMsg) -> str | None:
         """The world's latest period: who it counts. "removed" once it no longer counts us."""
-        self.members = {i for _, _, rob, _ in tick["cells"] for i in rob}
+        self.members = {i for cell in tick["cells"] for i in cell.robots}
         member = self.s.robot.id in self.members
         if self.was_member and not member:
             return "removed"  # dropped by the world (we were silent too long)
@@ -146,7 +147,7 @@ class RealtimeLoop:
         s, clock = self.s, self.s.clock
         started = False
         seen_t = -1
-        period = 1.0 / s.rate
+        period = 1.0 / s.terms.rate
         due = clock.now()
         t_start = None
         try:

@@ -26,16 +26,17 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 from foresight import wire
-from foresight.bus import BusLike, Inbox, Sample
+from foresight.bus import BusLike, Inbox, RingLike, Sample
 from foresight.bus.clock import Clock, LoopClock
 from foresight.bus.faults import FaultCounters
 from foresight.core.errors import ForesightError
 from foresight.core.inbound import receive
 from foresight.core.nodeopts import AgentOptions
-from foresight.core.params import ConfigError, config_from_mapping
+from foresight.core.params import ConfigError
 from foresight.rundir import RunDir
 
 from .robot import Robot, warm_up
+from .terms import JoinTerms
 
 __all__ = ["AgentSession", "AgentStats", "CellSink", "JoinError", "WorldGone"]
 
@@ -84,9 +85,9 @@ class AgentStats:
 class CellSink(Protocol):
     """What a loop takes from the session: every valid view and (realtime, direct) pose."""
 
-    def view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None: ...
+    def view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None: ...
 
-    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None: ...
+    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None: ...
 
 
 class AgentSession:
@@ -102,24 +103,22 @@ class AgentSession:
         self.t = 0  # our clock for injected message faults: the tick (lockstep) or the period (realtime)
         self.robot: Robot | None = None
         self.sink: CellSink | None = None
-        # what the join reply tells us (`joined`): the run's geometry, deadline and clock
-        self.cell_size = 0.0
-        self.sensing_range = 0.0
-        self.focus_radius = 0.0  # realtime without relay: sensing range + one step, the pose cells we read
-        self.pose_deadline = 0.0  # lockstep: how long a tick waits for its cell states (s)
-        self.mode = "lockstep"  # the run's clock
-        self.rate = 0.0  # realtime: control periods per second
-        self.expire = 0.0  # realtime: a neighbour's pose is used while younger than this (s)
-        self.relay = False  # realtime: the others' poses come in the world's cell states
-        self.direct_poses = False  # realtime without relay: we read the others' pose keys
-        self.latest_tick: dict[str, Any] | None = None
+        self._terms: JoinTerms | None = None  # what the world granted us (`joined`)
+        self.latest_tick: wire.TickMsg | None = None
         self.respawned_at: int | None = None
         self.world_gone_since: float | None = None
-        self.rings: dict[tuple[str, tuple[int, int]], Any] = {}  # ("view" | "pose", cell) -> ring
+        self.rings: dict[tuple[str, tuple[int, int]], RingLike] = {}  # ("view" | "pose", cell) -> ring
         self._blocks: dict[tuple[int, int], frozenset[tuple[int, int]]] = {}  # cell -> its view block
         self.faults: FaultCounters | None = None  # counters of a FaultyBus, when faults are injected
         self.cpu_start: tuple[float, float] | None = None  # process and thread CPU when the run started
         self._logged: set[str] = set()
+
+    @property
+    def terms(self) -> JoinTerms:
+        """The run's geometry, deadline and clock, as the world granted them when we joined."""
+        if self._terms is None:
+            raise RuntimeError("not joined yet: no join terms")
+        return self._terms
 
     # -- sending ---------------------------------------------------------------------
     def send(self, key: str, kind: str, drop: bool = False, **fields: Any) -> None:
@@ -133,7 +132,7 @@ class AgentSession:
     def send_pose(self, pos) -> None:
         """Realtime: our pose under its cell, dropped under congestion (a newer one follows)."""
         r = self.robot
-        self.send(wire.pose_key(self.run_id, wire.cell_of(pos, self.cell_size), r.id), "pose", drop=True,
+        self.send(wire.pose_key(self.run_id, wire.cell_of(pos, self.terms.cell_size), r.id), "pose", drop=True,
                   t=self.stats.ticks, id=r.id, pos=[float(pos[0]), float(pos[1])], life=r.lives)
 
     def malformed(self, what: str, err: Exception) -> None:
@@ -143,23 +142,23 @@ class AgentSession:
             log.warning("dropped a malformed %s message (counting further ones silently): %s", what, err)
 
     # -- joining ---------------------------------------------------------------------
-    async def join(self, answer: tuple[dict[str, Any], Any] | None = None) -> None:
-        """Ask the world for an id until it answers (or take `answer`, the (reply, config) an
-        earlier session got: `ask`), then declare our subscriptions (focus around our spawn
-        pose) and, last, our liveliness token."""
+    async def join(self, answer: JoinTerms | None = None) -> None:
+        """Ask the world for an id until it answers (or take `answer`, the terms an earlier
+        session got: `ask`), then declare our subscriptions (focus around our spawn pose)
+        and, last, our liveliness token."""
         bus, run = self.bus, self.run_id
         bus.watch_liveliness(wire.alive_sub(run, "world"), self.inbox)
-        self.joined(*(answer or await self.ask()))
+        self.joined(answer or await self.ask())
         rid = self.robot.id
         # realtime: only the tick's `end` matters, read once per period (no wake-up per tick)
-        bus.subscribe(wire.tick_key(run), self.inbox, urgent=self.mode == "lockstep")
+        bus.subscribe(wire.tick_key(run), self.inbox, urgent=self.terms.clock == "lockstep")
         bus.subscribe(wire.respawn_key(run, rid), self.inbox)
         self.focus(self.robot.pos)
         # Declared last: when the world sees it, our subscriptions are already in place.
         bus.declare_token(wire.alive_key(run, "robot", rid))
 
-    async def ask(self) -> tuple[dict[str, Any], Any]:
-        """The join query, asked until the world answers: its accepted reply and the run's config."""
+    async def ask(self) -> JoinTerms:
+        """The join query, asked until the world answers: the terms of its accepted reply."""
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.o.join_timeout
         req = dict(want=self.o.want_id, pid=os.getpid(), host=socket.gethostname()[:128])
@@ -174,33 +173,26 @@ class AgentSession:
                     continue
                 try:
                     rep = wire.decode("join_reply", r.payload)
-                    cfg = config_from_mapping(rep["config"], "join reply") if rep["ok"] else None
+                    terms = JoinTerms.from_reply(rep) if rep["ok"] else None
                 except (wire.WireError, ConfigError) as e:
                     self.malformed("join_reply", e)
                     continue
-                if not rep["ok"]:
+                if terms is None:
                     raise JoinError(f"the world refused us: {rep['error']}")
-                return rep, cfg
+                return terms
             if loop.time() + delay > deadline:
                 raise JoinError(f"no world answered on {wire.join_key(self.run_id)} within {self.o.join_timeout} s")
             await asyncio.sleep(delay)  # the world is not up yet: back off and ask again
             delay = min(2 * delay, 1.0)
 
-    def joined(self, rep: dict[str, Any], cfg) -> None:
-        """Take a (decoded, accepted) join reply: our id, pose, the run's parameters and clock."""
-        self.robot = Robot(rep["id"], rep["pos"], cfg, rep["m"])
-        self.stats.id = rep["id"]
-        self.cell_size = rep["cell_size"]
-        self.sensing_range = cfg.robot.sensing_range
-        self.focus_radius = cfg.robot.sensing_range + cfg.robot.step * (1.0 + 1e-6)
-        self.pose_deadline = rep["pose_deadline"]
-        self.t = rep["t"]
-        self.mode = rep.get("clock", "lockstep")
-        self.rate = rep.get("rate", 10.0)
-        self.expire = rep.get("expire", 0.5)
-        self.relay = rep.get("relay", False)
-        self.direct_poses = self.mode == "realtime" and not self.relay
-        log.info("joined as robot %d at %s, method %s, m=%d", rep["id"], rep["pos"], cfg.run.method, rep["m"])
+    def joined(self, terms: JoinTerms) -> None:
+        """Take the terms the world granted: our id, pose, the run's parameters and clock."""
+        cfg = terms.cfg
+        self._terms = terms
+        self.robot = Robot(terms.id, terms.pos, cfg, terms.m)
+        self.stats.id = terms.id
+        self.t = terms.t
+        log.info("joined as robot %d at %s, method %s, m=%d", terms.id, list(terms.pos), cfg.run.method, terms.m)
         warm_up(cfg)
 
     # -- focus -----------------------------------------------------------------------
@@ -215,10 +207,11 @@ class AgentSession:
         also the others' pose keys in the cells within sensing range + one step of the last
         position. New subscriptions are declared before old ones are released.
         """
-        size = self.cell_size
+        terms = self.terms
+        size = terms.cell_size
         want = {("view", wire.cell_of(p, size)) for p in positions}
-        if self.direct_poses:  # read the others' own poses, per cell
-            want |= {("pose", c) for c in wire.cells_covering(positions[-1], self.focus_radius, size)}
+        if terms.direct_poses:  # read the others' own poses, per cell
+            want |= {("pose", c) for c in wire.cells_covering(positions[-1], terms.focus_radius, size)}
         for k in want - self.rings.keys():
             kind, c = k
             key = wire.view_key(self.run_id, c) if kind == "view" else wire.pose_sub(self.run_id, c)
@@ -263,30 +256,32 @@ class AgentSession:
     def _drained(self, key: wire.Key, payload: bytes) -> None:
         if key.kind == "view":
             self._view(key.args, wire.decode("view", payload))
-        elif key.kind == "pose" and self.direct_poses:
+        elif key.kind == "pose" and self.terms.direct_poses:
             msg = wire.decode("pose", payload)
-            if wire.cell_of(msg["pos"], self.cell_size) != key.args[:2]:
+            if wire.cell_of(msg["pos"], self.terms.cell_size) != key.args[:2]:
                 raise wire.WireError(f"pose at {msg['pos']} on the key of cell {key.args[:2]}")
             self.sink.pose(key.args, msg)
         else:
             raise wire.WireError(f"not a key we subscribed to: {key!r}")
 
-    def _view(self, cell: tuple[int, int], msg: dict[str, Any]) -> None:
+    def _view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None:
         """A view must be the one of its key's cell, hold only cells of that cell's view block,
         and every position in it must lie in the cell it is listed in."""
         if (msg["cx"], msg["cy"]) != cell:
             raise wire.WireError(f"view of {(msg['cx'], msg['cy'])} on the key of cell {cell}")
+        terms = self.terms
         block = self._blocks.get(cell)
         if block is None:
             if len(self._blocks) > 1024:
                 self._blocks.clear()
-            block = self._blocks[cell] = frozenset(wire.view_block(cell, self.sensing_range, self.cell_size))
-        size, floor = self.cell_size, math.floor
-        for cx, cy, _, rxy, _, oxy in msg["cells"]:
+            block = self._blocks[cell] = frozenset(wire.view_block(cell, terms.sensing_range, terms.cell_size))
+        size, floor = terms.cell_size, math.floor
+        for state in msg["cells"]:
+            cx, cy = state.cx, state.cy
             if (cx, cy) not in block:
                 raise wire.WireError(f"view of {cell}: cell {(cx, cy)} is not in its block")
             # floor(v / size) is monotonic in v: the extremes decide for every position between
-            for xy in (rxy, oxy):
+            for xy in (state.robot_xy, state.obstacle_xy):
                 if xy and (floor(min(xs := xy[0::2]) / size) != cx or floor(max(xs) / size) != cx
                            or floor(min(ys := xy[1::2]) / size) != cy or floor(max(ys) / size) != cy):
                     raise wire.WireError(f"view of {cell}: positions outside cell {(cx, cy)} in {xy!r:.80}")
@@ -298,7 +293,7 @@ class AgentSession:
         if since is not None and time.monotonic() - since > self.o.world_grace:
             raise WorldGone(f"the world's liveliness token has been gone for {self.o.world_grace} s")
 
-    def _respawn_order(self, msg: dict[str, Any]) -> None:
+    def _respawn_order(self, msg: wire.RespawnMsg) -> None:
         if msg["id"] != self.robot.id:
             raise wire.WireError(f"respawn order for robot {msg['id']} on our key")
         self.apply_respawn(msg["t"], msg["pos"])

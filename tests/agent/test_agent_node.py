@@ -4,12 +4,14 @@ Only public interfaces: the session joins through the fake bus (a join reply que
 query), the lockstep loop is driven tick by tick (`LockstepLoop.tick`)."""
 
 import asyncio
+import dataclasses
 
 import numpy as np
+import pytest
 
 from agent.lockstep import LockstepLoop
 from agent.robot import Robot
-from agent.session import AgentSession
+from agent.session import AgentSession, JoinError
 from foresight import wire
 from foresight.bus import Sample
 from foresight.core.nodeopts import AgentOptions
@@ -21,9 +23,10 @@ CFG = Config().replace(run__method="naive", obstacles__count=1)
 SIZE = CFG.robot.sensing_range * (1 + 1e-6)
 
 
-def join_reply(pos, cfg=CFG, pose_deadline=1.0, t=0, **extra):
-    return wire.encode("join_reply", seq=1, time=0.0, ok=True, error="", id=3, pos=list(pos), t=t, m=1,
-                       cell_size=SIZE, config=cfg.to_dict(), pose_deadline=pose_deadline, steps=100, **extra)
+def join_reply(pos, cfg=CFG, pose_deadline=1.0, t=0, cell_size=SIZE, config=None, ok=True, error="", **extra):
+    return wire.encode("join_reply", seq=1, time=0.0, ok=ok, error=error, id=3, pos=list(pos), t=t, m=1,
+                       cell_size=cell_size, config=config or cfg.to_dict(), pose_deadline=pose_deadline, steps=100,
+                       **extra)
 
 
 def joined(pos=(1.0, 1.0), node_clock=None, **reply):
@@ -44,7 +47,45 @@ def test_joining_declares_the_focus_before_the_token():
     session, bus = joined()
     kinds = [k for k, _ in bus.declared]
     assert kinds[-1] == "token" and "ring" in kinds and bus.declared[-1][1] == wire.alive_key(RUN, "robot", 3)
-    assert session.robot.id == 3 and session.mode == "lockstep"
+    assert session.robot.id == 3 and session.terms.clock == "lockstep"
+
+
+def _tick_msg(t, cells):
+    """The tick t listing cells [cx, cy, robot ids, obstacle ids], as the robot decodes it."""
+    return wire.decode("tick", wire.encode("tick", seq=1, time=0.0, t=t, end=False, cells=cells, respawns=[]))
+
+
+def test_the_join_terms_are_one_frozen_record_taken_whole():
+    session, _ = joined((1.0, 2.0), clock="realtime", rate=20.0, expire=0.25, t=7)
+    terms = session.terms
+    assert (terms.id, terms.pos, terms.t, terms.m, terms.steps, terms.cell_size, terms.pose_deadline) == (
+        3, (1.0, 2.0), 7, 1, 100, SIZE, 1.0)
+    assert (terms.clock, terms.rate, terms.expire, terms.relay, terms.direct_poses) == (
+        "realtime", 20.0, 0.25, False, True)
+    assert terms.cfg == CFG and terms.focus_radius == CFG.robot.sensing_range + CFG.robot.step * (1 + 1e-6)
+    assert session.t == 7 and session.robot.id == 3
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        terms.rate = 1.0  # type: ignore[misc]
+    lockstep = joined()[0].terms
+    assert (lockstep.clock, lockstep.rate, lockstep.expire, lockstep.relay, lockstep.direct_poses) == (
+        "lockstep", 10.0, 0.5, False, False)
+
+
+def test_a_join_reply_with_unusable_terms_is_malformed_and_a_refusal_ends_the_join():
+    bus = FakeBus()
+    for bad in (join_reply((1.0, 1.0), cell_size=0.0), join_reply((1.0, 1.0), pose_deadline=0.0),
+                join_reply((1.0, 1.0), clock="realtime", rate=0.0, expire=0.5),
+                join_reply((1.0, 1.0), clock="realtime", rate=10.0, expire=-1.0),
+                join_reply((1.0, 1.0), config={"run": {"method": "no such method"}})):
+        bus.answer(wire.join_key(RUN), bad)
+    bus.answer(wire.join_key(RUN), join_reply((4.0, 1.0)))
+    session = AgentSession(AgentOptions(run=RUN), bus)
+    assert asyncio.run(session.ask()).pos == (4.0, 1.0) and session.stats.malformed == 5
+    with pytest.raises(RuntimeError, match="not joined"):
+        session.terms  # noqa: B018  # asked, not joined: no terms yet
+    bus.answer(wire.join_key(RUN), join_reply((1.0, 1.0), ok=False, error="id 3 is taken"))
+    with pytest.raises(JoinError, match="id 3 is taken"):
+        asyncio.run(session.ask())
 
 
 def _view(t, cell, states=None, seq=1, time=0.0, key=None, times=None):
@@ -102,7 +143,7 @@ def test_one_tick_uses_the_world_s_cells_and_moves_like_the_robot():
     twin = Robot(3, [1.0, 1.0], CFG, 1)
     others = {7: np.array([2.0, 3.0]), 8: np.array([-4.0, 1.5])}
     obstacle = np.array([3.0, 1.0])
-    tick = {"t": 0, "end": False, "respawns": [], "cells": [[0, 0, [3, 7], [0]], [-1, 0, [8], []]]}
+    tick = _tick_msg(0, [[0, 0, [3, 7], [0]], [-1, 0, [8], []]])
     node.s.latest_tick = tick
 
     async def go():
@@ -129,7 +170,7 @@ def test_the_world_s_position_wins_over_our_own_belief():
     """A move that was not accepted: the cell state says where we are."""
     node, bus = _node((1.0, 1.0))
     node.s.robot.pos = np.array([1.4, 1.0])  # what we moved to; the world held us at (1, 1)
-    tick = {"t": 1, "end": False, "respawns": [], "cells": [[0, 0, [3], []]]}
+    tick = _tick_msg(1, [[0, 0, [3], []]])
     node.s.latest_tick = tick
     bus.deliver(_view(1, (0, 0), {(0, 0): ({3: (1.0, 1.0)}, {})}))
     assert asyncio.run(node.tick(tick))
@@ -139,7 +180,7 @@ def test_the_world_s_position_wins_over_our_own_belief():
 def test_a_missing_cell_state_costs_the_pose_deadline_then_the_tick_goes_on():
     clock = ManualClock()
     node, bus = _node((1.0, 1.0), clock, pose_deadline=0.2)
-    tick = {"t": 0, "end": False, "respawns": [], "cells": [[0, 0, [3], []], [-1, 0, [8], []]]}
+    tick = _tick_msg(0, [[0, 0, [3], []], [-1, 0, [8], []]])
     node.s.latest_tick = tick
     bus.deliver(_view(0, (0, 0), {(0, 0): ({3: (1.0, 1.0)}, {})}))  # a view without (-1, 0): garbled
 
@@ -157,7 +198,7 @@ def test_a_missing_cell_state_costs_the_pose_deadline_then_the_tick_goes_on():
 def test_a_robot_missing_from_its_cell_after_being_counted_leaves():
     node, _ = _node()
     node.was_member = True
-    tick = {"t": 4, "end": False, "respawns": [], "cells": [[0, 0, [1], []]]}
+    tick = _tick_msg(4, [[0, 0, [1], []]])
     node.s.latest_tick = tick
     assert asyncio.run(node.tick(tick)) is False
 
