@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from foresight import wire
+
 from .session import WorldSession
 
 __all__ = ["LockstepWorld"]
@@ -31,7 +33,7 @@ class LockstepWorld:
         session.sink = self
 
     # -- what the session hands us ---------------------------------------------------
-    def move(self, rid: int, msg: dict[str, Any]) -> None:
+    def move(self, rid: int, msg: wire.MoveMsg) -> None:
         # Keyed by tick, not by seq: the first move of robot rid for tick t counts, any
         # other is a duplicate; a seq (anyone can forge a huge one) locks nobody out.
         s = self.s
@@ -39,12 +41,12 @@ class LockstepWorld:
             s.c.stale += 1
         elif rid in self.moves:
             s.c.duplicate += 1
-        elif s.judge(rid, s.sim.pos[rid], msg["pos"]):
+        elif s.roster.judge(rid, s.sim.pos[rid], msg["pos"]):
             self.moves[rid] = np.array(msg["pos"], dtype=float)
         elif rid in s.sim.pos:  # held at its last pose for this tick (not a missed move)
             self.moves[rid] = s.sim.pos[rid].copy()
 
-    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None:
+    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
         self.s.c.unexpected += 1  # the realtime clock's message
 
     def forget(self, rid: int) -> None:
@@ -54,7 +56,7 @@ class LockstepWorld:
     # -- the run ---------------------------------------------------------------------
     async def run(self) -> None:
         s = self.s
-        respawns: list[list[float]] = []
+        respawns: list[list[Any]] = []
         for _ in range(s.cfg.run.steps):
             # Yield once per tick: with no robot left a tick awaits nothing, and a loop
             # that never yields never runs a cancellation (the stop signals) either.
@@ -66,14 +68,15 @@ class LockstepWorld:
     def summary_extra(self) -> dict[str, Any]:
         return {}
 
-    async def tick(self, respawns: list) -> list:
+    async def tick(self, respawns: list[list[Any]]) -> list[list[Any]]:
         """One tick; returns the respawns decided at its end ([id, x, y], ascending id)."""
         s, o, sim, clock = self.s, self.s.o, self.s.sim, self.s.clock
+        roster = s.roster
         t = sim.t
-        if s.lost_at is not None and o.refill_timeout > 0:  # wait (bounded) for replacements of lost robots
-            await s.pump(lambda: len(sim.pos) + len(s.pending_activation) >= sim.n, s.lost_at + o.refill_timeout)
-        s.lost_at = None
-        s.activate_pending()
+        if roster.lost_at is not None and o.refill_timeout > 0:  # wait (bounded) for replacements of lost robots
+            await s.pump(lambda: len(sim.pos) + len(roster.pending_activation) >= sim.n, roster.lost_at + o.refill_timeout)
+        roster.lost_at = None
+        roster.activate_pending()
         # 1. the state at t, cell by cell, then the tick (it tells robots which cells to expect)
         cells = s.publish_cells(t)
         self.moves = {}
@@ -86,7 +89,7 @@ class LockstepWorld:
             s.c.move_misses += 1
             self.missed[rid] = self.missed.get(rid, 0) + 1
             if self.missed[rid] >= o.max_missed:
-                s.lose(rid, "deadline")
+                roster.lose(rid, "deadline")
             else:  # it stays where it was: the next cell states say so
                 log.warning("robot %d missed the move deadline at tick %d", rid, t)
         for rid in self.moves:
@@ -98,11 +101,11 @@ class LockstepWorld:
         respawns = [[h.robot, *h.respawn] for h in hits if h.robot in sim.pos]
         if respawns:
             # the new life must have re-subscribed to its new cells before tick t + 1
-            s.readies = set()
+            roster.readies = set()
             for rid, x, y in respawns:
                 s.order_respawn(sim.t, rid, (x, y))
             want = {r[0] for r in respawns}
-            await s.pump(lambda: want & sim.pos.keys() <= s.readies, clock.now() + o.ready_deadline,
-                         lambda: len((want & sim.pos.keys()) - s.readies))
+            await s.pump(lambda: want & sim.pos.keys() <= roster.readies, clock.now() + o.ready_deadline,
+                         lambda: len((want & sim.pos.keys()) - roster.readies))
         s.record.frames.append(sim.positions(max(sim.n, sim.next_id)))
         return respawns

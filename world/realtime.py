@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from foresight import wire
+
 from .record import pct_ms
 from .session import WorldSession
 
@@ -51,10 +53,10 @@ class RealtimeWorld:
         session.sink = self
 
     # -- what the session hands us ---------------------------------------------------
-    def move(self, rid: int, msg: dict[str, Any]) -> None:
+    def move(self, rid: int, msg: wire.MoveMsg) -> None:
         self.s.c.unexpected += 1  # the lockstep clock's message
 
-    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None:
+    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
         s, rid = self.s, args[2]
         if rid not in s.sim.pos:
             s.c.unexpected += 1  # not (or no longer) part of the run
@@ -74,9 +76,9 @@ class RealtimeWorld:
         # seq's distance from the last one we took) from the last pose we hold
         last = self.moves.get(rid, s.sim.pos[rid]) if msg["life"] == self.life.get(rid, 1) else s.sim.pos[rid]
         if gap > MAX_SEQ_JUMP:
-            s.invalid(rid, f"seq jumped by {gap}")
+            s.roster.invalid(rid, f"seq jumped by {gap}")
             return
-        if not s.judge(rid, last, msg["pos"], steps=gap):
+        if not s.roster.judge(rid, last, msg["pos"], steps=gap):
             return  # held at the last pose we took
         s.seqs.last[("robot", rid)] = msg["seq"]
         self.life[rid] = msg["life"]
@@ -114,13 +116,13 @@ class RealtimeWorld:
         """World period k: activations, silences, one obstacle step, the judge, the cell states."""
         s, sim = self.s, self.s.sim
         now = s.clock.now()
-        for rid in s.activate_pending():
+        for rid in s.roster.activate_pending():
             self.life[rid] = 1
             self.heard[rid] = (now, 1)
             self.pose_time[rid] = now
         for rid, (heard, _) in list(self.heard.items()):
             if rid in sim.pos and now - heard > s.o.silent_timeout:
-                s.lose(rid, "silent")
+                s.roster.lose(rid, "silent")
                 self.heard.pop(rid, None)
         before, after = sim.step_obstacles()
         rids = [rid for rid in sorted(self.moves) if rid in sim.pos]

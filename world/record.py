@@ -1,6 +1,6 @@
-"""The world's record of a run: events as they happen (events.jsonl, and in memory the event
-log it serves: each event's payload as published), the robots' positions at every tick,
-tick timings, and at the end world.json and trajectory.npz."""
+"""The world's record of a run: events as they happen (events.jsonl; the event log it serves,
+each event's payload as published, is world/eventlog.py), the robots' positions at every
+tick, tick timings, and at the end world.json and trajectory.npz."""
 
 from __future__ import annotations
 
@@ -30,7 +30,6 @@ class WorldRecord:
     def __init__(self, out: Path | None) -> None:
         self.rd = RunDir(out) if out is not None else None  # its files: foresight/rundir.py
         self.events: list[dict[str, Any]] = []
-        self.log: list[list[Any]] = []  # [kind, payload as published], in order: the event log (swarm/<run>/events/log)
         self.frames: list[np.ndarray] = []  # robot positions, one (ids, 2) array per tick
         self.tick_seconds: list[float] = []  # how long each tick (or period) took
         self.tick_starts: list[float] = []  # clock time when each tick (or period) was published
@@ -46,16 +45,11 @@ class WorldRecord:
             self._file.close()
             self._file = None
 
-    def event(self, kind: str, fields: dict[str, Any], payload: bytes) -> None:
+    def event(self, kind: str, fields: dict[str, Any]) -> None:
         rec = {"event": kind, **{k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}}
         self.events.append(rec)
-        self.log.append([kind, payload])
         if self._file is not None:
             self._file.write(rec)  # flushed: the line is there for a reader at once
-
-    def page(self, since: int, limit: int) -> list[list[Any]]:
-        """The event log's entries since, since + 1, ... (at most limit)."""
-        return self.log[since:since + limit]
 
     def of(self, kind: str) -> list[dict[str, Any]]:
         return [e for e in self.events if e["event"] == kind]

@@ -1,11 +1,13 @@
 """The world's session with the run: every message it sends or receives goes through here.
 
-`WorldSession` declares the world's subscriptions, queryable and token, answers joins,
-follows the robots' liveliness (activations and losses), decodes and validates every inbound
-sample (a malformed one is counted, logged once per kind and dropped), and publishes cell
-states, ticks, respawn orders and events (and records the events, world/record.py). What a
-tick or a period does with the robots' moves and poses is its clock's business: the loop
-beside it (world/lockstep.py, world/realtime.py) registers itself as the session's `sink`.
+`WorldSession` declares the world's subscriptions, queryables and token, decodes and
+validates every inbound sample (a malformed one is counted, logged once per kind and
+dropped) and hands it on, and publishes cell states, ticks, respawn orders and events. Beside
+it: who takes part (joins granted, liveliness, losses) is its `roster` (world/roster.py), the
+events it published are its `event_log` (world/eventlog.py, served to queries here) and its
+`record` (world/record.py), what it counts and reports is world/summary.py. What a tick or a
+period does with the robots' moves and poses is its clock's business: the loop beside it
+(world/lockstep.py, world/realtime.py) registers itself as the session's `sink`.
 
 Everything arrives in one inbox and is handled by one task (the loop's, through `pump`), so
 nothing needs a lock. The protocol is docs/protocol.md; the arithmetic is world/sim.py.
@@ -14,9 +16,7 @@ nothing needs a lock. The protocol is docs/protocol.md; the arithmetic is world/
 from __future__ import annotations
 
 import logging
-import os
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -28,32 +28,25 @@ from foresight.core.inbound import receive
 from foresight.core.nodeopts import WorldOptions
 from foresight.core.params import Config
 
-from .judge import judge_move
+from .eventlog import EventLog
 from .record import WorldRecord
+from .roster import Roster
 from .sim import WorldSim
+from .summary import Counters, world_summary
 
 __all__ = ["Counters", "MoveSink", "WorldSession"]
 
 log = logging.getLogger("world")
-
-
-@dataclass
-class Counters:
-    malformed: int = 0
-    stale: int = 0
-    duplicate: int = 0
-    unexpected: int = 0
-    move_misses: int = 0
-    invalid: dict[int, int] = field(default_factory=dict)  # robot -> invalid moves (robots of the run only)
-    logged: set[str] = field(default_factory=set)  # kinds of garbage logged once (bounded: key kinds)
+# one occupied cell's (robot ids, robot_xy, obstacle ids, obstacle_xy), as publish_cells groups them
+Occupants = tuple[list[int], list[float], list[int], list[float]]
 
 
 class MoveSink(Protocol):
     """What a loop takes from the session: robots' moves (lockstep) and poses (realtime)."""
 
-    def move(self, rid: int, msg: dict[str, Any]) -> None: ...
+    def move(self, rid: int, msg: wire.MoveMsg) -> None: ...
 
-    def pose(self, args: tuple[int, int, int], msg: dict[str, Any]) -> None: ...
+    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None: ...
 
     def forget(self, rid: int) -> None:
         """Robot rid is no longer part of the run."""
@@ -61,6 +54,8 @@ class MoveSink(Protocol):
 
 
 class WorldSession:
+    """The world's side of the wire: see the module doc."""
+
     def __init__(self, opts: WorldOptions, bus: BusLike, cfg: Config, clock: Clock | None = None) -> None:
         self.o = opts
         self.bus = bus
@@ -75,10 +70,9 @@ class WorldSession:
         self.keys = wire.KeyCache(self.run_id)
         self.keys_join, self.keys_log = wire.join_key(self.run_id), wire.event_log_key(self.run_id)
         self.seq = 0
-        self.readies: set[int] = set()  # robots whose `ready` for the current respawns came in
-        self.pending_activation: list[int] = []  # joined mid-run: active from the next tick
-        self.lost_at: float | None = None  # clock time of the first loss not yet waited for (refill)
+        self.roster = Roster(self.sim, opts, cfg, self.clock, self.c, self)
         self.record = WorldRecord(opts.out)
+        self.event_log = EventLog()
         self.sink: MoveSink | None = None
         self._blocks: dict[tuple[int, int], list[tuple[int, int]]] = {}  # cell -> its view block
         self.reply_extra: dict[str, Any] = ({"clock": "realtime", "rate": opts.rate, "expire": opts.expire,
@@ -89,17 +83,19 @@ class WorldSession:
         self.seq += 1
         self.bus.put(key, wire.encode(kind, seq=self.seq, time=self.clock.now(), **fields), drop)
 
-    def event(self, kind: str, **fields: Any) -> None:
-        """Publish an event and keep it, payload and all, in the record and the event log."""
+    def event(self, kind: wire.EventKind, **fields: Any) -> None:
+        """Publish an event and keep it: its fields in the record, its payload in the event log."""
         self.seq += 1
         payload = wire.encode(kind, seq=self.seq, time=self.clock.now(), **fields)
-        self.record.event(kind, fields, payload)
+        self.record.event(kind, fields)
+        self.event_log.append(kind, payload)
         self.bus.put(wire.event_key(self.run_id, kind), payload)
 
-    def send_tick(self, t: int, cells: list, respawns: list, end: bool = False, drop: bool = False) -> None:
+    def send_tick(self, t: int, cells: list[list[Any]], respawns: list[list[Any]], end: bool = False,
+                  drop: bool = False) -> None:
         self.send(wire.tick_key(self.run_id), "tick", drop=drop, t=t, end=end, cells=cells, respawns=respawns)
 
-    def order_respawn(self, t: int, rid: int, pos) -> None:
+    def order_respawn(self, t: int, rid: int, pos: Sequence[float]) -> None:
         self.send(wire.respawn_key(self.run_id, rid), "respawn", t=t, id=rid, pos=list(pos))
 
     def malformed(self, what: str, err: Exception) -> None:
@@ -109,7 +105,7 @@ class WorldSession:
             log.warning("dropped a malformed %s message (counting further ones silently): %s", what, err)
 
     def publish_cells(self, t: int, robots: bool = True, drop: bool = False,
-                      times: dict[int, float] | None = None) -> list[list]:
+                      times: dict[int, float] | None = None) -> list[list[Any]]:
         """The state at t: one `view` message per cell holding a robot (the states of the
         occupied cells of its view block), and with `cell_states` also one `cell` message
         per occupied cell, ascending (cx, cy) both; returns the tick's `cells` list.
@@ -121,8 +117,9 @@ class WorldSession:
         if self.o.cell_states == "on":
             self._put_cell_states(t, by_cell, robots, drop, times)
         # the states as a view carries them: [cx, cy, robots, robot_xy, obstacles, obstacle_xy]
-        states = {c: [c[0], c[1], rob, rxy, obs, oxy] if robots else [c[0], c[1], [], [], obs, oxy]
-                  for c, (rob, rxy, obs, oxy) in by_cell if robots or obs}
+        states: dict[wire.Cell, list[Any]] = {
+            c: [c[0], c[1], rob, rxy, obs, oxy] if robots else [c[0], c[1], [], [], obs, oxy]
+            for c, (rob, rxy, obs, oxy) in by_cell if robots or obs}
         run, blocks = self.run_id, self._blocks
         for c, (rob, _, _, _) in by_cell:
             if not rob:
@@ -137,10 +134,10 @@ class WorldSession:
             self.send(wire.view_key(run, c), "view", drop=drop, t=t, cx=c[0], cy=c[1], cells=inner, **extra)
         return [[cx, cy, rob, obs] for (cx, cy), (rob, _, obs, _) in by_cell]
 
-    def _by_cell(self) -> dict[tuple[int, int], tuple[list, list, list, list]]:
+    def _by_cell(self) -> dict[wire.Cell, Occupants]:
         """(cx, cy) -> (robot ids, robot_xy, obstacle ids, obstacle_xy) of every occupied cell."""
         sim, size = self.sim, self.cell_size
-        by_cell: dict[tuple[int, int], tuple[list, list, list, list]] = {}
+        by_cell: dict[wire.Cell, Occupants] = {}
         ids = sorted(sim.pos)
         if ids:
             pos = np.array([sim.pos[i] for i in ids], dtype=float)
@@ -158,7 +155,7 @@ class WorldSession:
                 c[3].extend((x, y))
         return by_cell
 
-    def _put_cell_states(self, t: int, by_cell: list, robots: bool, drop: bool,
+    def _put_cell_states(self, t: int, by_cell: list[tuple[wire.Cell, Occupants]], robots: bool, drop: bool,
                          times: dict[int, float] | None) -> None:
         """One `cell` message per occupied cell (for observers: the live view)."""
         for (cx, cy), (rob, rxy, obs_, oxy) in by_cell:
@@ -206,28 +203,22 @@ class WorldSession:
         if not await self.pump(lambda: len(sim.pos) >= n, t0 + self.o.startup_timeout):
             log.warning("startup: %d of %d robots after %.0f s; starting without the rest",
                         len(sim.pos), n, self.o.startup_timeout)
-            for rid in range(n):
-                if rid not in sim.pos:
-                    sim.remove(rid)
-                    self.event("lost", tick=0, robot=rid, reason="never joined")
+            self.roster.never_joined()
         startup = self.clock.now() - t0
         sim.start()
         self.record.frames.append(sim.positions(n))
         return startup
 
     def summary(self, startup: float, run_seconds: float, extra: dict[str, Any]) -> dict[str, Any]:
-        sim, o, c = self.sim, self.o, self.c
-        head = {"run": self.run_id, "method": self.cfg.run.method, "robots": sim.n, "obstacles": sim.m,
-                "steps": self.cfg.run.steps, "seed": self.cfg.run.seed, "mode": o.clock,
-                "startup_seconds": round(startup, 3), "run_seconds": round(run_seconds, 3)}
-        tail = {"cell_size": self.cell_size, "move_deadline": o.move_deadline, "pose_deadline": o.pose_deadline,
-                "malformed": c.malformed, "stale": c.stale, "duplicate": c.duplicate, "unexpected": c.unexpected,
-                "move_misses": c.move_misses, "invalid_moves": sum(c.invalid.values()),
-                "invalid_moves_by_robot": {str(r): k for r, k in sorted(c.invalid.items())},
-                "inbox_overflow": self.inbox.overflow, "oversize": self.inbox.oversize, "pid": os.getpid(), **extra}
-        return self.record.summary(sim, head, tail)
+        """world.json (world/summary.py); extra: the loop's own figures."""
+        return world_summary(self, startup, run_seconds, extra)
 
     # -- inbound ---------------------------------------------------------------------
+    def _sink(self) -> MoveSink:
+        if self.sink is None:
+            raise RuntimeError("no loop registered as the world session's sink")
+        return self.sink
+
     def dispatch(self, item: Any) -> None:
         """One inbox item: a join or event log query, a move, a pose, a ready, a robot's
         liveliness (or garbage)."""
@@ -247,74 +238,30 @@ class WorldSession:
 
     def _inbound(self, key: wire.Key, item: Sample) -> None:
         if key.kind == "alive":
-            self._liveliness(key, item.kind == "put")
+            role, ident = key.args
+            if role == "robot":
+                self.roster.liveliness(ident, item.kind == "put")
         elif key.kind == "move":
             msg = wire.decode("move", item.payload)
             if msg["id"] != key.args[0]:
                 raise wire.WireError(f"move on key of robot {key.args[0]} claims id {msg['id']}")
-            self.sink.move(key.args[0], msg)
+            self._sink().move(key.args[0], msg)
         elif key.kind == "pose":
-            msg = wire.decode("pose", item.payload)
-            if msg["id"] != key.args[2] or wire.cell_of(msg["pos"], self.cell_size) != key.args[:2]:
-                raise wire.WireError(f"pose of robot {msg['id']} at {msg['pos']} on the key of {key.args}")
-            self.sink.pose(key.args, msg)
+            pose = wire.decode("pose", item.payload)
+            if pose["id"] != key.args[2] or wire.cell_of(pose["pos"], self.cell_size) != key.args[:2]:
+                raise wire.WireError(f"pose of robot {pose['id']} at {pose['pos']} on the key of {key.args}")
+            self._sink().pose(key.args, pose)
         elif key.kind == "ready":
-            msg = wire.decode("ready", item.payload)
-            if msg["id"] == key.args[0] and msg["t"] == self.sim.t:
-                self.readies.add(msg["id"])
-            else:
+            ready = wire.decode("ready", item.payload)
+            if not (ready["id"] == key.args[0] and self.roster.ready(ready["id"], ready["t"])):
                 self.c.stale += 1
         else:
             self.c.unexpected += 1
 
-    def _liveliness(self, key: wire.Key, alive: bool) -> None:
-        role, ident = key.args
-        if role != "robot" or not ident.isdigit() or ident != str(int(ident)):  # "003" is no robot 3
-            return
-        rid = int(ident)
-        if alive:
-            if rid in self.sim.reserved:
-                if self.sim.started:
-                    self.pending_activation.append(rid)  # takes part from the next tick
-                else:
-                    self.sim.activate(rid)
-        elif rid in self.sim.pos or rid in self.sim.reserved:
-            self.lose(rid, "liveliness")
-
-    def activate_pending(self) -> list[int]:
-        """Robots that joined mid-run take part from now (event `joined`); returns their ids."""
-        sim, out = self.sim, []
-        for rid in self.pending_activation:
-            if sim.activate(rid):
-                out.append(rid)
-                self.event("joined", tick=sim.t, robot=rid, pos=[float(v) for v in sim.pos[rid]])
-        self.pending_activation.clear()
-        return out
-
-    def judge(self, rid: int, last: np.ndarray, new, steps: int = 1) -> bool:
-        """Is robot rid's move last -> new one an honest robot can make (world/judge.py)?
-        An invalid one is counted (the caller holds the robot at `last`); the
-        `max_invalid`-th drops the robot, "invalid moves". Nothing a robot sends ends the world."""
-        why = judge_move(last, new, self.cfg.robot.step, self.sim.arena, steps)
-        if why is None:
-            return True
-        self.invalid(rid, why)
-        return False
-
-    def invalid(self, rid: int, why: str) -> None:
-        k = self.c.invalid[rid] = self.c.invalid.get(rid, 0) + 1
-        log.warning("robot %d: invalid move at tick %d (%s), %d of %d", rid, self.sim.t, why, k, self.o.max_invalid)
-        if k >= self.o.max_invalid:
-            self.lose(rid, "invalid moves")
-
-    def lose(self, rid: int, reason: str) -> None:
-        self.sim.remove(rid)
-        self.sink.forget(rid)
+    def forget(self, rid: int) -> None:
+        """Robot rid has left the run (the roster's call): its loop state and its seqs go."""
+        self._sink().forget(rid)
         self.seqs.forget([("robot", rid)])
-        if self.sim.started and self.lost_at is None:
-            self.lost_at = self.clock.now()
-        log.info("robot %d lost at tick %d (%s)", rid, self.sim.t, reason)
-        self.event("lost", tick=self.sim.t, robot=rid, reason=reason)
 
     def _answer_log(self, q: IncomingQuery) -> None:
         """One page of the event log (docs/protocol.md, "The event log"); a malformed query
@@ -324,13 +271,12 @@ class WorldSession:
         except wire.WireError as e:
             self.malformed("event_query", e)
             return
-        log_ = self.record.log
         self.seq += 1
-        q.reply(self.keys_log, wire.encode("event_page", seq=self.seq, time=self.clock.now(), since=req["since"],
-                                           total=len(log_), events=self.record.page(req["since"], req["limit"])))
+        page = self.event_log.page(req)
+        q.reply(self.keys_log, wire.encode("event_page", seq=self.seq, time=self.clock.now(), **page))
 
     def _answer_join(self, q: IncomingQuery) -> None:
-        def reply(ok: bool, error: str = "", rid: int = 0, pos=(0.0, 0.0)) -> None:
+        def reply(ok: bool, error: str = "", rid: int = 0, pos: Sequence[float] | np.ndarray = (0.0, 0.0)) -> None:
             self.seq += 1
             q.reply(wire.join_key(self.run_id), wire.encode(
                 "join_reply", seq=self.seq, time=self.clock.now(), ok=ok, error=error, id=rid,
@@ -344,7 +290,7 @@ class WorldSession:
             reply(False, f"malformed join request: {e}")
             return
         try:
-            rid, pos = self.sim.join(req["want"])
+            rid, pos = self.roster.grant(req["want"])
         except ValueError as e:
             reply(False, str(e))
             return
