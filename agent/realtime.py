@@ -71,8 +71,7 @@ class RealtimeLoop:
         k = msg["t"]  # the world period: its views make one obstacle sample, timed by the first
         if any(state.obstacles for state in cells) and (self.obs is None or k > self.obs[0]):
             self.obs = (k, msg["time"], {})
-        for i, state in enumerate(cells):
-            robots, xy, obstacles, oxy = state.robots, state.robot_xy, state.obstacles, state.obstacle_xy
+        for i, (_, _, robots, xy, obstacles, oxy) in enumerate(cells):  # a CellState, unpacked (hot)
             if robots:  # relayed by the world, with their sample times
                 for j, (rid, t) in enumerate(zip(robots, times[i] if times else [msg["time"]] * len(robots),
                                                  strict=True)):

@@ -276,12 +276,13 @@ class AgentSession:
                 self._blocks.clear()
             block = self._blocks[cell] = frozenset(wire.view_block(cell, terms.sensing_range, terms.cell_size))
         size, floor = terms.cell_size, math.floor
-        for state in msg["cells"]:
-            cx, cy = state.cx, state.cy
+        # unpacked, not read by name: every robot runs this for every cell of every view
+        # (a CellState's fields in order, checked by mypy all the same)
+        for cx, cy, _, rxy, _, oxy in msg["cells"]:
             if (cx, cy) not in block:
                 raise wire.WireError(f"view of {cell}: cell {(cx, cy)} is not in its block")
             # floor(v / size) is monotonic in v: the extremes decide for every position between
-            for xy in (state.robot_xy, state.obstacle_xy):
+            for xy in (rxy, oxy):
                 if xy and (floor(min(xs := xy[0::2]) / size) != cx or floor(max(xs) / size) != cx
                            or floor(min(ys := xy[1::2]) / size) != cy or floor(max(ys) / size) != cy):
                     raise wire.WireError(f"view of {cell}: positions outside cell {(cx, cy)} in {xy!r:.80}")

@@ -26,6 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # runnable from a checkout
 
 from agent.session import AgentSession
+from agent.terms import JoinTerms
 from foresight import wire
 from foresight.bus import Sample
 from foresight.core.nodeopts import AgentOptions, WorldOptions
@@ -87,7 +88,9 @@ def robot_us(n: int, m: int, number: int, repeat: int) -> dict[str, float]:
     got = {k: p for k, p in keep.puts}
     cfg = w.cfg
     a = AgentSession(AgentOptions(run="bench"), _Drop())
-    a.cell_size, a.sensing_range, a.sink = w.cell_size, cfg.robot.sensing_range, _Sink()
+    a.joined(JoinTerms(id=0, pos=(0.0, 0.0), t=0, m=m, steps=cfg.run.steps, cfg=cfg, cell_size=w.cell_size,
+                       pose_deadline=2.0))  # the run's geometry, as a join reply would grant it
+    a.sink = _Sink()
     focus = cfg.robot.sensing_range + cfg.robot.step * (1.0 + 1e-6)
     views, cells = [], []
     for _, p in sorted(w.sim.pos.items()):
@@ -117,7 +120,7 @@ def _check_cell(a: AgentSession):
     import operator
 
     def check(cell, msg) -> None:
-        size = itertools.repeat(a.cell_size)
+        size = itertools.repeat(a.terms.cell_size)
         for xy in (msg["robot_xy"], msg["obstacle_xy"]):
             if xy and (set(map(math.floor, map(operator.truediv, xy[0::2], size))) != {cell[0]}
                        or set(map(math.floor, map(operator.truediv, xy[1::2], size))) != {cell[1]}):
