@@ -101,7 +101,6 @@ class LockstepLoop:
     async def tick(self, tick: wire.TickMsg) -> bool:
         """One tick; False when the world no longer counts us."""
         s, r, t = self.s, self.s.robot, tick["t"]
-        assert r is not None  # the loop runs once the session has joined
         c_tick = time.thread_time()
         if s.stats.first_tick < 0:  # the run's CPU counts from our first move's tick
             s.cpu_start = (time.process_time(), c_tick)

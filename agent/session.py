@@ -101,7 +101,7 @@ class AgentSession:
         self.keys = wire.KeyCache(self.run_id)
         self.seq = 0
         self.t = 0  # our clock for injected message faults: the tick (lockstep) or the period (realtime)
-        self.robot: Robot | None = None
+        self._robot: Robot | None = None  # our controller, made when we join (`joined`)
         self.sink: CellSink | None = None
         self._terms: JoinTerms | None = None  # what the world granted us (`joined`)
         self.latest_tick: wire.TickMsg | None = None
@@ -114,8 +114,16 @@ class AgentSession:
         self._logged: set[str] = set()
 
     @property
+    def robot(self) -> Robot:
+        """Our controller: id, pose, lives, the decision (agent/robot.py); raises before `joined`."""
+        if self._robot is None:
+            raise RuntimeError("not joined yet: no robot")
+        return self._robot
+
+    @property
     def terms(self) -> JoinTerms:
-        """The run's geometry, deadline and clock, as the world granted them when we joined."""
+        """The run's geometry, deadline and clock, as the world granted them when we joined;
+        raises before `joined`."""
         if self._terms is None:
             raise RuntimeError("not joined yet: no join terms")
         return self._terms
@@ -189,7 +197,7 @@ class AgentSession:
         """Take the terms the world granted: our id, pose, the run's parameters and clock."""
         cfg = terms.cfg
         self._terms = terms
-        self.robot = Robot(terms.id, terms.pos, cfg, terms.m)
+        self._robot = Robot(terms.id, terms.pos, cfg, terms.m)
         self.stats.id = terms.id
         self.t = terms.t
         log.info("joined as robot %d at %s, method %s, m=%d", terms.id, list(terms.pos), cfg.run.method, terms.m)
@@ -224,6 +232,11 @@ class AgentSession:
             self.rings.pop(k).undeclare()
 
     # -- inbound ---------------------------------------------------------------------
+    def _sink(self) -> CellSink:
+        if self.sink is None:
+            raise RuntimeError("no loop registered as the agent session's sink")
+        return self.sink
+
     def dispatch(self, item: Sample) -> None:
         """One inbox item: a tick, a respawn order, the world's liveliness (or garbage)."""
         self.stats.deliveries += 1
@@ -260,7 +273,7 @@ class AgentSession:
             msg = wire.decode("pose", payload)
             if wire.cell_of(msg["pos"], self.terms.cell_size) != key.args[:2]:
                 raise wire.WireError(f"pose at {msg['pos']} on the key of cell {key.args[:2]}")
-            self.sink.pose(key.args, msg)
+            self._sink().pose(key.args, msg)
         else:
             raise wire.WireError(f"not a key we subscribed to: {key!r}")
 
@@ -286,7 +299,7 @@ class AgentSession:
                 if xy and (floor(min(xs := xy[0::2]) / size) != cx or floor(max(xs) / size) != cx
                            or floor(min(ys := xy[1::2]) / size) != cy or floor(max(ys) / size) != cy):
                     raise wire.WireError(f"view of {cell}: positions outside cell {(cx, cy)} in {xy!r:.80}")
-        self.sink.view(cell, msg)
+        self._sink().view(cell, msg)
 
     def check_world(self) -> None:
         """Raise WorldGone once the world's token has been gone for the grace period."""
