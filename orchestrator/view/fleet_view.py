@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -48,6 +48,9 @@ from foresight.core.params import Config
 from foresight.core.scene import StepState
 
 from .replay import PredictionTracker
+
+if TYPE_CHECKING:  # the view itself never opens a session (no zenoh imported for it)
+    from foresight.bus import BusLike, RingLike, Sample
 
 __all__ = ["FleetView"]
 
@@ -88,8 +91,9 @@ class FleetView:
         self.tracker = PredictionTracker(cfg, cfg.run.robots) if cfg.run.method == "pred" else None
         self._arena = make_arena(cfg.arena)
         self._keys = wire.KeyCache(run)
-        self._ring = None
-        self._cells: dict[int, dict[Cell, tuple]] = {}  # tick -> cell -> (robot ids, xy, obstacle ids, xy)
+        self._ring: RingLike | None = None
+        # tick -> cell -> (robot ids, xy, obstacle ids, xy)
+        self._cells: dict[int, dict[Cell, tuple[list[int], list[float], list[int], list[float]]]] = {}
         self._hits: dict[int, list[tuple[int, int, int]]] = {}
         self._open: _Tick | None = None
         self._done: int | None = None  # the last tick assembled
@@ -117,13 +121,13 @@ class FleetView:
         potential_terms(np.zeros((1, 1, 2)), np.zeros((1, self.m, 2)), self._arena, self.cfg.potential,
                         self.cfg.robot.sensing_range)
 
-    def attach(self, bus) -> None:
+    def attach(self, bus: BusLike) -> None:
         """Subscribe to every cell state of the run, into a ring (see the module doc)."""
         capacity = RING_TICKS * (self.cfg.run.robots + self.m + 8)
         self._ring = bus.ring(wire.cell_all(self.run), capacity)
 
     # -- input ---------------------------------------------------------------------------
-    def take_cells(self, samples: Iterable) -> None:
+    def take_cells(self, samples: Iterable[Sample]) -> None:
         """Cell-state samples (key, payload), in arrival order."""
         for s in samples:
             try:
@@ -161,7 +165,7 @@ class FleetView:
         else:
             self._hits.setdefault(msg["tick"], []).append((0, msg["robot"], msg["obstacle"]))
 
-    def on_tick(self, msg: dict[str, Any]) -> None:
+    def on_tick(self, msg: wire.TickMsg) -> None:
         """A decoded `tick`: assemble what is due."""
         self._drain()
         t = msg["t"]
@@ -176,11 +180,11 @@ class FleetView:
             self.missed += t - self._last_tick - 1
         self._first = t if self._first is None else self._first
         self._last_tick = t
-        respawned = [r[0] for r in msg["respawns"]]
+        respawned = [r.id for r in msg["respawns"]]
         if any(r > self.max_id for r in respawned):
             self.malformed += 1
             return
-        self._open = _Tick(t, {(c[0], c[1]) for c in msg["cells"]}, respawned)
+        self._open = _Tick(t, {(c.cx, c.cy) for c in msg["cells"]}, respawned)
         self._assemble_if_complete()
 
     # -- output --------------------------------------------------------------------------
