@@ -1,11 +1,12 @@
-"""The world's and the agent's options: the one place their names, meanings and defaults live.
+"""The world's, the agent's and attach's options: the one place their names, meanings and defaults live.
 
-Both are frozen keyword-only dataclasses, validated on construction (a bad value raises
+All are frozen keyword-only dataclasses, validated on construction (a bad value raises
 `NodeOptionsError` naming the option and its flag). They travel as data: the launcher
 builds them and hands each node its whole options object as a JSON file
 (`--options-json FILE`, `options_to_data`); the nodes' command lines (`python -m world ...`,
 `python -m agent ...`, what compose.yaml and people type) are generated from the same
-fields (`node_parser`, `options_from_args`), so no default is written twice. The bus flags
+fields (`node_parser`, `options_from_args`), so no default is written twice; so is
+`foresight attach`'s (`AttachOptions`, orchestrator/fleet/attach.py). The bus flags
 (`--connect`, `--mode`, `--lease-ms`, ...) are foresight.bus's, beside these.
 
 Pure: no zenoh, no asyncio. The orchestrator imports this module, never agent/ or world/.
@@ -27,7 +28,7 @@ from foresight import wire
 
 from .errors import ForesightError
 
-__all__ = ["AgentOptions", "NodeOptions", "NodeOptionsError", "WorldOptions", "add_option_args", "given_options",
+__all__ = ["AgentOptions", "AttachOptions", "NodeOptions", "NodeOptionsError", "WorldOptions", "add_option_args", "given_options",
            "node_parser", "options_from_args", "options_from_data", "options_to_data"]
 
 T = TypeVar("T", bound="NodeOptions")
@@ -206,6 +207,27 @@ class AgentOptions(NodeOptions):
                 ("world_grace", self.world_grace > 0, "must be > 0")]
 
 
+@dataclass(frozen=True, kw_only=True)
+class AttachOptions(NodeOptions):
+    """`foresight attach` (orchestrator/fleet/attach.py): record a fleet started elsewhere.
+    It starts nothing; its bus (the router, the lease, credentials) is a BusConfig beside these."""
+
+    out: Path = opt(Path("runs"), "parent of the run directory", _path)
+    config_json: Path | None = opt(None, "the run's config (the world's --config-json), for the summary", _path,
+                                   optional=True)
+    world_dir: Path | None = opt(None, "the world's --out directory, if readable: cross-check", _path,
+                                 optional=True)
+    ready_file: Path | None = opt(None, "create this file once subscribed (a healthcheck)", _path, optional=True)
+    timeout: float = opt(0.0, "give up after this many seconds; 0: never")
+    world_grace: float = opt(5.0, "the world's token gone this long without the end tick: the world is lost")
+    linger: float = opt(30.0, "after the end tick, wait at most this long for the world to exit")
+
+    def _rules(self) -> list[tuple[str, bool, str]]:
+        return [("timeout", self.timeout >= 0, "must be >= 0"),
+                ("world_grace", self.world_grace > 0, "must be > 0"),
+                ("linger", self.linger >= 0, "must be >= 0")]
+
+
 # -- as data ------------------------------------------------------------------------------
 def options_to_data(opts: Any) -> dict[str, Any]:
     """JSON-able: every field (paths as strings, the faults spec as an object)."""
@@ -252,16 +274,18 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def add_option_args(parser: argparse.ArgumentParser, cls: type, only: tuple[str, ...] | None = None,
-                    flags: dict[str, str] | None = None) -> None:
-    """One flag per field (or those in `only`), named --field-name unless renamed in `flags`.
-    Given flags only: absent ones stay absent from the namespace (`given_options`)."""
+                    flags: dict[str, str] | None = None, required: tuple[str, ...] = ()) -> None:
+    """One flag per field (or those in `only`), named --field-name unless renamed in `flags`;
+    those in `required` must be given. Given flags only: absent ones stay absent from the
+    namespace (`given_options`)."""
     for f in fields(cls):
         if only is not None and f.name not in only:
             continue
         md = f.metadata
         help_ = md["help"] + (f" (default: {f.default})" if f.default not in (None, "") else "")
         parser.add_argument((flags or {}).get(f.name, _flag(f)), dest=f.name, default=argparse.SUPPRESS,
-                            help=help_.replace("%", "%%"), choices=md["choices"] or None, metavar=md["metavar"])
+                            help=help_.replace("%", "%%"), choices=md["choices"] or None, metavar=md["metavar"],
+                            required=f.name in required)
 
 
 def given_options(cls: type, ns: argparse.Namespace) -> dict[str, Any]:

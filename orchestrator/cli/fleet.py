@@ -13,12 +13,12 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from foresight.core.nodeopts import WorldOptions, add_option_args, given_options
+from foresight.core.nodeopts import AttachOptions, WorldOptions, add_option_args, given_options
 from foresight.core.params import FLEET_METHODS, config_from_mapping
 
 from .common import add_config_args, add_live_args, load_args_config, say, serve_live
 
-__all__ = ["add_commands", "attach_main"]
+__all__ = ["add_commands", "attach_main", "attach_parser", "parse_attach"]
 
 
 # -- launch ------------------------------------------------------------------------------
@@ -177,37 +177,36 @@ def attach_parser() -> argparse.ArgumentParser:
 
     ap = argparse.ArgumentParser(prog="foresight attach",
                                  description="Attach to a running Foresight fleet and record the run.")
-    ap.add_argument("--run", required=True, help="run id: scopes every key")
-    ap.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
-    ap.add_argument("--config-json", type=Path, help="the run's config (the world's --config-json), for the summary")
-    ap.add_argument("--world-dir", type=Path, help="the world's --out directory, if readable: cross-check")
-    ap.add_argument("--ready-file", type=Path, help="create this file once subscribed (a healthcheck)")
-    ap.add_argument("--timeout", type=float, default=0.0, help="give up after this many seconds (0: never)")
-    ap.add_argument("--world-grace", type=float, default=5.0,
-                    help="the world's token gone this long without the end tick: the world is lost")
-    ap.add_argument("--linger", type=float, default=30.0,
-                    help="after the end tick, wait at most this long for the world to exit")
+    # attach's options: their flags, helps and defaults are foresight.core.nodeopts.AttachOptions'
+    add_option_args(ap, AttachOptions, required=("run",))
     add_bus_args(ap)
     return ap
+
+
+def parse_attach(argv: list[str]) -> tuple[AttachOptions, Any]:
+    """(AttachOptions, BusConfig) of `foresight attach`'s command line; a bad flag exits 2
+    (argparse), a bad value raises NodeOptionsError / BusConfigError (ValueErrors)."""
+    from foresight.bus import bus_config_from_args
+
+    args = attach_parser().parse_args(argv)
+    # its credentials too (--auth-file: a path, never the password)
+    return AttachOptions(**given_options(AttachOptions, args)), bus_config_from_args(args)
 
 
 def attach_main(argv: list[str]) -> int:
     """`foresight attach ...` (also `python -m orchestrator attach ...`, compose's command).
     Exit codes: see orchestrator.fleet.attach.EXIT_CODES; 2 for bad arguments."""
-    from foresight import wire
-    from foresight.bus import BusError, bus_config_from_args, install_stop_signals, run_node
+    from foresight.bus import BusError, install_stop_signals, run_node
     from orchestrator.fleet.attach import EXIT_CODES, attach_async
 
-    args = attach_parser().parse_args(argv)
-    if args.ready_file is not None:
-        with contextlib.suppress(FileNotFoundError):
-            args.ready_file.unlink()  # a stale one from an earlier start would lie to the healthcheck
     try:
-        wire.check_run_id(args.run)
-        bus_config = bus_config_from_args(args)  # its credentials too (--auth-file: a path, never the password)
-        cfg = (config_from_mapping(json.loads(args.config_json.read_text()), str(args.config_json))
-               if args.config_json else None)
-    except (OSError, ValueError) as e:  # WireError, BusConfigError and ConfigError are ValueErrors
+        opts, bus_config = parse_attach(argv)
+        if opts.ready_file is not None:
+            with contextlib.suppress(FileNotFoundError):
+                opts.ready_file.unlink()  # a stale one from an earlier start would lie to the healthcheck
+        cfg = (config_from_mapping(json.loads(opts.config_json.read_text()), str(opts.config_json))
+               if opts.config_json else None)
+    except (OSError, ValueError) as e:  # NodeOptionsError, BusConfigError and ConfigError are ValueErrors
         print(f"foresight attach: {e}", file=sys.stderr)
         return 2
 
@@ -215,15 +214,12 @@ def attach_main(argv: list[str]) -> int:
         install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
 
         def ready() -> None:
-            if args.ready_file is not None:
-                args.ready_file.parent.mkdir(parents=True, exist_ok=True)
-                args.ready_file.write_text(f"{args.run}\n")
-            print(f"ATTACHED {args.run} {' '.join(bus_config.connect)}", flush=True)
+            if opts.ready_file is not None:
+                opts.ready_file.parent.mkdir(parents=True, exist_ok=True)
+                opts.ready_file.write_text(f"{opts.run}\n")
+            print(f"ATTACHED {opts.run} {' '.join(bus_config.connect)}", flush=True)
 
-        summary = await attach_async(bus_config.connect[0] if bus_config.connect else "", args.run, args.out,
-                                     config=cfg, world_dir=args.world_dir, timeout=args.timeout,
-                                     world_grace=args.world_grace, linger=args.linger, on_ready=ready,
-                                     bus_config=bus_config)
+        summary = await attach_async(bus_config, opts, config=cfg, on_ready=ready)
         return EXIT_CODES.get(summary["status"], 1)
 
     return run_node("attach", amain, (BusError,))

@@ -1,7 +1,8 @@
 """Attach to a running fleet (e.g. a compose fleet) as a Zenoh client and record the run.
 
 `foresight attach --run RUN --connect tcp/HOST:PORT --out DIR [--config-json F]
-[--world-dir D] [--ready-file F] [--timeout S]`
+[--world-dir D] [--ready-file F] [--timeout S]`: its options are
+foresight.core.nodeopts.AttachOptions (names, helps and defaults), its bus a BusConfig.
 
 It starts nothing: the router, the world and the agents are someone else's processes
 (containers of compose.yaml, or the host processes of tests/integration/test_compose_topology.py).
@@ -42,7 +43,6 @@ import logging
 import os
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from foresight import wire
@@ -51,6 +51,7 @@ from foresight.bus import (
     BusConfig,
     Inbox,
 )
+from foresight.core.nodeopts import AttachOptions
 from foresight.core.params import Config
 from foresight.core.provenance import provenance
 from foresight.rundir import RunDir
@@ -68,20 +69,21 @@ EXIT_CODES = {"complete": 0, "timeout": 1, "world lost": 3, "interrupted": 130}
 
 class Attach:
     """One attached run: a RunMonitor fed from the bus, a record of what it hears;
-    `run_async()` drives it until the run ends."""
+    `run_async()` drives it until the run ends. Of `opts` it uses the run, out, world_dir,
+    timeout, world_grace and linger; config (the run's Config, for the summary) is read from
+    opts.config_json by the caller, and on_ready (called once subscribed) is the caller's."""
 
-    def __init__(self, bus_config: BusConfig, run_id: str, out_dir: Path, *, config: Config | None = None,
-                 world_dir: Path | None = None, timeout: float | None = None, world_grace: float = 5.0,
-                 linger: float = 30.0, on_ready: Callable[[], None] | None = None) -> None:
+    def __init__(self, bus_config: BusConfig, opts: AttachOptions, *, config: Config | None = None,
+                 on_ready: Callable[[], None] | None = None) -> None:
         self.bus_config = bus_config
-        self.run = wire.check_run_id(run_id)
-        self.rd = RunDir(Path(out_dir) / self.run)  # its files: foresight/rundir.py
+        self.run = wire.check_run_id(opts.run)
+        self.rd = RunDir(opts.out / self.run)  # its files: foresight/rundir.py
         self.run_dir = self.rd.path
         self.cfg = config
-        self.world_dir = Path(world_dir) if world_dir is not None else None
-        self.timeout = timeout if timeout and timeout > 0 else None
-        self.world_grace = world_grace
-        self.linger = linger
+        self.world_dir = opts.world_dir
+        self.timeout = opts.timeout if opts.timeout > 0 else None
+        self.world_grace = opts.world_grace
+        self.linger = opts.linger
         self.on_ready = on_ready
         self.inbox = Inbox()
         self.store: EventStore | None = None  # opened with the run directory, in run_async
@@ -262,16 +264,12 @@ class Attach:
         return summary
 
 
-async def attach_async(router_endpoint: str, run_id: str, out_dir: str | Path, *,
-                       config: Config | None = None, world_dir: str | Path | None = None,
-                       lease_ms: int = 3000, timeout: float | None = None, world_grace: float = 5.0,
-                       linger: float = 30.0, on_ready: Callable[[], None] | None = None,
-                       bus_config: BusConfig | None = None) -> dict[str, Any]:
+async def attach_async(bus: str | BusConfig, opts: AttachOptions, *, config: Config | None = None,
+                       on_ready: Callable[[], None] | None = None) -> dict[str, Any]:
     """See `attach`. Cancelling it (SIGTERM in `main`) still writes the summary: "interrupted"
     (and the cancellation goes on) before the end tick, "complete" (and it returns) after it."""
-    bc = bus_config or BusConfig(mode="client", connect=(router_endpoint,), lease_ms=lease_ms)
-    a = Attach(bc, run_id, Path(out_dir), config=config, world_dir=world_dir, timeout=timeout,
-               world_grace=world_grace, linger=linger, on_ready=on_ready)
+    bc = bus if isinstance(bus, BusConfig) else BusConfig(mode="client", connect=(bus,))
+    a = Attach(bc, opts, config=config, on_ready=on_ready)
     try:
         return await a.run_async()
     except asyncio.CancelledError:
@@ -289,10 +287,10 @@ async def attach_async(router_endpoint: str, run_id: str, out_dir: str | Path, *
         a.close()
 
 
-def attach(router_endpoint: str, run_id: str, out_dir: str | Path, **kw: Any) -> dict[str, Any]:
-    """Attach to the fleet of run `run_id` behind the router at `router_endpoint` (a Zenoh
-    client, multicast off), record it in `<out_dir>/<run_id>/` until the world ends the run,
-    and return the summary. Keywords: config (the run's Config, for the summary), world_dir
-    (where the world writes world.json, to cross-check), lease_ms, timeout (s, None: none),
-    world_grace, linger (s), on_ready (called once subscribed). Blocks; runs its own loop."""
-    return asyncio.run(attach_async(router_endpoint, run_id, out_dir, **kw))
+def attach(bus: str | BusConfig, opts: AttachOptions, *, config: Config | None = None,
+           on_ready: Callable[[], None] | None = None) -> dict[str, Any]:
+    """Attach to the fleet of run `opts.run` and record it in `<opts.out>/<opts.run>/` until the
+    world ends the run; return the summary. bus: the router's endpoint (a Zenoh client,
+    multicast off, BusConfig's defaults) or the whole BusConfig; config: the run's Config, for
+    the summary; on_ready: called once subscribed. Blocks; runs its own loop."""
+    return asyncio.run(attach_async(bus, opts, config=config, on_ready=on_ready))

@@ -123,7 +123,7 @@ def test_every_node_is_an_explicit_client_of_the_router_with_multicast_off():
 def test_commands_parse_with_the_entry_points_own_parsers():
     from agent.__main__ import parse as agent_parse
     from foresight.core.nodeopts import WorldOptions
-    from orchestrator.cli.fleet import attach_parser
+    from orchestrator.cli.fleet import parse_attach
     from world.__main__ import parse as world_parse
 
     m = model()
@@ -140,7 +140,7 @@ def test_commands_parse_with_the_entry_points_own_parsers():
     # unset deadline variables leave the world's own defaults (written once, in foresight/core/nodeopts.py)
     assert (w.move_deadline, w.pose_deadline) == (WorldOptions().move_deadline, WorldOptions().pose_deadline)
     assert m["services"]["orchestrator"]["command"][1] == "attach"
-    o = attach_parser().parse_args(m["services"]["orchestrator"]["command"][2:])
+    o, _ = parse_attach(m["services"]["orchestrator"]["command"][2:])
     assert o.run == run and str(o.out) == "/runs" and o.world_dir == w.out
     assert o.config_json == w.config_json, "the orchestrator records the config the world runs"
     for svc, path in (("world", w.config_json), ("orchestrator", o.config_json)):

@@ -6,6 +6,7 @@ import asyncio
 
 from foresight import wire
 from foresight.bus import BusConfig, Sample
+from foresight.core.nodeopts import AttachOptions
 from orchestrator.fleet.attach import Attach
 from orchestrator.fleet.events import EventStore
 from orchestrator.fleet.monitor import RunMonitor
@@ -38,7 +39,7 @@ class LogBus:
 
 
 def _attach(tmp_path):
-    a = Attach(BusConfig(mode="client", connect=("tcp/127.0.0.1:1",)), RUN, tmp_path)
+    a = Attach(BusConfig(mode="client", connect=("tcp/127.0.0.1:1",)), AttachOptions(run=RUN, out=tmp_path))
     a.store = EventStore(tmp_path / "e.sqlite")
     a.mon = RunMonitor(RUN, store=a.store)
     return a

@@ -4,6 +4,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
+from foresight.core.nodeopts import AttachOptions, NodeOptionsError
+from orchestrator.cli.fleet import attach_parser, parse_attach
+
 
 def _run(*args, timeout=300):
     return subprocess.run([sys.executable, "-m", "orchestrator", *args], capture_output=True, text=True,
@@ -134,3 +139,16 @@ def test_bench_scale_and_the_scale_experiment(tmp_path):
     assert "| 5120 | 192 | 144.0 | 1 × 10 |" in out.stdout
     for name in ("table.md", "table.csv", "collisions.csv", "events.csv", "provenance.json", "scale.png"):
         assert (tmp_path / "x" / name).stat().st_size > 0, name
+
+
+def test_attach_options_are_its_command_line():
+    """`foresight attach`'s flags, helps and defaults come from AttachOptions (written once)."""
+    o, bus = parse_attach(["--run", "r3", "--connect", "tcp/127.0.0.1:7447", "--world-grace", "2", "--out", "x"])
+    assert o == AttachOptions(run="r3", world_grace=2.0, out="x") and bus.connect == ("tcp/127.0.0.1:7447",)
+    assert (o.linger, o.timeout) == (AttachOptions().linger, AttachOptions().timeout)
+    helps = attach_parser().format_help()
+    assert f"(default: {AttachOptions().world_grace})" in helps and "--ready-file" in helps
+    with pytest.raises(SystemExit):  # --run is required, as before
+        parse_attach(["--connect", "tcp/127.0.0.1:7447"])
+    with pytest.raises(NodeOptionsError, match="--linger"):
+        parse_attach(["--run", "r3", "--connect", "tcp/127.0.0.1:7447", "--linger", "-1"])
