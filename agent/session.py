@@ -30,7 +30,7 @@ from foresight.bus import Inbox, Sample
 from foresight.bus.clock import Clock, LoopClock
 from foresight.core.errors import ForesightError
 from foresight.core.inbound import receive
-from foresight.core.nodeopts import AgentOptions
+from foresight.core.nodeopts import AgentOptions, WorldOptions
 from foresight.core.params import ConfigError, config_from_mapping
 from foresight.rundir import RunDir
 
@@ -39,6 +39,7 @@ from .robot import Robot, warm_up
 __all__ = ["AgentSession", "AgentStats", "CellSink", "JoinError", "WorldGone"]
 
 log = logging.getLogger("agent")
+_WORLD = WorldOptions()  # the world's defaults (foresight/core/nodeopts.py), for a join reply's absent fields
 
 
 class JoinError(ForesightError, RuntimeError):
@@ -194,10 +195,11 @@ class AgentSession:
         self.focus_radius = cfg.robot.sensing_range + cfg.robot.step * (1.0 + 1e-6)
         self.pose_deadline = rep["pose_deadline"]
         self.t = rep["t"]
-        self.mode = rep.get("clock", "lockstep")
-        self.rate = rep.get("rate", 10.0)
-        self.expire = rep.get("expire", 0.5)
-        self.relay = rep.get("relay", False)
+        # a lockstep world leaves out its realtime clock's fields: the world's defaults stand in
+        self.mode = rep.get("clock", _WORLD.clock)
+        self.rate = rep.get("rate", _WORLD.rate)
+        self.expire = rep.get("expire", _WORLD.expire)
+        self.relay = rep.get("relay", _WORLD.relay)
         self.direct_poses = self.mode == "realtime" and not self.relay
         log.info("joined as robot %d at %s, method %s, m=%d", rep["id"], rep["pos"], cfg.run.method, rep["m"])
         warm_up(cfg)
