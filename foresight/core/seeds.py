@@ -11,11 +11,19 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DERIVATION", "STREAMS", "run_rngs", "stream"]
+__all__ = ["DERIVATION", "STREAMS", "run_rngs", "seeds_record", "stream"]
 
 STREAMS = {"obstacles": 0, "robots": 1, "respawn": 2, "join": 3}
-DERIVATION = ("SeedSequence(base_seed, spawn_key=(run, stream)); "
-              + ", ".join(f"stream {k} {name}" for name, k in STREAMS.items()))
+_DRAWS = {"obstacles": "obstacles", "robots": "initial robots", "respawn": "respawns",
+          "join": "robots that join mid-run (fleets only)"}  # what each stream draws
+DERIVATION = ("SeedSequence(base_seed, spawn_key=(run, stream)); stream "
+              + ", ".join(f"{k} {_DRAWS[name]}" for name, k in STREAMS.items()))
+
+
+def seeds_record(base_seed: int) -> dict[str, object]:
+    """How a result's random numbers were drawn, for its provenance: the base seed, the
+    derivation in words and the streams by name."""
+    return {"base_seed": base_seed, "derivation": DERIVATION, "streams": dict(STREAMS)}
 
 
 def stream(seed: int, run: int, name: str) -> np.random.Generator:

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from foresight.core.seeds import seeds_record
+
 from .experiments import ExperimentResult, Variant
 
 __all__ = ["potential_ratio", "summarize", "write_events", "write_report", "write_runs"]
@@ -127,9 +129,7 @@ def write_report(res: ExperimentResult, out: Path, name: str, provenance: dict[s
     prov["experiment"] = name
     prov["seconds"] = res.seconds
     prov["configs"] = {label: c.to_dict() for label, c in res.configs.items()}
-    prov["seeds"] = {"base_seed": next(iter(res.configs.values())).run.seed,
-                     "derivation": "SeedSequence(base_seed, spawn_key=(run, stream)); stream 0 obstacles, "
-                                   "1 initial robots, 2 respawns"}
+    prov["seeds"] = seeds_record(next(iter(res.configs.values())).run.seed)
     files["provenance"].write_text(json.dumps(prov, indent=2, default=str))
     from .figures import plot_experiment  # matplotlib only when a report is written
 

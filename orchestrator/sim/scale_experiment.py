@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from foresight.core.params import Config
+from foresight.core.seeds import seeds_record
 from orchestrator.sim.experiments import ExperimentResult, Variant, run_variants
 from orchestrator.sim.report import write_events
 
@@ -132,9 +133,7 @@ def write_scale_report(res: ExperimentResult, out: Path, provenance: dict[str, A
     prov["seconds"] = res.seconds
     prov["protocol"] = res.meta.get("protocol")
     prov["configs"] = {label: c.to_dict() for label, c in res.configs.items()}
-    prov["seeds"] = {"base_seed": next(iter(res.configs.values())).run.seed,
-                     "derivation": "SeedSequence(base_seed, spawn_key=(run, stream)); stream 0 obstacles, "
-                                   "1 initial robots, 2 respawns"}
+    prov["seeds"] = seeds_record(next(iter(res.configs.values())).run.seed)
     files["provenance"].write_text(json.dumps(prov, indent=2, default=str))
     plot_scale(rows, files["figure"], next(iter(res.configs.values())).run.steps)
     return files

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from foresight.core.seeds import STREAMS, run_rngs, stream
+from foresight.core.seeds import DERIVATION, STREAMS, run_rngs, seeds_record, stream
 
 
 def test_streams_are_the_documented_seed_sequences():
@@ -18,3 +18,13 @@ def test_the_join_stream_is_independent_of_the_batch_streams():
     draws = {name: g.random(4) for name, g in rngs.items()}
     assert len({d.tobytes() for d in draws.values()}) == len(STREAMS)
     assert set(run_rngs(7, 0)) == {"obstacles", "robots", "respawn"}  # the batch simulator's three
+
+
+def test_the_recorded_derivation_names_every_stream():
+    """What a provenance records (seeds_record) is the derivation `stream` runs, every stream of it."""
+    rec = seeds_record(2012)
+    assert rec == {"base_seed": 2012, "derivation": DERIVATION, "streams": STREAMS}
+    assert DERIVATION.startswith("SeedSequence(base_seed, spawn_key=(run, stream)); stream 0 obstacles, ")
+    for k in STREAMS.values():
+        assert f" {k} " in DERIVATION
+    assert "3 robots that join mid-run" in DERIVATION

@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from foresight.core.nodeopts import AttachOptions, NodeOptionsError
+from foresight.core.seeds import seeds_record
 from orchestrator.cli.fleet import attach_parser, parse_attach
 
 
@@ -42,7 +43,7 @@ def test_quick_experiment_writes_every_artifact(tmp_path):
     for name in ("table.md", "table.csv", "collisions.csv", "events.csv", "potential.npz", "provenance.json", "fig8.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     prov = json.loads((tmp_path / "provenance.json").read_text())
-    assert prov["seeds"]["base_seed"] == 2012 and "revision" in prov["git"] and len(prov["configs"]) == 9
+    assert prov["seeds"] == seeds_record(2012) and "revision" in prov["git"] and len(prov["configs"]) == 9
 
 
 def test_record_then_render_through_the_cli(tmp_path):
