@@ -29,6 +29,7 @@ import numpy as np
 from foresight import wire
 from foresight.bus.clock import wait_inbox
 from foresight.core.latency import extrapolate
+from foresight.core.stats import pct_ms
 
 from .session import AgentSession
 
@@ -190,7 +191,6 @@ class RealtimeLoop:
             st.control_rate_hz = round(st.ticks / elapsed, 3) if elapsed > 0 else None
         ys = sorted(self.ages)
         if ys:
-            st.data_age_ms = {q: round(1e3 * ys[min(len(ys) - 1, int(f * len(ys)))], 3)
-                              for q, f in (("p50", 0.5), ("p99", 0.99))}
+            st.data_age_ms = {"p50": pct_ms(ys, 0.5), "p99": pct_ms(ys, 0.99)}
             st.data_age_sample = [round(x, 5) for x in ys[:: max(1, len(ys) // 200)]]
         st.expired = self.expired

@@ -29,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from .record import pct_ms
+from foresight.core.stats import pct_ms
+
 from .session import WorldSession
 
 __all__ = ["RealtimeWorld"]

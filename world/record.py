@@ -9,19 +9,12 @@ from typing import Any
 
 import numpy as np
 
+from foresight.core.stats import pct_ms
 from foresight.rundir import EventsFile, RunDir
 
 from .sim import WorldSim
 
-__all__ = ["WorldRecord", "pct_ms"]
-
-
-def pct_ms(xs: list[float], q: float) -> float | None:
-    """The q-quantile of seconds xs, in ms (None for none)."""
-    if not xs:
-        return None
-    ys = sorted(xs)
-    return round(1e3 * ys[min(len(ys) - 1, int(q * len(ys)))], 3)
+__all__ = ["WorldRecord"]
 
 
 class WorldRecord:

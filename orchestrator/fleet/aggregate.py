@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from foresight.core.params import Config
+from foresight.core.stats import pct_ms
 from foresight.rundir import RunDir
 
 __all__ = ["aggregate", "head"]
@@ -58,13 +59,9 @@ def aggregate(run: str, run_dir: Path, cfg: Config, o: Any, endpoint: Any,
 def _realtime_figures(agents: list[dict[str, Any]], world: dict[str, Any]) -> dict[str, Any]:
     """The realtime clock's report: achieved control rate, age of the sensed data."""
     rates = [a["control_rate_hz"] for a in agents if a.get("control_rate_hz")]
-    ages = sorted(x for a in agents for x in a.get("data_age_sample", []))
-
-    def pct(q: float) -> float | None:
-        return round(1e3 * ages[min(len(ages) - 1, int(q * len(ages)))], 3) if ages else None
-
+    ages = [x for a in agents for x in a.get("data_age_sample", [])]
     return {"control_rate_hz": {"mean": round(sum(rates) / len(rates), 3) if rates else None,
                                 "min": min(rates) if rates else None},
-            "data_age_ms": {"p50": pct(0.5), "p99": pct(0.99)},
+            "data_age_ms": {"p50": pct_ms(ages, 0.5), "p99": pct_ms(ages, 0.99)},
             "neighbours_expired": sum(a.get("expired", 0) for a in agents),
             "world_lateness_ms_p99": world.get("world_lateness_ms_p99")}

@@ -44,6 +44,7 @@ import msgpack
 from foresight.bus import Bus, Inbox
 from foresight.bus.config import add_bus_args, bus_config_from_args
 from foresight.bus.proc import die_with_parent, exit_now, install_stop_signals
+from foresight.core.stats import pct_ms
 
 from .traffic import HANDOFFS, CellTicks, traffic_echo
 
@@ -168,12 +169,11 @@ async def coordinator(args: argparse.Namespace, layout: dict[str, Any] | None) -
             late_ticks += late > 0
         run_seconds = time.monotonic() - t_run
         ticks.put(args.warmup + args.ticks, end=True)
-    lat.sort()
     print(json.dumps({
         "robots": n, "ticks": args.ticks, "startup_seconds": round(t_first - t_start, 3),
         "ticks_per_second": round(args.ticks / run_seconds, 2),
-        "tick_p50_ms": round(1e3 * lat[len(lat) // 2], 3),
-        "tick_p99_ms": round(1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))], 3),
+        "tick_p50_ms": pct_ms(lat, 0.5),  # floor(0.5 n) is n // 2: the median it always reported
+        "tick_p99_ms": pct_ms(lat, 0.99),
         "deliveries_per_agent_per_tick": round(deliveries / (n * args.ticks), 2),
         "traffic": "bare" if layout is None else "cells",
         "cells": len(ticks.cells) if isinstance(ticks, CellTicks) else 0,
