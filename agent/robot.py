@@ -17,7 +17,7 @@ import numpy as np
 
 from foresight.core.control import displacement, velocity
 from foresight.core.geometry import make_arena
-from foresight.core.memory import ObstacleMemory
+from foresight.core.memory import ObstacleMemory, newest_records
 from foresight.core.params import BATCH_ONLY_METHODS, Config, ConfigError
 from foresight.core.perception import Perception
 
@@ -114,11 +114,7 @@ class Robot:
         now = float(t)
         if self.memory is not None:
             self.memory.update(sensed, obs, now, self.cfg.prediction)
-            opos, otime, ocount = self.memory.records(now, self.cfg.prediction, sensed)
-        else:
-            opos = obs[:, None, :]
-            otime = np.full((self.m, 1), now)
-            ocount = sensed.astype(np.int64)
+        opos, otime, ocount = self._records(now, obs, now, sensed)
         return Perception(self.pos, np.asarray(now), nbr, nbr_mask, opos, otime, ocount)
 
     # -- the realtime clock: sensing and deciding happen at different, irregular times ----
@@ -146,13 +142,16 @@ class Robot:
         # compensate (foresight.core.latency): the traces at the present; without, the newest obstacle
         # sample is taken for the present, as the batch does with delay.compensate = false
         at = float(now) if self.cfg.delay.compensate else seen_t
-        if self.memory is not None:
-            opos, otime, ocount = self.memory.records(at, self.cfg.prediction, self.seen)
-        else:
-            opos = self.seen_pos[:, None, :]
-            otime = np.full((self.m, 1), seen_t)
-            ocount = self.seen.astype(np.int64)
+        opos, otime, ocount = self._records(at, self.seen_pos, seen_t, self.seen)
         return self._move(Perception(self.pos, np.asarray(at), nbr, nbr_mask, opos, otime, ocount))
+
+    def _records(self, at: float, obs: np.ndarray, obs_t: float, sensed: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The obstacle records the controller gets at time `at`: the memory's, or without
+        one the newest sample only (obs (m, 2) taken at obs_t, `sensed` of them)."""
+        if self.memory is not None:
+            return self.memory.records(at, self.cfg.prediction, sensed)
+        return newest_records(obs, obs_t, sensed)
 
     def _move(self, perc: Perception) -> np.ndarray:
         v = velocity(perc, self.cfg, self.method)

@@ -15,7 +15,7 @@ import numpy as np
 
 from .params import PredictionParams
 
-__all__ = ["NEVER", "ObstacleMemory", "SparseMemory", "select_records"]
+__all__ = ["NEVER", "ObstacleMemory", "SparseMemory", "newest_records", "select_records"]
 
 NEVER = -1e12  # time of an empty slot: finite, so arithmetic on it stays quiet
 
@@ -66,6 +66,14 @@ class ObstacleMemory:
         """The three records for the predictor, see `select_records`."""
         cnt = np.where(sensed_now, self.count, 0)
         return select_records(self.pos, self.time, cnt, params.record_spacing)
+
+
+def newest_records(pos: np.ndarray, now: float, sensed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The records of a robot that keeps none (every controller but "pred" and "safe"): each
+    obstacle sensed now is known by its one sample, taken at `now`. pos (..., M, 2),
+    sensed (..., M) -> (pos (..., M, 1, 2) a view, time (..., M, 1), count (..., M) in 0..1),
+    shaped as `select_records` gives them."""
+    return pos[..., None, :], np.full((*sensed.shape, 1), now), sensed.astype(np.int64)
 
 
 def select_records(pos: np.ndarray, time: np.ndarray, count: np.ndarray, spacing: int

@@ -16,7 +16,7 @@ import numpy as np
 
 from foresight.core.control import displacement, velocity
 from foresight.core.grid import gather, near, pad, swept_hits
-from foresight.core.memory import SparseMemory
+from foresight.core.memory import SparseMemory, newest_records
 from foresight.core.params import Config
 from foresight.core.perception import Perception
 from foresight.core.scene import StepState, predict_traces
@@ -62,9 +62,7 @@ def simulate(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
                 runs.observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, float(t), cfg.prediction, oids))
         else:
             oids = pad(*sensed, (R, n))
-            opos = gather(oids, obs)[..., None, :]
-            otime = np.full((*oids.shape, 1), float(t))
-            ocount = (oids >= 0).astype(np.int64)
+            opos, otime, ocount = newest_records(gather(oids, obs), float(t), oids >= 0)
             if observer is not None:
                 runs.observe(t, pos, obs)
         perc = Perception(pos, np.asarray(float(t)), nbr_pos, nbr_ids >= 0, opos, otime, ocount)

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from foresight.core.control import bound_velocity, displacement, velocity
-from foresight.core.memory import ObstacleMemory
+from foresight.core.memory import ObstacleMemory, newest_records
 from foresight.core.metrics import swept_min_distance
 from foresight.core.params import Config, ConfigError
 from foresight.core.perception import Perception
@@ -56,7 +56,6 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     nbr_mask = np.empty((R, n, n), dtype=bool)
     sensed = np.empty((R, n, m), dtype=bool)
     rc = cfg.robot.collision_radius
-    empty_obs = np.zeros((R, n, m, 1, 2))
     late = DelayedSensing(cfg, pos) if cfg.delay.steps > 0 else None
     for t in range(T):
         obs = traj[:, t]  # (R, m, 2)
@@ -75,9 +74,7 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             if observer is not None:  # the traces this step's controller fits, before it moves
                 runs.observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, now, cfg.prediction))
         else:
-            opos = np.broadcast_to(obs_s[:, None, :, None, :], (R, n, m, 1, 2)) if m else empty_obs
-            otime = np.full((R, n, m, 1), sample_t)
-            ocount = sensed.astype(np.int64)
+            opos, otime, ocount = newest_records(np.broadcast_to(obs_s[:, None], (R, n, m, 2)), sample_t, sensed)
             if observer is not None:
                 runs.observe(t, pos, obs)
         perc = Perception(pos, np.asarray(now), nbr_pos, nbr_mask, opos, otime, ocount)
