@@ -48,92 +48,102 @@ def _seg(i: int) -> str:
     return str(int(i))
 
 
+def _key(run: str, *segs: str) -> str:
+    """The one spelling of a key: swarm/<run>/<segs>."""
+    return "/".join((ROOT, run, *segs))
+
+
+def _cell(cell: Cell) -> str:
+    """A cell's two segments, <cx>/<cy>."""
+    return f"{_seg(cell[0])}/{_seg(cell[1])}"
+
+
 def cell_key(run: str, cell: Cell) -> str:
     """The state of one cell at a tick (world -> robots); also the subscription key."""
-    return f"{ROOT}/{run}/cell/{_seg(cell[0])}/{_seg(cell[1])}"
+    return _key(run, "cell", _cell(cell))
 
 
 def cell_all(run: str) -> str:
     """Every cell's state (an observer of the whole run: the live view)."""
-    return f"{ROOT}/{run}/cell/**"
+    return _key(run, "cell", "**")
 
 
 def view_key(run: str, cell: Cell) -> str:
     """The view of one cell at a tick (world -> the robots in it): every occupied cell of
     its `view_block`; also the subscription key."""
-    return f"{ROOT}/{run}/view/{_seg(cell[0])}/{_seg(cell[1])}"
+    return _key(run, "view", _cell(cell))
 
 
 def view_all(run: str) -> str:
     """Every cell's view (access rules, observers)."""
-    return f"{ROOT}/{run}/view/**"
+    return _key(run, "view", "**")
 
 
 def pose_key(run: str, cell: Cell, rid: int) -> str:
     """A robot's own pose (realtime clock), under the cell it is in."""
-    return f"{ROOT}/{run}/pose/{_seg(cell[0])}/{_seg(cell[1])}/{_seg(rid)}"
+    return _key(run, "pose", _cell(cell), _seg(rid))
 
 
 def pose_sub(run: str, cell: Cell) -> str:
-    return f"{ROOT}/{run}/pose/{_seg(cell[0])}/{_seg(cell[1])}/*"
+    return _key(run, "pose", _cell(cell), "*")
 
 
 def pose_all(run: str) -> str:
-    return f"{ROOT}/{run}/pose/**"
+    return _key(run, "pose", "**")
 
 
 def tick_key(run: str) -> str:
-    return f"{ROOT}/{run}/tick"
+    return _key(run, "tick")
 
 
 def move_key(run: str, rid: int) -> str:
-    return f"{ROOT}/{run}/move/{_seg(rid)}"
+    return _key(run, "move", _seg(rid))
 
 
 def move_sub(run: str) -> str:
-    return f"{ROOT}/{run}/move/*"
+    return _key(run, "move", "*")
 
 
 def respawn_key(run: str, rid: int) -> str:
-    return f"{ROOT}/{run}/respawn/{_seg(rid)}"
+    return _key(run, "respawn", _seg(rid))
 
 
 def ready_key(run: str, rid: int) -> str:
-    return f"{ROOT}/{run}/ready/{_seg(rid)}"
+    return _key(run, "ready", _seg(rid))
 
 
 def ready_sub(run: str) -> str:
-    return f"{ROOT}/{run}/ready/*"
+    return _key(run, "ready", "*")
 
 
 def join_key(run: str) -> str:
-    return f"{ROOT}/{run}/join"
+    return _key(run, "join")
 
 
 def alive_key(run: str, role: str, ident: int | str) -> str:
     if role not in ROLES:
         raise WireError(f"unknown role {role!r}")
-    return f"{ROOT}/{run}/alive/{role}/{ident}"
+    return _key(run, "alive", role, f"{ident}")
 
 
 def alive_sub(run: str, role: str = "*") -> str:
-    return f"{ROOT}/{run}/alive/{role}/*"
+    return _key(run, "alive", role, "*")
 
 
 def event_key(run: str, kind: str) -> str:
     if kind not in EVENTS:
         raise WireError(f"unknown event {kind!r}")
-    return f"{ROOT}/{run}/event/{kind}"
+    return _key(run, "event", kind)
 
 
 def event_sub(run: str) -> str:
-    return f"{ROOT}/{run}/event/*"
+    return _key(run, "event", "*")
 
 
 def event_log_key(run: str) -> str:
     """The world's event log, a queryable: every event it has published, in order, by page
     (`event_query` -> `event_page`); an orchestrator catches up on what it missed."""
-    return f"{ROOT}/{run}/events/log"
+    return _key(run, "events", "log")
 
 
 class Key(tuple[str, tuple[Any, ...]]):
