@@ -73,6 +73,19 @@ class Arena:
                               np.sum(push * self.normals[:, 1], axis=-1)], axis=-1)
         return p
 
+    def mirror_once(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """One pass of reflection off the walls: the points (..., 2) outside mirrored across
+        their most violated edge line. Returns (the points, which ones were outside (...),
+        the inward normals of their edges (..., 2)), or None when every point is inside."""
+        dist = np.sum((p[..., None, :] - self.starts) * self.normals, axis=-1)  # (..., E)
+        e = np.argmin(dist, axis=-1)
+        dmin = np.take_along_axis(dist, e[..., None], axis=-1)[..., 0]
+        out = dmin < 0
+        if not out.any():
+            return None
+        n = self.normals[e]
+        return np.where(out[..., None], p - 2.0 * dmin[..., None] * n, p), out, n
+
     def corners(self, inset: float) -> np.ndarray:
         """The vertices moved `inset` towards the centre: (V, 2)."""
         r = np.linalg.norm(self.vertices, axis=-1, keepdims=True)

@@ -65,14 +65,10 @@ def step_obstacles(state: ObstacleState, u: np.ndarray, params: ObstacleParams, 
     new = state.pos + d
     # Reflect off the walls: mirror the point and the heading across the violated edge.
     for _ in range(3):
-        dist = np.sum((new[..., None, :] - arena.starts) * arena.normals, axis=-1)  # (..., m, E)
-        e = np.argmin(dist, axis=-1)
-        dmin = np.take_along_axis(dist, e[..., None], axis=-1)[..., 0]
-        out = dmin < 0
-        if not out.any():
+        mirrored = arena.mirror_once(new)
+        if mirrored is None:
             break
-        n = arena.normals[e]
-        new = np.where(out[..., None], new - 2.0 * dmin[..., None] * n, new)
+        new, out, n = mirrored
         vx, vy = np.cos(heading), np.sin(heading)
         vdot = vx * n[..., 0] + vy * n[..., 1]
         vx, vy = vx - 2 * vdot * n[..., 0], vy - 2 * vdot * n[..., 1]

@@ -118,15 +118,12 @@ def turn_future_kernel(pos, times, count, now, kappa, out):
 
 def reflect_inside(xy: np.ndarray, arena: Arena) -> np.ndarray:
     """Mirror points (..., 2) outside the convex arena back across the most violated edge
-    (up to three times), as foresight.core.obstacles reflects the obstacles."""
+    (up to three times, `Arena.mirror_once`), as foresight.core.obstacles reflects the obstacles."""
     for _ in range(3):
-        dist = np.sum((xy[..., None, :] - arena.starts) * arena.normals, axis=-1)  # (..., E)
-        e = np.argmin(dist, axis=-1)
-        dmin = np.take_along_axis(dist, e[..., None], axis=-1)[..., 0]
-        out = dmin < 0
-        if not out.any():
+        mirrored = arena.mirror_once(xy)
+        if mirrored is None:
             break
-        xy = np.where(out[..., None], xy - 2.0 * dmin[..., None] * arena.normals[e], xy)
+        xy = mirrored[0]
     return xy
 
 
