@@ -74,7 +74,7 @@ class AgentStats:
     # time), a thinned sample of those ages, neighbours forgotten, and robot id -> the
     # last clock time its pose was used
     control_rate_hz: float | None = None
-    data_age_ms: dict[str, float] = field(default_factory=dict)
+    data_age_ms: dict[str, float | None] = field(default_factory=dict)
     data_age_sample: list[float] = field(default_factory=list)
     expired: int = 0
     sensed_time: dict[str, float] = field(default_factory=dict)
