@@ -6,7 +6,10 @@ import contextlib
 import os
 import select
 import selectors
+import signal
+import subprocess
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 
@@ -49,6 +52,28 @@ def alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     return not _is_zombie(pid)
+
+
+def kill_and_restart(pid: int, log: Path, prefix: Sequence[str] = (), timeout: float = 60.0
+                     ) -> tuple[subprocess.Popen, str]:
+    """SIGKILL `pid` (and see it gone), then start its very command line again (under `prefix`,
+    e.g. `ip netns exec NS`: the same host), stderr to `log`. Returns the new process, the
+    test's own (end it with `end`), and its first line of output (a router's READY), or ""."""
+    argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[:-1]
+    os.kill(pid, signal.SIGKILL)
+    assert wait_gone([pid], 10) == []
+    with open(log, "wb") as err:
+        p = subprocess.Popen([*prefix, *map(os.fsdecode, argv)], text=True, stdout=subprocess.PIPE, stderr=err,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+    return p, next(lines(p.stdout, timeout), "")
+
+
+def end(p: subprocess.Popen | None, timeout: float = 15.0) -> None:
+    """End a test's own process (from `kill_and_restart`) by PID, waited for, and close its pipe."""
+    if p is not None:
+        p.terminate()
+        p.wait(timeout)
+        p.stdout.close()
 
 
 def lines(stream, timeout: float):

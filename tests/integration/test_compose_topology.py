@@ -22,7 +22,6 @@ import contextlib
 import json
 import os
 import re
-import selectors
 import signal
 import socket
 import subprocess
@@ -33,6 +32,7 @@ from pathlib import Path
 import pytest
 
 from foresight.bus.proc import PARENT_ENV
+from orchestrator.fleet.supervise import read_line
 from tests.integration.test_compose_file import compose_binary
 from tests.procs import wait_gone
 
@@ -144,13 +144,9 @@ class Procs:
         return p
 
     def first_line(self, name: str, timeout: float) -> str:
-        """The process's first stdout line, waited for with a selector (no sleeping)."""
-        p = self.started[name]
-        with selectors.DefaultSelector() as sel:
-            sel.register(p.stdout, selectors.EVENT_READ)
-            if not sel.select(timeout):
-                return ""
-        return p.stdout.readline().decode(errors="replace").strip()
+        """The process's first stdout line, waited for with a selector (no sleeping), as the
+        launcher reads its children's."""
+        return read_line(self.started[name], timeout)
 
     def wait(self, names: list[str], timeout: float) -> dict[str, int | None]:
         """Wait (pidfd, bounded) for these processes to exit; their return codes (None: still running)."""

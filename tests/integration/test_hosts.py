@@ -18,10 +18,7 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,7 +29,7 @@ from orchestrator.fleet.launch import LaunchOptions, launch
 from orchestrator.sim.batch import simulate
 from tests.integration.test_equivalence import CFG
 from tests.netns import EmulatedHosts, skip_unless_possible
-from tests.procs import lines, wait_gone
+from tests.procs import end, kill_and_restart, wait_gone
 
 
 @pytest.fixture
@@ -168,26 +165,17 @@ def test_a_cut_host_costs_its_robots_their_deadlines_and_is_replaced_when_back(h
 def test_a_restarted_host_router_is_survived_and_each_loss_counted_once(hosts, tmp_path):
     restarted = {}
 
-    def restart(info):
-        pid = watch.started["pids"]["router-h2"]
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[:-1]
-        os.kill(pid, signal.SIGKILL)
-        assert wait_gone([pid], 10) == []
-        with open(tmp_path / "router-h2-again.log", "wb") as log:  # the same command, on the same host
-            p = subprocess.Popen(["ip", "netns", "exec", hosts.names[1], *map(os.fsdecode, argv)], text=True,
-                                 stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL, start_new_session=True)
-        restarted.update(tick=info["tick"], popen=p, ready=next(lines(p.stdout, 60), ""))
+    def restart(info):  # the same command, on the same host
+        p, ready = kill_and_restart(watch.started["pids"]["router-h2"], tmp_path / "router-h2-again.log",
+                                    ["ip", "netns", "exec", hosts.names[1]])
+        restarted.update(tick=info["tick"], popen=p, ready=ready)
 
     watch = Watch([(lambda i: i["tick"] >= AT, restart)])
     try:
         summary = launch(SMALL, LaunchOptions(out_root=tmp_path, run_id="hosts-router", hosts=fleet_hosts(hosts),
                                               replace_lost=True, world=DEADLINES), progress=watch)
     finally:
-        p = restarted.get("popen")
-        if p is not None:  # the test's own process: ended by the test, by PID
-            p.terminate()
-            p.wait(15)
-            p.stdout.close()
+        end(restarted.get("popen"))  # the test's own process: ended by the test, by PID
     assert restarted["ready"].startswith("READY"), restarted
     assert wait_gone(watch.started["pids"].values(), 10) == []
     run_dir = tmp_path / "hosts-router"

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import time
 from pathlib import Path
 
@@ -23,7 +22,7 @@ import pytest
 from foresight.core.nodeopts import AgentOptions, WorldOptions
 from foresight.core.params import Config
 from orchestrator.fleet.launch import LaunchError, LaunchOptions, launch
-from tests.procs import lines, wait_gone
+from tests.procs import end, kill_and_restart, wait_gone
 
 BASE = Config().replace(run__runs=1, obstacles__count=2, run__seed=3, run__method="naive", run__robots=4,
                         run__steps=200)
@@ -56,15 +55,9 @@ def agent_exits(run_dir: Path) -> dict[int, str]:
 def test_a_restarted_router_loses_its_robots_once_and_replacements_carry_the_run(tmp_path, replace):
     again = {}
 
-    def restart(started):
-        pid = started["pids"]["router"]
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[:-1]
-        os.kill(pid, signal.SIGKILL)
-        assert wait_gone([pid], 10) == []
-        with open(tmp_path / "router-again.log", "wb") as log:  # the same command: the same endpoint, users, ACL
-            p = subprocess.Popen(list(map(os.fsdecode, argv)), stdout=subprocess.PIPE, stderr=log, text=True,
-                                 stdin=subprocess.DEVNULL, start_new_session=True)
-        again.update(popen=p, ready=next(lines(p.stdout, 60), ""))
+    def restart(started):  # the same command: the same endpoint, users, ACL
+        p, ready = kill_and_restart(started["pids"]["router"], tmp_path / "router-again.log")
+        again.update(popen=p, ready=ready)
 
     at = At(restart)
     run = f"router-restart-{'r' if replace else 'n'}"
@@ -72,11 +65,7 @@ def test_a_restarted_router_loses_its_robots_once_and_replacements_carry_the_run
         summary = launch(BASE, LaunchOptions(out_root=tmp_path, run_id=run, replace_lost=replace, world=DEADLINES,
                                              agent=AGENTS), progress=at)
     finally:
-        p = again.get("popen")
-        if p is not None:  # the test's own router: ended by the test, by PID
-            p.terminate()
-            p.wait(15)
-            p.stdout.close()
+        end(again.get("popen"))  # the test's own router: ended by the test, by PID
     assert again["ready"].startswith("READY"), again
     assert wait_gone(at.started["pids"].values(), 10) == []
     lost = [e["robot"] for e in summary["lost"]]
