@@ -33,7 +33,8 @@ The batch simulator, in one process (``orchestrator.sim``)
 A fleet, one OS process per robot over Zenoh on 127.0.0.1 (``orchestrator.fleet``)
     ``launch(cfg, LaunchOptions(...))`` -> the summary dict; the run's files are in
     ``summary["run_dir"]`` (``runs/<run-id>/`` under ``LaunchOptions.out_root``).
-    ``attach(router_endpoint, run_id, out_dir)``: record a fleet started elsewhere.
+    ``attach("tcp/HOST:PORT", AttachOptions(run=run_id, out=out_dir))``: record a fleet
+    started elsewhere (``AttachOptions``: ``foresight attach``'s options, the same defaults).
 
 Reading a run (``foresight.rundir``, ``orchestrator.view``)
     ``RunDir(path)``: a run directory's files (``read_summary``, ``read_world``,
@@ -75,6 +76,7 @@ _LAZY: dict[str, str] = {
     "LaunchOptions": "orchestrator.fleet.launch",
     "launch": "orchestrator.fleet.launch",
     "attach": "orchestrator.fleet.attach",
+    "AttachOptions": "foresight.core.nodeopts",
     "RunDir": "foresight.rundir",
     "replay_run": "orchestrator.view.replay",
     "record_run": "orchestrator.view.replay",
@@ -86,6 +88,7 @@ _LAZY: dict[str, str] = {
 }
 
 if TYPE_CHECKING:  # for type checkers and IDEs: the same names, eagerly
+    from foresight.core.nodeopts import AttachOptions
     from foresight.core.scene import StepState
     from foresight.rundir import RunDir
     from orchestrator.fleet.attach import attach
@@ -98,6 +101,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the same names, eagerly
     from orchestrator.view.replay import record_run, replay_run
 
 __all__ = [
+    "AttachOptions",
     "BatchResult",
     "Config",
     "ConfigError",
