@@ -36,15 +36,9 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
              progress: Callable[[int], None] | None = None,
              trajectory_hook: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
              observer: Callable[[int, StepState], None] | None = None) -> BatchResult:
-    """`batch.simulate` for the research runs (the module's docstring), same arguments:
-    cfg.run.runs runs (or the given run indices) of cfg.run.steps steps.
-
-    progress(k) is called with the number of steps just completed (for a progress bar).
-    trajectory_hook(step, robots (R, n, 2), obstacles (R, m, 2)) sees every state.
-    observer(step, state) sees every state as a `foresight.core.scene.StepState` (steps 0..T,
-    in order), with the predicted traces for method "pred"; they are computed only when an
-    observer is given, and observing never changes the result.
-    """
+    """`batch.simulate` for the research runs (the module's docstring): the same arguments,
+    the same result, its docstring says what each is (cfg.run.runs runs, or the given run
+    indices, of cfg.run.steps steps)."""
     if cfg.run.robots > MAX_DENSE_ROBOTS:
         raise ConfigError(f"run.robots = {cfg.run.robots}: method {cfg.run.method!r} and sensing delay run on the "
                           f"all-pairs step (quadratic in n), at most {MAX_DENSE_ROBOTS} robots")
