@@ -14,9 +14,12 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from foresight import wire
+from foresight.core.nodeopts import WorldOptions
 from foresight.core.params import Config, config_from_mapping
 
 __all__ = ["JoinTerms"]
+
+_WORLD = WorldOptions()  # the world's defaults (foresight/core/nodeopts.py), for a reply's absent fields
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -32,10 +35,11 @@ class JoinTerms:
     cfg: Config  # the run's parameters
     cell_size: float  # side of the spatial cells (arena units)
     pose_deadline: float  # lockstep: how long a tick waits for its cell states (s)
-    clock: Literal["lockstep", "realtime"] = "lockstep"  # the run's clock
-    rate: float = 10.0  # realtime: control periods per second
-    expire: float = 0.5  # realtime: a neighbour's pose is used while younger than this (s)
-    relay: bool = False  # realtime: the others' poses come in the world's cell states
+    # a lockstep world leaves out its realtime clock's fields: the world's defaults stand in
+    clock: Literal["lockstep", "realtime"] = "lockstep"  # the run's clock (WorldOptions' default)
+    rate: float = _WORLD.rate  # realtime: control periods per second
+    expire: float = _WORLD.expire  # realtime: a neighbour's pose is used while younger than this (s)
+    relay: bool = False  # realtime: the others' poses come in the world's cell states (absent = false: the wire's rule)
     # derived from the above, once
     sensing_range: float = field(init=False)
     focus_radius: float = field(init=False)  # realtime without relay: sensing range + one step
@@ -60,5 +64,5 @@ class JoinTerms:
         x, y = rep["pos"]
         return cls(id=rep["id"], pos=(x, y), t=rep["t"], m=rep["m"], steps=rep["steps"], cfg=cfg,
                    cell_size=rep["cell_size"], pose_deadline=rep["pose_deadline"],
-                   clock=rep.get("clock", "lockstep"), rate=rep.get("rate", 10.0),
-                   expire=rep.get("expire", 0.5), relay=rep.get("relay", False))
+                   clock=rep.get("clock", "lockstep"), rate=rep.get("rate", _WORLD.rate),
+                   expire=rep.get("expire", _WORLD.expire), relay=rep.get("relay", False))

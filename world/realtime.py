@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 
 from foresight import wire
+from foresight.core.stats import pct_ms
 
-from .record import pct_ms
 from .session import WorldSession
 
 __all__ = ["RealtimeWorld"]

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from foresight.core.control import bound_velocity, displacement, velocity
-from foresight.core.memory import ObstacleMemory
+from foresight.core.memory import ObstacleMemory, newest_records
 from foresight.core.metrics import swept_min_distance
 from foresight.core.params import Config, ConfigError
 from foresight.core.perception import Perception
@@ -36,15 +36,9 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
              progress: Callable[[int], None] | None = None,
              trajectory_hook: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
              observer: Callable[[int, StepState], None] | None = None) -> BatchResult:
-    """`batch.simulate` for the research runs (the module's docstring), same arguments:
-    cfg.run.runs runs (or the given run indices) of cfg.run.steps steps.
-
-    progress(k) is called with the number of steps just completed (for a progress bar).
-    trajectory_hook(step, robots (R, n, 2), obstacles (R, m, 2)) sees every state.
-    observer(step, state) sees every state as a `foresight.core.scene.StepState` (steps 0..T,
-    in order), with the predicted traces for method "pred"; they are computed only when an
-    observer is given, and observing never changes the result.
-    """
+    """`batch.simulate` for the research runs (the module's docstring): the same arguments,
+    the same result, its docstring says what each is (cfg.run.runs runs, or the given run
+    indices, of cfg.run.steps steps)."""
     if cfg.run.robots > MAX_DENSE_ROBOTS:
         raise ConfigError(f"run.robots = {cfg.run.robots}: method {cfg.run.method!r} and sensing delay run on the "
                           f"all-pairs step (quadratic in n), at most {MAX_DENSE_ROBOTS} robots")
@@ -56,7 +50,6 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
     nbr_mask = np.empty((R, n, n), dtype=bool)
     sensed = np.empty((R, n, m), dtype=bool)
     rc = cfg.robot.collision_radius
-    empty_obs = np.zeros((R, n, m, 1, 2))
     late = DelayedSensing(cfg, pos) if cfg.delay.steps > 0 else None
     for t in range(T):
         obs = traj[:, t]  # (R, m, 2)
@@ -75,9 +68,7 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             if observer is not None:  # the traces this step's controller fits, before it moves
                 runs.observe(t, pos, obs, predict_traces(pos, opos, otime, ocount, now, cfg.prediction))
         else:
-            opos = np.broadcast_to(obs_s[:, None, :, None, :], (R, n, m, 1, 2)) if m else empty_obs
-            otime = np.full((R, n, m, 1), sample_t)
-            ocount = sensed.astype(np.int64)
+            opos, otime, ocount = newest_records(np.broadcast_to(obs_s[:, None], (R, n, m, 2)), sample_t, sensed)
             if observer is not None:
                 runs.observe(t, pos, obs)
         perc = Perception(pos, np.asarray(now), nbr_pos, nbr_mask, opos, otime, ocount)

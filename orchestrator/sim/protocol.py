@@ -23,6 +23,7 @@ import numpy as np
 from foresight.core.errors import ForesightError
 from foresight.core.params import Config
 from foresight.core.provenance import provenance
+from foresight.core.seeds import seeds_record
 
 from .batch import BatchResult
 from .variants import Variant, run_variants
@@ -39,8 +40,6 @@ Progress = Callable[[int, int], None]
 # artifact -> file name, in the order they are written; a Report picks its own
 FILES: dict[str, str] = {"table_md": "table.md", "table_csv": "table.csv", "runs_csv": "collisions.csv",
                          "events": "events.csv", "potential": "potential.npz", "provenance": "provenance.json"}
-SEED_DERIVATION = ("SeedSequence(base_seed, spawn_key=(run, stream)); stream 0 obstacles, "
-                   "1 initial robots, 2 respawns")
 
 
 @dataclass(frozen=True)
@@ -79,7 +78,7 @@ def record(res: ExperimentResult) -> dict[str, Any]:
     what it records besides (meta), every variant's config and the seeds."""
     return {**res.provenance, "experiment": res.experiment.name, "seconds": res.seconds, **res.meta,
             "configs": {label: c.to_dict() for label, c in res.configs.items()},
-            "seeds": {"base_seed": res.seed, "derivation": SEED_DERIVATION}}
+            "seeds": seeds_record(res.seed)}
 
 
 def write_runs(res: ExperimentResult, path: Path) -> None:

@@ -4,6 +4,12 @@ import json
 import subprocess
 import sys
 
+import pytest
+
+from foresight.core.nodeopts import AttachOptions, NodeOptionsError
+from foresight.core.seeds import seeds_record
+from orchestrator.cli.fleet import attach_parser, parse_attach
+
 
 def _run(*args, timeout=300):
     return subprocess.run([sys.executable, "-m", "orchestrator", *args], capture_output=True, text=True,
@@ -37,7 +43,7 @@ def test_quick_experiment_writes_every_artifact(tmp_path):
     for name in ("table.md", "table.csv", "collisions.csv", "events.csv", "potential.npz", "provenance.json", "fig8.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     prov = json.loads((tmp_path / "provenance.json").read_text())
-    assert prov["seeds"]["base_seed"] == 2012 and "revision" in prov["git"] and len(prov["configs"]) == 9
+    assert prov["seeds"] == seeds_record(2012) and "revision" in prov["git"] and len(prov["configs"]) == 9
 
 
 def test_record_then_render_through_the_cli(tmp_path):
@@ -147,3 +153,16 @@ def test_bench_scale_world_runs_the_world_bench_in_its_own_process(tmp_path):
     child = subprocess.run([sys.executable, "-m", "world.bench", "--robots", "20"], capture_output=True, text=True,
                            timeout=60)
     assert child.returncode == 2 and "foresight bench scale --world" in child.stderr
+
+
+def test_attach_options_are_its_command_line():
+    """`foresight attach`'s flags, helps and defaults come from AttachOptions (written once)."""
+    o, bus = parse_attach(["--run", "r3", "--connect", "tcp/127.0.0.1:7447", "--world-grace", "2", "--out", "x"])
+    assert o == AttachOptions(run="r3", world_grace=2.0, out="x") and bus.connect == ("tcp/127.0.0.1:7447",)
+    assert (o.linger, o.timeout) == (AttachOptions().linger, AttachOptions().timeout)
+    helps = attach_parser().format_help()
+    assert f"(default: {AttachOptions().world_grace})" in helps and "--ready-file" in helps
+    with pytest.raises(SystemExit):  # --run is required, as before
+        parse_attach(["--connect", "tcp/127.0.0.1:7447"])
+    with pytest.raises(NodeOptionsError, match="--linger"):
+        parse_attach(["--run", "r3", "--connect", "tcp/127.0.0.1:7447", "--linger", "-1"])
