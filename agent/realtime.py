@@ -79,7 +79,7 @@ class RealtimeLoop:
                     old = self.nbrs.get(rid)
                     if t >= too_old and (old is None or t > old[0]):
                         self._keep(rid, old, t, xy[2 * j:2 * j + 2])
-            if obstacles and k == self.obs[0]:
+            if obstacles and self.obs is not None and k == self.obs[0]:
                 self.obs[2].update({o: oxy[2 * j:2 * j + 2] for j, o in enumerate(obstacles)})
 
     # -- one period ------------------------------------------------------------------

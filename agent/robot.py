@@ -71,7 +71,7 @@ class Robot:
         nbr = np.array([robots[k] for k in ids], dtype=float).reshape(len(ids), 2)
         return self._perceive(t, ids, nbr, *self.obstacle_arrays(obstacles))
 
-    def obstacle_arrays(self, obstacles: Mapping[int, Sequence[float]]) -> tuple[np.ndarray, np.ndarray]:
+    def obstacle_arrays(self, obstacles: Mapping[int, Sequence[float] | np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """id -> (2,) position into (m, 2) positions at their id index and (m,) present;
         ids outside 0..m-1 are ignored."""
         obs = np.zeros((self.m, 2))

@@ -17,6 +17,7 @@ docs/protocol.md; the decision itself is agent/robot.py.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import math
 import os
@@ -264,7 +265,7 @@ class AgentSession:
         for ring in list(self.rings.values()):
             for s in ring.drain():
                 self.stats.deliveries += 1
-                receive(self.keys, s.key, lambda key, s=s: self._drained(key, s.payload), self.malformed)
+                receive(self.keys, s.key, functools.partial(self._drained, payload=s.payload), self.malformed)
 
     def _drained(self, key: wire.Key, payload: bytes) -> None:
         if key.kind == "view":

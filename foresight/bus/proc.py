@@ -47,7 +47,8 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
 STOP_GRACE = 10  # s: a node asked to stop that has not exited by then is ended by SIGALRM
 
 
-def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task[Any], grace: int = STOP_GRACE) -> None:
+def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task[Any] | None,
+                         grace: int = STOP_GRACE) -> None:
     """SIGTERM / SIGINT cancel `task` (the node's main task), so `finally` blocks and the
     bus's `__aexit__` run and the session closes cleanly.
 
@@ -56,12 +57,19 @@ def install_stop_signals(loop: asyncio.AbstractEventLoop, task: asyncio.Task[Any
     default action ends the process. So a node whose loop never yields again, or whose
     clean-up hangs, still ends (a world left with no robots once ticked through the rest of
     its run without awaiting anything, deaf to SIGTERM).
+
+    `task` is typically `asyncio.current_task()`; None (called outside a task) is a
+    programming error and raises RuntimeError.
     """
+    if task is None:
+        raise RuntimeError("install_stop_signals: call it from inside the node's main task")
+    main_task = task  # narrowed for the handler
+
     def on_signal(signum: int, frame: FrameType | None) -> None:
         if grace > 0:
             left = signal.alarm(0)  # reads (and cancels) a pending alarm
             signal.alarm(left or grace)  # the first signal arms it; later ones keep its deadline
-        loop.call_soon_threadsafe(task.cancel)
+        loop.call_soon_threadsafe(main_task.cancel)
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         try:

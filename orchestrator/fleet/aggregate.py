@@ -20,7 +20,7 @@ def head(run: str, run_dir: Path, cfg: Config, o: Any, status: str) -> dict[str,
 
 
 def aggregate(run: str, run_dir: Path, cfg: Config, o: Any, endpoint: Any,
-               codes: dict[str, int], monitor: Any, wall: float) -> dict[str, Any]:
+               codes: dict[str, int | None], monitor: Any, wall: float) -> dict[str, Any]:
     rd = RunDir(run_dir)
     world = rd.read_world()
     agents = rd.read_agents()

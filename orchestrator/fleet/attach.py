@@ -246,7 +246,7 @@ class Attach:
             "log_position": self.store.log_position() if self.store is not None else 0,
             "provenance": self.rd.PROVENANCE,
         }
-        if world is not None:
+        if world is not None and self.world_dir is not None:  # a world record is read from world_dir
             summary["world_record"] = {
                 "path": str(self.world_dir / RunDir.WORLD), "collisions": world.get("collisions"),
                 "ticks": world.get("ticks"), "agents_lost": len(world.get("lost", [])),

@@ -94,12 +94,12 @@ def run_barrier(n: int, ticks: int, work: Path, timeout: float = 300.0, layout: 
         echoes = [fleet.start(f"echo-{i}", "orchestrator.fleet.barrier",
                               ["echo", "--run", run, "--connect", endpoint, "--id", str(i), *extra])
                   for i in range(n)]
-        first = read_line(coord.popen, timeout)
+        first = read_line(coord.direct, timeout)
         if '"running"' not in first:
             raise LaunchError(f"barrier N={n}: the coordinator did not start ticking: {first!r}")
         up = time.monotonic() - t0
         mem = _mean_mem([e.pid for e in echoes])
-        line = read_line(coord.popen, timeout)
+        line = read_line(coord.direct, timeout)
     try:
         res = json.loads(line)
     except ValueError:

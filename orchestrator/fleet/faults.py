@@ -143,7 +143,9 @@ class FaultRunner:
     def on_tick(self, t: int, elapsed: float | None = None) -> None:
         """The run reached tick t, `elapsed` seconds after its first tick."""
         def is_due(a: Action) -> bool:
-            return a.at <= t if a.at is not None else elapsed is not None and a.at_seconds <= elapsed
+            if a.at is not None:
+                return a.at <= t
+            return a.at_seconds is not None and elapsed is not None and a.at_seconds <= elapsed
 
         due = [a for a in self.pending if is_due(a)]
         if not due:

@@ -124,7 +124,7 @@ class Placement:
                 else:
                     args += ["--connect-zid", zids[hub.name], "--auth-file", str(access.secrets.file(auth.ROUTER))]
             child = fleet.start(f"router-{h.name}", "foresight.bus.router", args, capture_stdout=True, host=h)
-            line = read_line(child.popen, timeout)
+            line = read_line(child.direct, timeout)
             if not line.startswith("READY"):
                 raise LaunchError(f"the router of host {h.name} did not start; see {child.log}")
         return self

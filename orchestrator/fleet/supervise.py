@@ -23,14 +23,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from foresight.bus.proc import PARENT_ENV
 from foresight.bus.spawn import ForkedProcess, SpawnerClient, SpawnerError
 from foresight.core.errors import ForesightError
 from foresight.rundir import RunDir
 
-__all__ = ["INTERRUPTS", "Child", "Fleet", "LaunchError", "LaunchOptionError", "free_port", "read_line", "wait_exited",
+__all__ = ["INTERRUPTS", "Child", "Fleet", "LaunchError", "LaunchOptionError", "Process", "free_port", "read_line", "wait_exited",
            "watch_exit"]
 
 class LaunchError(ForesightError, RuntimeError):
@@ -47,15 +47,34 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
+class Process(Protocol):
+    """What the launcher needs of a child, whether Popen (started here) or ForkedProcess
+    (forked by the spawner): its pid, its exit code once known, and a way to wait."""
+
+    pid: int
+    returncode: int | None
+
+    def poll(self) -> int | None: ...
+
+    def wait(self, timeout: float | None = None) -> int | None: ...
+
+
 @dataclass
 class Child:
     name: str
-    popen: subprocess.Popen | ForkedProcess
+    popen: subprocess.Popen[bytes] | ForkedProcess
     log: Path
 
     @property
     def pid(self) -> int:
         return self.popen.pid
+
+    @property
+    def direct(self) -> subprocess.Popen[bytes]:
+        """The Popen of a child this launcher started itself (not one the spawner forked)."""
+        if not isinstance(self.popen, subprocess.Popen):
+            raise TypeError(f"{self.name} was forked by the spawner: it has no pipes of its own")
+        return self.popen
 
     @property
     def alive(self) -> bool:
@@ -111,7 +130,7 @@ class Fleet:
         """The agents' zygote (agent/spawner.py), ready to fork agents (on `host`: see `start`)."""
         child = self.start(name, "agent.spawner", [], capture_stdout=True, pipe_stdin=True, host=host)
         try:
-            return SpawnerClient(child.popen, timeout)
+            return SpawnerClient(child.direct, timeout)
         except SpawnerError as e:
             raise LaunchError(f"{e}; see {child.log}") from None
 
@@ -135,7 +154,7 @@ class Fleet:
             child = self.start("router", "foresight.bus.router",
                                ["--listen", endpoint, "--lease-ms", str(self.lease_ms), *(extra or [])],
                                capture_stdout=True)
-            line = read_line(child.popen, timeout)
+            line = read_line(child.direct, timeout)
             if line.startswith("READY"):
                 return endpoint
             self.end(child)  # the port was taken in between, or it failed: try another
@@ -215,8 +234,10 @@ class _Interrupts:
 INTERRUPTS = _Interrupts()
 
 
-def read_line(p: subprocess.Popen, timeout: float) -> str:
+def read_line(p: subprocess.Popen[bytes], timeout: float) -> str:
     """First stdout line of p within timeout ('' on timeout or exit)."""
+    if p.stdout is None:
+        raise ValueError("read_line: the child was started without a stdout pipe")
     with selectors.DefaultSelector() as sel:
         sel.register(p.stdout, selectors.EVENT_READ)
         if not sel.select(timeout):
@@ -224,7 +245,7 @@ def read_line(p: subprocess.Popen, timeout: float) -> str:
     return p.stdout.readline().decode(errors="replace").strip()
 
 
-def watch_exit(p: subprocess.Popen, on_exit: Callable[[], None]) -> Callable[[], None]:
+def watch_exit(p: Process, on_exit: Callable[[], None]) -> Callable[[], None]:
     """Call on_exit() once, on the loop, when p exits (pidfd: no thread, no polling).
     Returns a function that stops watching (idempotent)."""
     loop = asyncio.get_running_loop()
@@ -251,7 +272,7 @@ def watch_exit(p: subprocess.Popen, on_exit: Callable[[], None]) -> Callable[[],
     return stop
 
 
-async def wait_exited(p: subprocess.Popen, timeout: float) -> bool:
+async def wait_exited(p: Process, timeout: float) -> bool:
     if p.poll() is not None:
         return True
     done = asyncio.Event()

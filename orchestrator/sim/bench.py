@@ -19,7 +19,7 @@ from .variants import run_variants
 
 __all__ = ["bench_sim"]
 
-BENCH_VARIANTS = (("voro", {}), ("naive", {}), ("pred", {"prediction__scaling": "poly", "prediction__eta": 0.8}),
+BENCH_VARIANTS: tuple[tuple[str, dict[str, Any]], ...] = (("voro", {}), ("naive", {}), ("pred", {"prediction__scaling": "poly", "prediction__eta": 0.8}),
                   ("pred", {"prediction__scaling": "exp", "prediction__alpha": 0.6}),
                   ("safe", {"prediction__scaling": "poly", "prediction__eta": 0.8}),
                   ("bound", {"prediction__scaling": "poly", "prediction__eta": 0.8}))
@@ -35,12 +35,12 @@ def bench_sim(*, runs: int = 20, steps: int = 300, full: bool = False, workers: 
     for method, over in BENCH_VARIANTS:
         cfg = Config().replace(run__method=method, run__runs=runs, run__steps=steps, run__seed=1, **over)
         simulate(cfg.replace(run__steps=3, run__runs=2))  # compile / load the kernels first
-        best = None
+        best = float("inf")
         for _ in range(3):  # best of three: the machine is shared and noisy
             t0 = time.perf_counter()
             simulate(cfg)
             dt = time.perf_counter() - t0
-            best = dt if best is None else min(best, dt)
+            best = min(best, dt)
         label = method if not over or method != "pred" else f"{method} ({over.get('prediction__scaling')})"
         ms = 1e3 * best / (runs * steps)
         rows.append({"variant": label, "runs": runs, "steps": steps, "ms_per_run_step": ms})

@@ -83,7 +83,7 @@ def simulate_dense(cfg: Config, run_ids: list[int] | np.ndarray | None = None,
             dmin = swept_min_distance(pos[:, :, None, :], new[:, :, None, :],
                                       obs[:, None, :, :], traj[:, t + 1][:, None, :, :])
             hit = dmin < rc  # (R, n, m)
-            hit_robot = hit.any(axis=-1)
+            hit_robot: np.ndarray = np.asarray(hit.any(axis=-1))  # (R, n) bool; asarray: for the type, no copy
             if hit_robot.any():
                 for r, i in zip(*np.nonzero(hit_robot), strict=True):
                     j = int(np.argmin(dmin[r, i]))

@@ -112,9 +112,9 @@ def plot_sweep(res: ExperimentResult, rows: list[dict[str, Any]]) -> Figure:
     a1.legend()
     a1.set_title(title)
     rs = [r for r in rows if r["family"] == "poly"]
-    xs = [r["x"] for r in rs]
-    a2.plot(xs, [r["ratio_vs_voro"] for r in rs], marker="o", color=COLORS["voro"], label="ours / Voro")
-    a2.plot(xs, [r["ratio_vs_naive"] for r in rs], marker="s", color=COLORS["naive"], label="ours / Naiv")
+    poly_x = [r["x"] for r in rs]
+    a2.plot(poly_x, [r["ratio_vs_voro"] for r in rs], marker="o", color=COLORS["voro"], label="ours / Voro")
+    a2.plot(poly_x, [r["ratio_vs_naive"] for r in rs], marker="s", color=COLORS["naive"], label="ours / Naiv")
     a2.axhline(1.0, color="k", lw=0.6, ls=":")
     a2.set_xlabel(xlabel)
     a2.set_ylabel("potential ratio (time mean)")
