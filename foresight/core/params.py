@@ -3,23 +3,26 @@
 Units: lengths in arena units (the octagon has circumradius 18), time in simulation steps.
 Defaults are the calibrated paper setup (see docs/reproduction.md for how each open value
 was chosen; the calibrated ones were fitted on the two baselines only).
+
+The strict reading (unknown keys, types, errors naming the key and the file, TOML files,
+--set items) is foresight.core.config_io's; `config_from_mapping`, `apply_overrides` and
+`load_config` here apply it to Config. A bad value raises ConfigError (defined there).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
 
-from foresight.core.errors import ForesightError
+from foresight.core.config_io import ConfigError, nest_dotted, read_toml, replace_sections
 
 __all__ = [
     "BATCH_ONLY_METHODS", "FLEET_METHODS", "METHODS", "ArenaParams", "Config", "ConfigError", "DelayParams",
     "DensityParams", "ObstacleParams", "PotentialParams", "PredictionParams", "RobotParams", "RunParams",
-    "SafetyParams", "SpawnParams", "load_config", "parse_set_items", "read_toml",
+    "SafetyParams", "SpawnParams", "apply_overrides", "config_from_mapping", "load_config",
 ]
 
 # "safe": the paper's field plus the evasive layer over the predicted traces (foresight.core.safety);
@@ -32,10 +35,6 @@ Scaling = Literal["poly", "exp"]
 SpeedMode = Literal["constant", "saturate"]
 Trace = Literal["parabola", "circle"]
 FirstSight = Literal["static", "disc"]
-
-
-class ConfigError(ForesightError, ValueError):
-    """A configuration value or key is wrong; the message names the key and the source."""
 
 
 def _check(cond: bool, key: str, msg: str) -> None:
@@ -283,58 +282,13 @@ class Config:
         return dataclasses.asdict(self)
 
 
-def _coerce(section: str, key: str, ftype: Any, value: Any, source: str) -> Any:
-    """Check one TOML value against the dataclass field's type (TOML ints may fill floats)."""
-    where = f"{section}.{key} in {source}"
-    if isinstance(value, bool):
-        if ftype != "bool":
-            raise ConfigError(f"{where}: expected {ftype}, got a boolean")
-        return value
-    if ftype == "float":
-        if not isinstance(value, int | float) or not math.isfinite(value):
-            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
-        return float(value)
-    if ftype == "int":
-        if not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return value
-    # Literal string types
-    if not isinstance(value, str):
-        raise ConfigError(f"{where}: expected a string, got {value!r}")
-    return value
-
-
-def _section_types(cls: type) -> dict[str, str]:
-    out = {}
-    for f in fields(cls):
-        t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
-        out[f.name] = t if t in ("float", "int", "bool") else "str"
-    return out
-
-
 def config_from_mapping(data: dict[str, Any], source: str = "<mapping>",
                         base: Config | None = None) -> Config:
-    """Build a Config from a nested mapping; every unknown section or key is an error."""
-    base = base or Config()
-    sections = {f.name: f for f in fields(Config)}
-    kwargs: dict[str, Any] = {}
-    for sname, sval in data.items():
-        if sname not in sections:
-            raise ConfigError(f"unknown section [{sname}] in {source}; known: {sorted(sections)}")
-        if not isinstance(sval, dict):
-            raise ConfigError(f"[{sname}] in {source} must be a table")
-        current = getattr(base, sname)
-        types = _section_types(type(current))
-        vals = {}
-        for k, v in sval.items():
-            if k not in types:
-                raise ConfigError(f"unknown key {sname}.{k} in {source}; known: {sorted(types)}")
-            vals[k] = _coerce(sname, k, types[k], v, source)
-        try:
-            kwargs[sname] = dataclasses.replace(current, **vals)
-        except ConfigError as e:
-            raise ConfigError(f"{e} (in {source})") from None
-    cfg = dataclasses.replace(base, **kwargs)
+    """Build a Config from a nested mapping ({section: {key: value}}: a TOML file's tables,
+    `Config.to_dict()`) over `base` (default: the calibrated defaults); every unknown section
+    or key is an error (config_io.replace_sections). What [density] derives must not be
+    given as well, unless it agrees."""
+    cfg = replace_sections(base or Config(), data, source)
     if cfg.density.robots:
         for sname, key, alt in (("arena", "radius", "density.radius"), ("obstacles", "count", "density.obstacles")):
             given = data.get(sname, {}).get(key)
@@ -346,26 +300,8 @@ def config_from_mapping(data: dict[str, Any], source: str = "<mapping>",
 
 
 def apply_overrides(cfg: Config, dotted: dict[str, Any], source: str = "overrides") -> Config:
-    nested: dict[str, dict[str, Any]] = {}
-    for key, v in dotted.items():
-        sec, _, k = key.partition(".")
-        if not k:
-            raise ConfigError(f"override {key!r} in {source}: expected section.key")
-        nested.setdefault(sec, {})[k] = v
-    return config_from_mapping(nested, source, base=cfg)
-
-
-def read_toml(path: str | Path, error: type[Exception] = ConfigError, what: str = "config file") -> dict[str, Any]:
-    """A TOML file as a dict; a missing or malformed file raises `error` naming the file."""
-    p = Path(path)
-    try:
-        return tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise error(f"{what} not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise error(f"{p}: cannot read it: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise error(f"{p}: not valid TOML: {e}") from None
+    """`cfg` with {"section.key": value} overrides, checked as a file's values are."""
+    return config_from_mapping(nest_dotted(dotted, source), source, base=cfg)
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> Config:
@@ -376,18 +312,3 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> Config:
     if overrides:
         cfg = cfg.replace(**overrides)
     return cfg
-
-
-def parse_set_items(items: list[str] | None) -> dict[str, Any]:
-    """Command-line ``section.key=value`` items -> {dotted key: value}; the value is read as
-    a TOML value (0.5, 3, "poly", true), or taken as a bare string if it is not one."""
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, raw = item.partition("=")
-        if not sep or "." not in key:
-            raise ConfigError(f"--set {item!r}: expected section.key=value")
-        try:
-            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key.strip()] = raw
-    return out

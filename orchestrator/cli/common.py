@@ -9,7 +9,8 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from foresight.core.params import Config, apply_overrides, load_config, parse_set_items
+from foresight.core.config_io import parse_set_items
+from foresight.core.params import Config, apply_overrides, load_config
 
 __all__ = ["add_config_args", "add_live_args", "load_args_config", "progress_bar", "say", "serve_live"]
 

@@ -41,8 +41,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from foresight.core.config_io import read_toml
 from foresight.core.errors import ForesightError
-from foresight.core.params import read_toml
 
 __all__ = ["Action", "FaultPlan", "FaultPlanError", "FaultRunner", "load_plan", "parse_plan"]
 

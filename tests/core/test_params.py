@@ -1,4 +1,5 @@
-"""Strict configuration: unknown keys and bad values name the key and the file."""
+"""Config read strictly: unknown keys and bad values name the key and the file (the rules
+themselves, on a dataclass of their own: test_config_io.py), the defaults, constant density."""
 
 import dataclasses
 
