@@ -1,13 +1,20 @@
-"""The house rules a newcomer relies on, checked: no import cycles, small files.
+"""The house rules a newcomer relies on, checked: no import cycles, small files, a suite
+that leaves the checkout as it found it.
 
 The room contracts (what each package may import) are import-linter's, in pyproject.toml;
 this adds what it does not check: no two modules anywhere import each other, directly or
-through others, and no source file is too long to read in one sitting.
+through others, and no source file is too long to read in one sitting. tests/conftest.py
+checks the last rule at the end of every session (tests/checkout.py); the check itself is
+tested here.
 """
 
+import ast
+import subprocess
 from pathlib import Path
 
 import grimp
+
+from tests.checkout import changes, checkout_state
 
 PACKAGES = ("foresight", "agent", "world", "orchestrator")
 ROOT = Path(__file__).resolve().parent.parent
@@ -15,7 +22,7 @@ MAX_LINES = 400
 
 
 def test_no_module_imports_itself_through_others():
-    g = grimp.build_graph(*PACKAGES, exclude_type_checking_imports=True)
+    g = grimp.build_graph(*PACKAGES, exclude_type_checking_imports=True, cache_dir=None)  # no .grimp_cache/ here
     cycles = set()
     for importer in g.modules:
         for imported in g.find_modules_directly_imported_by(importer):
@@ -37,8 +44,6 @@ def test_no_source_file_is_longer_than_one_sitting():
 def test_node_tests_use_public_interfaces_only():
     """The nodes are tested through what they offer (a session's dispatch, a loop's tick), so
     their insides can change: no test of a node touches a _private name of another object."""
-    import ast
-
     private = []
     for sub in ("agent", "world", "integration"):
         for path in (ROOT / "tests" / sub).rglob("*.py"):
@@ -47,3 +52,40 @@ def test_node_tests_use_public_interfaces_only():
                         and not (isinstance(node.value, ast.Name) and node.value.id == "self")):
                     private.append(f"{path.relative_to(ROOT)}:{node.lineno} .{node.attr}")
     assert not private, f"private names used by node tests: {private}"
+
+
+def _git(repo, *args):
+    subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=repo, check=True,
+                   capture_output=True)
+
+
+def test_the_checkout_check_sees_what_a_test_leaves_and_lets_caches_be(tmp_path):
+    repo = tmp_path / "checkout"
+    (repo / "pkg").mkdir(parents=True)
+    (repo / ".gitignore").write_text("/results/\n__pycache__/\n*.egg-info/\n/.venv/\n")
+    (repo / "pkg" / "mod.py").write_text("x = 1\n")
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "commit", "-q", "-m", "start")
+    (repo / "results").mkdir()
+    (repo / "results" / "old.json").write_text("{}")  # there before the session: not the suite's
+    (repo / ".venv").mkdir()
+    (repo / ".venv" / "pyvenv.cfg").write_text("")
+    before = checkout_state(repo)
+    assert set(before) == {"results/"}
+    assert changes(before, checkout_state(repo)) == []
+    (repo / "pkg" / "__pycache__").mkdir()
+    (repo / "pkg" / "__pycache__" / "mod.kernel-12.py311.nbi").write_text("numba")  # caches may stay
+    (repo / ".pytest_cache").mkdir()
+    (repo / ".venv" / "new.txt").write_text("the environment, not the checkout")
+    assert changes(before, checkout_state(repo)) == []
+    (repo / "results" / "new.json").write_text("{}")  # into a directory that was there already
+    (repo / "build").mkdir()
+    (repo / "build" / "lib.txt").write_text("x")
+    (repo / "foresight.egg-info").mkdir()
+    (repo / "foresight.egg-info" / "PKG-INFO").write_text("x")
+    (repo / "pkg" / "mod.py").write_text("x = 2\n")  # a tracked file changed
+    assert changes(before, checkout_state(repo)) == ["added build/", "added foresight.egg-info/",
+                                                    "added pkg/mod.py", "changed results/: results/new.json"]
+    (tmp_path / "plain").mkdir()
+    assert checkout_state(tmp_path / "plain") is None  # an unpacked source tree: nothing to compare
