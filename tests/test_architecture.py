@@ -1,11 +1,11 @@
-"""The house rules a newcomer relies on, checked: no import cycles, small files, a suite
-that leaves the checkout as it found it.
+"""The house rules a newcomer relies on, checked: no import cycles, small files, tests
+through public names, a suite that leaves the checkout as it found it.
 
 The room contracts (what each package may import) are import-linter's, in pyproject.toml;
 this adds what it does not check: no two modules anywhere import each other, directly or
-through others, and no source file is too long to read in one sitting. tests/conftest.py
-checks the last rule at the end of every session (tests/checkout.py); the check itself is
-tested here.
+through others, no source file is too long to read in one sitting, and no test reaches
+for a _private name. tests/conftest.py checks the last rule at the end of every session
+(tests/checkout.py); the check itself is tested here.
 """
 
 import ast
@@ -41,17 +41,24 @@ def test_no_source_file_is_longer_than_one_sitting():
     assert not long, f"split these (over {MAX_LINES} lines): {long}"
 
 
-def test_node_tests_use_public_interfaces_only():
-    """The nodes are tested through what they offer (a session's dispatch, a loop's tick), so
-    their insides can change: no test of a node touches a _private name of another object."""
+def test_tests_use_public_interfaces_only():
+    """Every test goes through what the code offers (a session's dispatch, a loop's tick, a
+    module's functions), so the insides can change: no test touches a _private attribute of
+    another object or imports a _private name, in any test directory. The oracles in
+    tests/orchestrator need no exemption: allpairs.py holds a frozen copy of the old
+    all-pairs step, and it, bit_identity.py and lockstep.py call only public names."""
     private = []
-    for sub in ("agent", "world", "integration"):
-        for path in (ROOT / "tests" / sub).rglob("*.py"):
-            for node in ast.walk(ast.parse(path.read_text())):
-                if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
-                        and not (isinstance(node.value, ast.Name) and node.value.id == "self")):
-                    private.append(f"{path.relative_to(ROOT)}:{node.lineno} .{node.attr}")
-    assert not private, f"private names used by node tests: {private}"
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        where = path.relative_to(ROOT)
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                    and not (isinstance(node.value, ast.Name) and node.value.id == "self")):
+                private.append(f"{where}:{node.lineno} .{node.attr}")
+            elif isinstance(node, ast.ImportFrom | ast.Import):
+                names = [a.name for a in node.names] + ([node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+                private += [f"{where}:{node.lineno} import {n}" for n in names
+                            if any(p.startswith("_") and not p.startswith("__") for p in n.split("."))]
+    assert not private, f"private names used by tests: {private}"
 
 
 def _git(repo, *args):

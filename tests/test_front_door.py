@@ -48,10 +48,14 @@ def test_every_public_name_resolves_in_a_fresh_interpreter_and_dir_lists_it():
 
 
 def test_the_lazy_names_are_the_objects_where_they_live():
-    """Re-exported, not copied: foresight.X is the very object its module defines."""
-    for name, where in foresight._LAZY.items():
-        module, _, attr = where.partition(":")
-        assert getattr(foresight, name) is getattr(importlib.import_module(module), attr or name), name
+    """Re-exported, not copied: foresight.X is the very object its module defines. The lazy
+    names are those a fresh `import foresight` lists (dir) but has not imported yet."""
+    lazy = json.loads(_fresh("import json, foresight\n"
+                             "print(json.dumps(sorted(set(dir(foresight)) - set(vars(foresight)))))"))
+    assert "simulate" in lazy and "launch" in lazy  # the check saw them
+    for name in lazy:
+        obj = getattr(foresight, name)
+        assert obj is getattr(importlib.import_module(obj.__module__), obj.__name__), name
         assert name in foresight.__all__, f"{name} is lazily importable but not in __all__"
     assert foresight.load_recording is importlib.import_module("orchestrator.view.render").load
     assert foresight.Config is importlib.import_module("foresight.core.params").Config

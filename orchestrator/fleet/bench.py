@@ -48,7 +48,7 @@ from orchestrator.fleet.layout import fleet_layout
 from .launch import LaunchOptions, launch
 from .supervise import Fleet, LaunchError, read_line
 
-__all__ = ["KINDS", "bench_fleet", "fleet_config", "footer", "memory_kib", "run_barrier", "run_fleet", "table"]
+__all__ = ["KINDS", "bench_fleet", "fleet_config", "footer", "memory_kib", "percent_of", "run_barrier", "run_fleet", "table"]
 
 # the three runs per N, in the order they run and are reported
 KINDS = {"barrier": "bare barrier", "traffic": "same-traffic barrier", "fleet": "fleet"}
@@ -188,7 +188,9 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _percent(fleet: dict[str, Any], ref: dict[str, Any]) -> float | None:
+def percent_of(fleet: dict[str, Any], ref: dict[str, Any]) -> float | None:
+    """The fleet's tick rate as a percentage of a barrier's (a row's percent_of_barrier and
+    percent_of_traffic), to 0.1; None if either rate is missing or the barrier's is 0."""
     f, b = fleet["ticks_per_second"], ref["ticks_per_second"]
     return round(100.0 * f / b, 1) if f is not None and b else None
 
@@ -220,7 +222,7 @@ def bench_fleet(*, sizes: list[int] | None = None, method: str = "pred", obstacl
             med = {kind: _median_row(rs) for kind, rs in runs.items()}
             b, tr, f = med["barrier"], med["traffic"], med["fleet"]
             rows.append({"robots": n, "steps": n_steps, "barrier_ticks": ticks, **med,
-                         "percent_of_barrier": _percent(f, b), "percent_of_traffic": _percent(f, tr),
+                         "percent_of_barrier": percent_of(f, b), "percent_of_traffic": percent_of(f, tr),
                          "load_average": [round(x, 2) for x in os.getloadavg()], "load_average_before": load0,
                          "repeats": runs})
             say(f"N={n}: bare barrier {b['ticks_per_second']} ticks/s, same-traffic barrier {tr['ticks_per_second']} "

@@ -20,7 +20,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from foresight.core.params import Config
 from foresight.core.scene import DT
 from orchestrator.sim.batch import simulate
-from tests.orchestrator.test_live import WsClient, _ops
+from tests.orchestrator.test_live import WsClient, text_ops
 from tests.procs import lines, wait_gone
 
 pytestmark = pytest.mark.timeout(180)
@@ -70,7 +70,7 @@ def test_a_viewer_watches_a_running_fleet(tmp_path):
         port = int(_stderr_line(p, r"live view on ws://127\.0\.0\.1:(\d+)", 60).group(1))
         client = WsClient(port)
         client.sock.settimeout(60)  # the fleet starts only after the subscription: allow its start-up
-        channels = {c["topic"]: c["id"] for msg in _ops(client, "advertise")["advertise"] for c in msg["channels"]}
+        channels = {c["topic"]: c["id"] for msg in text_ops(client, "advertise")["advertise"] for c in msg["channels"]}
         subs = dict(enumerate(TOPICS, start=1))
         # one subscribe op for all: the launcher holds the fleet until it sees a subscription
         client.send_json({"op": "subscribe", "subscriptions": [{"id": i, "channelId": channels[t]}

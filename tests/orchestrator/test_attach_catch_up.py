@@ -48,14 +48,14 @@ def test_the_log_is_read_page_by_page_to_its_end_and_not_again(tmp_path):
     log = [_collision(t, t % 7) for t in range(600)]  # three pages of at most 256
     a = _attach(tmp_path)
     bus = LogBus(log)
-    asyncio.run(a._catch_up(bus))
+    asyncio.run(a.mon.catch_up(bus))
     assert bus.asked == [0, 256, 512] and a.store.log_position() == 600 and len(a.store.events()) == 600
     a.store.close()
     # started again: from the stored position, with what was added meanwhile
     log += [_collision(600 + t, 1) for t in range(5)]
     again = _attach(tmp_path)
     bus = LogBus(log)
-    asyncio.run(again._catch_up(bus))
+    asyncio.run(again.mon.catch_up(bus))
     assert bus.asked == [600] and again.store.log_position() == 605 and again.mon.restored == 600
     assert again.mon.from_log == 5 and len(again.store.events()) == 605
     again.store.close()
@@ -64,11 +64,11 @@ def test_the_log_is_read_page_by_page_to_its_end_and_not_again(tmp_path):
 def test_no_answer_a_shorter_log_and_a_hostile_answer(tmp_path):
     a = _attach(tmp_path)
     a.store.set_log_position(50)
-    asyncio.run(a._catch_up(LogBus([], answer=False)))  # no world yet: nothing read, the position kept
+    asyncio.run(a.mon.catch_up(LogBus([], answer=False)))  # no world yet: nothing read, the position kept
     assert a.store.log_position() == 50
     log = [_collision(t, 0) for t in range(10)]
     bus = LogBus(log, junk=[b"\xc1", wire.encode("event_page", seq=1, time=1.0, since=3, total=9, events=[])])
-    asyncio.run(a._catch_up(bus))  # 10 < 50: another world's log, read from 0; the junk replies counted
+    asyncio.run(a.mon.catch_up(bus))  # 10 < 50: another world's log, read from 0; the junk replies counted
     assert bus.asked == [50, 0] and a.store.log_position() == 10 and len(a.store.events()) == 10
     assert a.mon.malformed == 4  # two junk replies, each asked twice
     a.store.close()

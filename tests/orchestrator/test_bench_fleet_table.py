@@ -1,7 +1,7 @@
 """`foresight bench fleet`'s table: one line per N and run, the fleet's share of each barrier on
 that barrier's line (no processes: a made-up result)."""
 
-from orchestrator.fleet.bench import _percent, footer, table
+from orchestrator.fleet.bench import footer, percent_of, table
 
 
 def _run(rate, p50, deliveries, mem=None, cpu=None):
@@ -12,7 +12,7 @@ def _run(rate, p50, deliveries, mem=None, cpu=None):
 def test_table_gives_the_fleet_as_a_share_of_each_barrier():
     bare, traffic, fleet = _run(134.8, 7.0, 1.0), _run(50.6, 19.0, 8.2), _run(38.0, 25.0, 7.9, {"pss": 8.8, "rss": 86.0}, 1.482)
     row = {"robots": 80, "barrier": bare, "traffic": traffic, "fleet": fleet, "load_average": [3.14, 2.0, 1.0],
-           "percent_of_barrier": _percent(fleet, bare), "percent_of_traffic": _percent(fleet, traffic)}
+           "percent_of_barrier": percent_of(fleet, bare), "percent_of_traffic": percent_of(fleet, traffic)}
     assert (row["percent_of_barrier"], row["percent_of_traffic"]) == (28.2, 75.1)
     lines = table([row]).splitlines()
     assert len(lines) == 2 + 3
@@ -22,8 +22,8 @@ def test_table_gives_the_fleet_as_a_share_of_each_barrier():
 
 
 def test_a_missing_rate_gives_no_share():
-    assert _percent(_run(None, 1.0, 1.0), _run(10.0, 1.0, 1.0)) is None
-    assert _percent(_run(5.0, 1.0, 1.0), _run(0.0, 1.0, 1.0)) is None
+    assert percent_of(_run(None, 1.0, 1.0), _run(10.0, 1.0, 1.0)) is None
+    assert percent_of(_run(5.0, 1.0, 1.0), _run(0.0, 1.0, 1.0)) is None
 
 
 def test_footer_names_the_machine_and_its_load():

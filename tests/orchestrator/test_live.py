@@ -124,7 +124,7 @@ def client(server):
         c.close()
 
 
-def _ops(client, until: str) -> dict[str, list]:
+def text_ops(client, until: str) -> dict[str, list]:
     """Text ops received up to and including the first `until`."""
     seen: dict[str, list] = {}
     while until not in seen:
@@ -137,7 +137,7 @@ def _ops(client, until: str) -> dict[str, list]:
 
 def test_live_server_is_on_loopback_and_advertises_the_channels(server, client):
     assert server.url == f"ws://127.0.0.1:{server.port}"
-    ops = _ops(client, "advertise")
+    ops = text_ops(client, "advertise")
     assert "time" in ops["serverInfo"][0]["capabilities"]
     channels = {c["topic"]: c for msg in ops["advertise"] for c in msg["channels"]}
     assert {"/arena", "/robots", "/obstacles", "/predictions", "/collisions", "/events", "/log",
@@ -147,7 +147,7 @@ def test_live_server_is_on_loopback_and_advertises_the_channels(server, client):
 
 
 def test_a_client_receives_the_swarm_live(server, client, states):
-    ops = _ops(client, "advertise")
+    ops = text_ops(client, "advertise")
     channels = {c["topic"]: c for msg in ops["advertise"] for c in msg["channels"]}
     subs = {1: "/robots", 2: "/arena", 3: "/metrics"}
     client.send_json({"op": "subscribe", "subscriptions": [
@@ -182,7 +182,7 @@ def test_a_client_receives_the_swarm_live(server, client, states):
 def test_late_subscribers_get_the_arena_again(server, client, states):
     for k, s in states[:3]:  # the outline went out at step 0, before anyone listened
         server(k, s)
-    ops = _ops(client, "advertise")
+    ops = text_ops(client, "advertise")
     arena = next(c["id"] for msg in ops["advertise"] for c in msg["channels"] if c["topic"] == "/arena")
     client.send_json({"op": "subscribe", "subscriptions": [{"id": 9, "channelId": arena}]})
     assert server.wait_for_client(TIMEOUT, ("/arena",))

@@ -216,36 +216,47 @@ def test_every_thins_the_scene_but_keeps_events_and_metrics(tmp_path, observed):
     assert count["/metrics"] == len(res.metric_steps)
 
 
-def test_fast_encoding_is_byte_identical_to_the_sdk(tmp_path):
+def test_fast_encoding_is_byte_identical_to_the_sdk(tmp_path, observed):
+    """The recorder's tiled protobuf encoding of /robots, /sensing and /predictions, read back
+    raw from the file, equals what the foxglove SDK encodes for the same SceneUpdate."""
     from foxglove import messages as m
 
-    rec = McapRecorder(tmp_path / "x.mcap", SMALL)
-    try:
-        sc = rec.scene
-        xy = np.array([[1.5, -2.25], [3.0, 4.0]], dtype=np.float32)
-        ori = m.Quaternion(w=1.0)
-        sdk = b"".join(m.SceneEntity(spheres=[m.SpherePrimitive(
-            pose=m.Pose(position=m.Vector3(x=x, y=y), orientation=ori), size=m.Vector3(x=0.3, y=0.3, z=0.3),
-            color=m.Color(r=0.15, g=0.45, b=0.95, a=1.0))]).encode() for x, y in xy.tolist())
-        assert sc._robots.encode(xy) == sdk
-        d = 2 * SMALL.robot.sensing_range
-        disk = m.CylinderPrimitive(pose=m.Pose(position=m.Vector3(x=1.5, y=-2.25), orientation=ori),
-                                   size=m.Vector3(x=d, y=d, z=0.01), color=m.Color(r=0.3, g=0.6, b=1.0, a=0.05))
-        assert sc._disks.encode(xy[:1]) == m.SceneEntity(cylinders=[disk]).encode()
-        k = sc.trace_points
-        vals = np.concatenate([np.arange(1, 2 * k + 1, dtype=float) / 4, np.linspace(1.0, 0.25, k)])[None]
-        line = m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, thickness=0.06,
-                               points=[m.Point3(x=vals[0, 2 * i], y=vals[0, 2 * i + 1]) for i in range(k)],
-                               colors=[m.Color(r=1.0, g=0.55, a=vals[0, 2 * k + i]) for i in range(k)])
-        assert sc._traces.encode(vals) == m.SceneEntity(lines=[line]).encode()
-        head = m.SceneEntity(timestamp=m.Timestamp(1, 500_000_000), frame_id="arena", id="robots",
-                             spheres=[m.SpherePrimitive(pose=m.Pose(position=m.Vector3(x=1.5, y=-2.25),
-                                                                    orientation=ori),
-                                                        size=m.Vector3(x=0.3, y=0.3, z=0.3),
-                                                        color=m.Color(r=0.15, g=0.45, b=0.95, a=1.0))])
-        assert sc._update(15, "robots", sc._robots.encode(xy[:1])) == m.SceneUpdate(entities=[head]).encode()
-    finally:
-        rec.close()
+    _, states = observed
+    path = tmp_path / "x.mcap"
+    with McapRecorder(path, SMALL, run=1, sensing_disks=True) as rec:
+        for k, s in states[:8]:
+            rec(k, s)
+        trace_values = rec.scene.trace_values  # the (float32 points, 1/64 weights) the file holds
+    with open(path, "rb") as f:
+        raw = {(ch.topic, msg.log_time): msg.data for _, ch, msg in make_reader(f).iter_messages()}
+    ori = m.Quaternion(w=1.0)
+    d = 2 * SMALL.robot.sensing_range
+    k = 16
+    lines = 0
+    for step, s in states[:8]:
+        ns = round(step * DT * 1e9)
+
+        def update(eid, ns=ns, **primitives):
+            return m.SceneUpdate(entities=[m.SceneEntity(timestamp=m.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000),
+                                                         frame_id="arena", id=eid, **primitives)]).encode()
+
+        xy = s.robots[1].astype(np.float32).tolist()
+        spheres = [m.SpherePrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y), orientation=ori),
+                                     size=m.Vector3(x=0.3, y=0.3, z=0.3), color=m.Color(r=0.15, g=0.45, b=0.95, a=1.0))
+                   for x, y in xy]
+        disks = [m.CylinderPrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y), orientation=ori),
+                                     size=m.Vector3(x=d, y=d, z=0.01), color=m.Color(r=0.3, g=0.6, b=1.0, a=0.05))
+                 for x, y in xy]
+        vals = ([] if s.predictions is None else
+                trace_values(s.predictions.select(s.predictions.index[:, 0] == 1)).tolist())
+        traces = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, thickness=0.06,
+                                  points=[m.Point3(x=v[2 * i], y=v[2 * i + 1]) for i in range(k)],
+                                  colors=[m.Color(r=1.0, g=0.55, a=v[2 * k + i]) for i in range(k)]) for v in vals]
+        lines += len(traces)
+        assert raw["/robots", ns] == update("robots", spheres=spheres)
+        assert raw["/sensing", ns] == update("sensing", cylinders=disks)
+        assert raw["/predictions", ns] == update("predictions", lines=traces)
+    assert lines > 0  # some traces were compared, not only empty entities
 
 
 def test_a_launcher_can_feed_hand_built_states(tmp_path):
