@@ -80,6 +80,7 @@ class AuthError(ForesightError, ValueError):
 
 
 def robot_user(rid: int) -> str:
+    """The user name of robot `rid`: ``robot-<rid>``."""
     return f"robot-{int(rid)}"
 
 
@@ -103,6 +104,7 @@ class Credential:
     password: str = field(repr=False)
 
     def line(self) -> str:
+        """The ``user:password`` line of a credentials file."""
         return f"{self.user}:{self.password}"
 
 
@@ -290,12 +292,15 @@ class RunSecrets:
 
     @property
     def users_file(self) -> Path:
+        """The router's user dictionary: every user of the run."""
         return self.directory / "users"
 
     def file(self, user: str) -> Path:
+        """The credential file of one node's `user` (raises AuthError for an unknown role)."""
         return self.directory / _check_user(user)
 
     def create(self, users: Iterable[str]) -> RunSecrets:
+        """Issue fresh credentials for `users` and write their files (0600, the directory 0700)."""
         creds = issue(users)
         self.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
         os.chmod(self.directory, 0o700)

@@ -1,22 +1,20 @@
 """The callback -> asyncio bridge: one Zenoh session per process, used from one event loop.
 
-Zenoh runs callbacks on its own threads. Ours only hand off: they copy the key and the
-payload bytes out of the sample and `Inbox.push` them (a deque append); no Zenoh call, no
-blocking, no decoding there. The loop is woken (`call_soon_threadsafe`) only when its
-consumer waits for what just arrived: an *urgent* item (a tick, a liveliness change, a
-query), or the n-th item of a batch it asked for. A fleet tick is a burst of messages per
-process; waking the loop once per burst instead of once per message is most of the cost of
-a message on a loaded 2-core machine. Everything else (put, get, declarations, replies)
-happens on the loop thread.
+Zenoh runs callbacks on its own threads. Ours only hand off: they copy the key and the payload bytes
+out of the sample and `Inbox.push` them (a deque append); no Zenoh call, no blocking, no decoding
+there. The loop is woken (`call_soon_threadsafe`) only when its consumer waits for what just
+arrived: an *urgent* item (a tick, a liveliness change, a query), or the n-th item of a batch it
+asked for. A fleet tick is a burst of messages per process; waking the loop once per burst instead
+of once per message is most of the cost of a message on a loaded 2-core machine. Everything else
+(put, get, declarations, replies) happens on the loop thread.
 
-`Bus.ring` subscriptions go further: their samples stay in a Zenoh ring channel (Rust side,
-no Python on the receive thread at all) until the loop drains them. The lockstep protocol
-uses them for the world's cell states, which always arrive before the tick that wakes the
-robot (docs/protocol.md, section 8).
+`Bus.ring` subscriptions go further: their samples stay in a Zenoh ring channel (Rust side, no Python on
+the receive thread at all) until the loop drains them. The lockstep protocol uses them for the world's
+cell states, which always arrive before the tick that wakes the robot (docs/protocol.md, section 8).
 
-Queries: a `Query` stays valid while we hold it, so it is handed to the loop like a
-sample and answered there (`IncomingQuery.reply`), then dropped (finalized) so the
-querier is not left hanging; an unanswered query is dropped when the bus closes.
+Queries: a `Query` stays valid while we hold it, so it is handed to the loop like a sample and
+answered there (`IncomingQuery.reply`), then dropped (finalized) so the querier is not left
+hanging; an unanswered query is dropped when the bus closes.
 """
 
 from __future__ import annotations
@@ -63,10 +61,12 @@ class IncomingQuery:
         self.key, self.payload = key, payload
 
     def reply(self, key: str, payload: bytes) -> None:
+        """Send one reply (on the loop thread); nothing once closed."""
         if self._query is not None:
             self._query.reply(key, payload)
 
     def close(self) -> None:
+        """Finalize the query (the querier's get ends); idempotent."""
         if self._query is not None:
             q, self._query = self._query, None
             q.drop()  # type: ignore[no-untyped-call]  # zenoh's stub leaves drop() untyped
@@ -94,6 +94,7 @@ class Inbox:
         self._scheduled = False  # a wake-up is on its way to the loop
 
     def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The loop that a push wakes (set by the subscription that feeds this inbox)."""
         self._loop = loop
 
     def push(self, item: Any, urgent: bool = True) -> None:
@@ -172,6 +173,7 @@ class Inbox:
         return self.drain()
 
     async def get(self) -> Any:
+        """The next item, waiting as long as it takes (on the loop)."""
         while not self._items:
             await self.wait(None, 1)
         item = self._items.popleft()
@@ -180,6 +182,7 @@ class Inbox:
         return item
 
     def get_nowait(self) -> Any:
+        """The next item; raises asyncio.QueueEmpty if there is none."""
         try:
             return self._items.popleft()
         except IndexError:
@@ -227,6 +230,7 @@ class Ring:
         self._bus, self._sub, self.key = bus, sub, key
 
     def drain(self) -> list[Sample]:
+        """Every sample queued since the last drain, oldest first (on the loop; [] once undeclared)."""
         out: list[Sample] = []
         sub = self._sub
         if sub is None:
@@ -236,6 +240,7 @@ class Ring:
         return out
 
     def undeclare(self) -> None:
+        """End the subscription now rather than when the bus closes; idempotent."""
         if self._sub is not None:
             sub, self._sub = self._sub, None
             self._bus._entities.remove(sub)
@@ -243,11 +248,9 @@ class Ring:
 
 
 class Bus:
-    """`async with Bus(BusConfig(...)) as bus:` one session, closed on exit.
-
-    Declared entities are owned by the bus and undeclared on exit; `subscribe` etc.
-    return a handle whose `undeclare()` releases one earlier.
-    """
+    """`async with Bus(BusConfig(...)) as bus:` one session, closed on exit. Declared entities
+    are owned by the bus and undeclared on exit; `subscribe` etc. return a handle whose
+    `undeclare()` releases one earlier."""
 
     def __init__(self, config: BusConfig) -> None:
         self.config = config
@@ -271,6 +274,7 @@ class Bus:
         self.close()
 
     def close(self) -> None:
+        """Undeclare everything and close the session (a close that times out is logged, not raised)."""
         for ent in reversed(self._entities):
             try:
                 ent.undeclare()
@@ -287,6 +291,7 @@ class Bus:
 
     @property
     def session(self) -> zenoh.Session:
+        """The open zenoh.Session; raises BusError before open or after close."""
         if self._session is None:
             raise BusError("the bus is not open")
         return self._session
@@ -300,6 +305,7 @@ class Bus:
 
     @property
     def zid(self) -> str:
+        """This session's Zenoh id (hex)."""
         return str(self.session.zid())
 
     # -- pub/sub ----------------------------------------------------------------------
@@ -335,6 +341,7 @@ class Bus:
 
     # -- query/reply -----------------------------------------------------------------
     def queryable(self, keyexpr: str, inbox: Inbox) -> _Handle:
+        """Queries on `keyexpr` go to `inbox` as IncomingQuery, to answer on the loop."""
         inbox.bind(self.loop)
         return self._own(self.session.declare_queryable(keyexpr, _direct(_query_handoff(inbox))))
 

@@ -21,6 +21,7 @@ __all__ = ["Clock", "LoopClock", "wait_inbox"]
 
 
 class Clock(Protocol):
+    """What a node's loop reads time from: `LoopClock`, or a test's manual clock."""
     def now(self) -> float:
         """Seconds: monotonic, on the scale of the wire's `time` stamps."""
         ...
@@ -38,6 +39,7 @@ class LoopClock:
         self.offset = time.time() - time.monotonic()
 
     def now(self) -> float:
+        """Seconds since the Unix epoch, monotonic (never jumps)."""
         return time.monotonic() + self.offset
 
     def loop_time(self, t: float) -> float:
@@ -45,6 +47,7 @@ class LoopClock:
         return t - self.offset
 
     async def sleep_until(self, t: float) -> None:
+        """Return once now() >= t (at once if it already is)."""
         await asyncio.sleep(max(0.0, t - self.now()))
 
 

@@ -30,6 +30,7 @@ _ZID = re.compile(r"[1-9a-f][0-9a-f]{0,31}")  # Zenoh refuses a leading 0
 
 
 class BusConfigError(ForesightError, ValueError):
+    """A session configuration that cannot work (bad endpoint, id, credential file)."""
     pass
 
 
@@ -123,6 +124,7 @@ class BusConfig:
         return f"{self.mode} {', '.join(self.connect or self.listen)}{who}"
 
     def zenoh_config(self) -> zenoh.Config:
+        """`items()` as a zenoh.Config (raises BusConfigError as items() does)."""
         cfg = zenoh.Config()
         for path, value in self.items().items():
             cfg.insert_json5(path, json.dumps(value))
@@ -179,6 +181,7 @@ def parse_node_command(options_cls: type[T], prog: str, description: str,
 
 
 def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
+    """The BusConfig of the flags `add_bus_args` defines."""
     return BusConfig(mode=args.mode, connect=tuple(args.connect), listen=tuple(args.listen),
                      lease_ms=args.lease_ms, auth_file=args.auth_file, auth_user=args.auth_user,
                      tls_ca=args.tls_ca, tls_cert=args.tls_cert, tls_key=args.tls_key)

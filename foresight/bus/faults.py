@@ -33,6 +33,9 @@ __all__ = ["FaultCounters", "FaultWindow", "FaultyBus", "windows_from_json"]
 
 @dataclass(frozen=True, kw_only=True)
 class FaultWindow:
+    """Faults from tick `start` to `until` (exclusive; None: to the end): drop
+    probabilities in [0, 1], delays in seconds. Raises ValueError out of range."""
+
     start: int
     until: int | None = None
     drop_out: float = 0.0
@@ -51,6 +54,7 @@ class FaultWindow:
             raise ValueError(f"need 0 <= from < until, got {self.start}, {self.until}")
 
     def active(self, t: int) -> bool:
+        """Whether tick `t` falls in the window."""
         return self.start <= t and (self.until is None or t < self.until)
 
 
@@ -77,6 +81,7 @@ class FaultCounters:
         self.dropped_out = self.dropped_in = self.delayed_out = self.delayed_in = 0
 
     def as_dict(self) -> dict[str, int]:
+        """dropped_out, dropped_in, delayed_out, delayed_in."""
         return dict(self.__dict__)
 
 
@@ -107,6 +112,7 @@ class FaultyBus:
 
     # -- outgoing --------------------------------------------------------------------
     def put(self, key: str, payload: bytes, drop: bool = False) -> None:
+        """The inner put, unless the window drops it or holds it back `delay_out` s (on the loop)."""
         w = self._window()
         if w is not None:
             if self._drop(w.drop_out):
@@ -127,22 +133,28 @@ class FaultyBus:
     # -- incoming --------------------------------------------------------------------
     def subscribe(self, keyexpr: str, inbox: Receiver, urgent: bool = True,
                   max_payload: int | None = None) -> Handle:
+        """The inner subscribe, its samples dropped or delayed on their way to `inbox`."""
         return self._bus.subscribe(keyexpr, _FaultyInbox(self, inbox), urgent, max_payload)
 
     def ring(self, keyexpr: str, capacity: int = 64) -> _FaultyRing:
+        """The inner ring, its samples dropped or held back as they are drained."""
         return _FaultyRing(self, self._bus.ring(keyexpr, capacity))
 
     # -- untouched: joining and liveliness (a fault plan's kill / stop act on those) ----
     def queryable(self, keyexpr: str, inbox: Inbox) -> Handle:
+        """The inner bus's, untouched."""
         return self._bus.queryable(keyexpr, inbox)
 
     async def get(self, selector: str, payload: bytes | None = None, timeout: float = 5.0) -> list[Sample]:
+        """The inner bus's, untouched (joining is never faulted)."""
         return await self._bus.get(selector, payload, timeout)
 
     def declare_token(self, key: str) -> Handle:
+        """The inner bus's, untouched."""
         return self._bus.declare_token(key)
 
     def watch_liveliness(self, keyexpr: str, inbox: Inbox, history: bool = True) -> Handle:
+        """The inner bus's, untouched."""
         return self._bus.watch_liveliness(keyexpr, inbox, history)
 
 

@@ -24,7 +24,9 @@ __all__ = ["BusLike", "Handle", "Receiver", "RingLike"]
 class Handle(Protocol):
     """A declaration (subscription, queryable, token): held until undeclared or the bus closes."""
 
-    def undeclare(self) -> None: ...
+    def undeclare(self) -> None:
+        """Release the declaration now, before the bus closes."""
+        ...
 
 
 class RingLike(Handle, Protocol):
@@ -46,28 +48,46 @@ class Receiver(Protocol):
 
     oversize: int  # payloads over the subscription's max_payload, dropped before the hand-off
 
-    def bind(self, loop: asyncio.AbstractEventLoop) -> None: ...
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The loop to wake when an item arrives."""
+        ...
 
-    def push(self, item: Any, urgent: bool = True) -> None: ...
+    def push(self, item: Any, urgent: bool = True) -> None:
+        """Any thread: queue `item`; urgent ones wake a waiting consumer."""
+        ...
 
 
 class BusLike(Protocol):
     """A node's session with the run, as the node sees it (the methods' doc is `Bus`'s)."""
 
-    def put(self, key: str, payload: bytes, drop: bool = False) -> None: ...
+    def put(self, key: str, payload: bytes, drop: bool = False) -> None:
+        """Publish `payload` on `key`; drop=True: may be dropped under congestion."""
+        ...
 
     def subscribe(self, keyexpr: str, inbox: Receiver, urgent: bool = True,
-                  max_payload: int | None = None) -> Handle: ...
+                  max_payload: int | None = None) -> Handle:
+        """Samples on `keyexpr` go to `inbox`."""
+        ...
 
-    def ring(self, keyexpr: str, capacity: int = 64) -> RingLike: ...
+    def ring(self, keyexpr: str, capacity: int = 64) -> RingLike:
+        """A subscription whose samples wait until drained."""
+        ...
 
-    def queryable(self, keyexpr: str, inbox: Inbox) -> Handle: ...
+    def queryable(self, keyexpr: str, inbox: Inbox) -> Handle:
+        """Queries on `keyexpr` go to `inbox`."""
+        ...
 
-    async def get(self, selector: str, payload: bytes | None = None, timeout: float = 5.0) -> list[Sample]: ...
+    async def get(self, selector: str, payload: bytes | None = None, timeout: float = 5.0) -> list[Sample]:
+        """All replies to one query."""
+        ...
 
-    def declare_token(self, key: str) -> Handle: ...
+    def declare_token(self, key: str) -> Handle:
+        """A liveliness token on `key`."""
+        ...
 
-    def watch_liveliness(self, keyexpr: str, inbox: Inbox, history: bool = True) -> Handle: ...
+    def watch_liveliness(self, keyexpr: str, inbox: Inbox, history: bool = True) -> Handle:
+        """Token appearances and disappearances on `keyexpr`, to `inbox`."""
+        ...
 
 
 if TYPE_CHECKING:  # for mypy only: the real bus and the faulty one are BusLike

@@ -33,6 +33,7 @@ __all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the router until SIGTERM/SIGINT; 0, or 2 with one line on stderr for a bad config."""
     ap = argparse.ArgumentParser(prog="python -m foresight.bus.router", description=__doc__.split("\n")[0])
     ap.add_argument("--listen", action="append", required=True, metavar="ENDPOINT")
     ap.add_argument("--lease-ms", type=int, default=3000)

@@ -24,6 +24,7 @@ __all__ = ["ForkedProcess", "SpawnerClient", "SpawnerError"]
 
 
 class SpawnerError(ForesightError, RuntimeError):
+    """The spawner could not be started, refused a job, or is gone."""
     pass
 
 
@@ -43,6 +44,7 @@ class ForkedProcess:
             self._pidfd = None
 
     def poll(self) -> int | None:
+        """The exit code once reported, else None (as Popen.poll)."""
         return self.returncode
 
     @property
@@ -57,11 +59,13 @@ class ForkedProcess:
         return bool(select.select([self._pidfd], [], [], max(0.0, timeout))[0])
 
     def wait(self, timeout: float | None = None) -> int | None:
+        """The exit code once reported; raises subprocess.TimeoutExpired after `timeout` s."""
         if self._done.wait(timeout):
             return self.returncode
         raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
 
     def send_signal(self, sig: int) -> None:
+        """Signal it through its pidfd (nothing once it has ended); ProcessLookupError without one."""
         if self._done.is_set():
             return
         if self._pidfd is None:
@@ -69,6 +73,7 @@ class ForkedProcess:
         signal.pidfd_send_signal(self._pidfd, sig)
 
     def kill(self) -> None:
+        """SIGKILL."""
         self.send_signal(signal.SIGKILL)
 
     def _exited(self, code: int | None) -> None:
@@ -123,6 +128,7 @@ class SpawnerClient:
             self._stdin.close()
 
     def join(self, timeout: float | None = None) -> None:
+        """Wait for the reader thread, which ends when the spawner's stdout closes."""
         self._reader.join(timeout)
 
     def _read(self) -> None:

@@ -39,12 +39,15 @@ class RunCertificates:
 
     @property
     def ca(self) -> Path:
+        """The run's CA certificate."""
         return self.directory / "ca.pem"
 
     def cert(self, name: str) -> Path:
+        """Node `name`'s certificate."""
         return self.directory / f"{name}.pem"
 
     def key(self, name: str) -> Path:
+        """Node `name`'s private key (mode 0600)."""
         return self.directory / f"{name}.key"
 
     def files(self, name: str) -> tuple[str, str, str]:
