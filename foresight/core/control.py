@@ -67,6 +67,8 @@ def _static_terms(perc: Perception, cfg: Config, arena: Arena) -> np.ndarray:
 
 
 def naive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
+    """Naiv (Howard et al. 2002): Eq. (14) with the sensed obstacles where they are now,
+    Eq. (6): robots, boundary and obstacles repel. (..., 2)."""
     arena = make_arena(cfg.arena)
     pot = cfg.potential
     f = _static_terms(perc, cfg, arena)
@@ -74,6 +76,8 @@ def naive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
 
 
 def predictive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
+    """The paper's law: Eq. (14), each sensed obstacle's term averaged over its predicted
+    trace (Eq. 7, 15). (..., 2)."""
     arena = make_arena(cfg.arena)
     pot = cfg.potential
     f = _static_terms(perc, cfg, arena)
@@ -113,11 +117,14 @@ _LAWS = {"naive": naive_velocity, "pred": predictive_velocity, "voro": voronoi_v
 
 
 def velocity(perc: Perception, cfg: Config, method: str | None = None) -> np.ndarray:
+    """The control velocity (..., 2) of `method` (default cfg.run.method): naive, pred, voro
+    or safe. Raises ValueError for bound (it needs the true future: `bound_velocity`) or an
+    unknown method."""
     method = method or cfg.run.method
     if method == "safe":
         return safe_velocity(perc, cfg)
     if method == "bound":
-        raise ValueError('method "bound" needs the true future: foresight.core.safety.bound_velocity (batch only)')
+        raise ValueError('method "bound" needs the true future: foresight.core.control.bound_velocity (batch only)')
     try:
         law = _LAWS[method]
     except KeyError:

@@ -40,6 +40,7 @@ class Arena:
 
     @property
     def area(self) -> float:
+        """The polygon's area (shoelace formula), arena units squared."""
         x, y = self.vertices[:, 0], self.vertices[:, 1]
         return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
@@ -59,6 +60,7 @@ class Arena:
         return rx * self.normals[:, 0] + ry * self.normals[:, 1]
 
     def inside(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Whether each point is at least `margin` inside every edge: (..., 2) -> (...) bool."""
         return self.signed_distance(p) >= margin
 
     def project_inside(self, p: np.ndarray, margin: float = 1e-6) -> np.ndarray:
@@ -118,6 +120,7 @@ def _arena_cached(radius: float, sides: int, rotation_deg: float) -> Arena:
 
 
 def make_arena(params: ArenaParams) -> Arena:
+    """The regular polygon of `params` (cached: the same Arena object for equal params; read-only arrays)."""
     return _arena_cached(float(params.radius), int(params.sides), float(params.rotation_deg))
 
 

@@ -22,18 +22,23 @@ NEVER = -1e12  # time of an empty slot: finite, so arithmetic on it stays quiet
 
 @dataclass
 class ObstacleMemory:
+    """Rings of sensed obstacle samples, newest first: pos (..., M, B, 2), time (..., M, B) in
+    steps, count (..., M) valid slots; B = 2 record_spacing + 1."""
+
     pos: np.ndarray  # (..., M, B, 2)
     time: np.ndarray  # (..., M, B)
     count: np.ndarray  # (..., M) valid samples in the ring
 
     @classmethod
     def empty(cls, lead: tuple[int, ...], m: int, params: PredictionParams) -> ObstacleMemory:
+        """A memory with nothing recorded for leading shape `lead` and `m` obstacles."""
         b = 2 * params.record_spacing + 1
         return cls(np.zeros((*lead, m, b, 2)), np.full((*lead, m, b), NEVER),
                    np.zeros((*lead, m), dtype=np.int64))
 
     @property
     def capacity(self) -> int:
+        """B, the slots per obstacle."""
         return self.time.shape[-1]
 
     def update(self, sensed: np.ndarray, obs_pos: np.ndarray, now: float,

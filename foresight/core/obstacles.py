@@ -25,17 +25,22 @@ DRAWS_PER_STEP = 4  # start?, radius, direction, duration
 
 @dataclass
 class ObstacleState:
+    """The obstacles' motion state; `step_obstacles` returns a new one."""
+
     pos: np.ndarray  # (..., m, 2)
     heading: np.ndarray  # (..., m) radians
     omega: np.ndarray  # (..., m) rad/step while turning, 0 otherwise
     turn_left: np.ndarray  # (..., m) steps of the current episode left
 
     def copy(self) -> ObstacleState:
+        """A deep copy (every array copied)."""
         return ObstacleState(self.pos.copy(), self.heading.copy(), self.omega.copy(),
                              self.turn_left.copy())
 
 
 def init_obstacles(rng: np.random.Generator, m: int, arena: Arena, margin: float = 1.0) -> ObstacleState:
+    """`m` obstacles at uniform positions `margin` inside the arena with uniform headings,
+    none turning (draws the positions, then the headings, from `rng`)."""
     pos = arena.sample_uniform(rng, (m,), margin=margin)
     heading = rng.uniform(0.0, 2 * np.pi, size=m)
     return ObstacleState(pos, heading, np.zeros(m), np.zeros(m, dtype=np.int64))

@@ -18,6 +18,7 @@ __all__ = ["Perception", "PerceptionError"]
 
 
 class PerceptionError(ForesightError, ValueError):
+    """Arrays whose shapes do not fit together (the message names the field)."""
     pass
 
 
@@ -81,6 +82,7 @@ class Perception:
 
     @property
     def obs_mask(self) -> np.ndarray:
+        """Which obstacles are sensed now (count >= 1): (..., M) bool."""
         return self.obs_count >= 1
 
     @property

@@ -78,6 +78,8 @@ def _cpu() -> dict[str, Any]:
 
 
 def provenance(**extra: Any) -> dict[str, Any]:
+    """Where a result comes from: time (UTC), command line, git state, versions and machine,
+    plus the caller's `extra` entries."""
     return {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command": [_program(), *sys.argv[1:]],

@@ -45,6 +45,7 @@ class Predictions:
     rho: np.ndarray
 
     def select(self, rows: np.ndarray) -> Predictions:
+        """The rows `rows` (an index or a mask over P) of every array."""
         return Predictions(*(a[rows] for a in (self.index, self.c0, self.c1, self.c2, self.tau, self.rho)))
 
 
