@@ -84,6 +84,7 @@ class EventsFile:
         self._file.flush()
 
     def close(self) -> None:
+        """Close the file (idempotent); a later write raises ValueError."""
         if self._file is not None:
             self._file.close()
             self._file = None
@@ -115,10 +116,12 @@ class RunDir:
     # -- paths -----------------------------------------------------------------------
     @property
     def agents(self) -> Path:
+        """agents/: one counters file per robot."""
         return self.path / "agents"
 
     @property
     def logs(self) -> Path:
+        """logs/: every child's stdout and stderr."""
         return self.path / "logs"
 
     @staticmethod
@@ -127,16 +130,20 @@ class RunDir:
         return f"agent-{rid}.json"
 
     def agent_file(self, rid: int) -> Path:
+        """agents/agent-<rid>.json."""
         return self.agents / self.agent_name(rid)
 
     def log_file(self, name: str) -> Path:
+        """logs/<name>.log."""
         return self.logs / f"{name}.log"
 
     def options_file(self, name: str) -> Path:
+        """options/<name>.json: node `name`'s options."""
         return self.path / "options" / f"{name}.json"
 
     # -- writers ---------------------------------------------------------------------
     def create(self, exist_ok: bool = False) -> RunDir:
+        """Make the directory (and its parents); FileExistsError if it exists, unless exist_ok."""
         self.path.mkdir(parents=True, exist_ok=exist_ok)
         return self
 
@@ -172,6 +179,7 @@ class RunDir:
 
     # -- readers ---------------------------------------------------------------------
     def read_json(self, name: str | Path) -> Any:
+        """The JSON file `name` (relative, or absolute); RunDirError if it is not JSON."""
         path = self.path / name
         try:
             return json.loads(path.read_text())
@@ -179,9 +187,11 @@ class RunDir:
             raise RunDirError(f"{path}: not JSON ({e})") from None
 
     def read_summary(self) -> dict[str, Any]:
+        """summary.json."""
         return dict(self.read_json(self.SUMMARY))
 
     def read_world(self) -> dict[str, Any]:
+        """world.json: the world's own summary."""
         return dict(self.read_json(self.WORLD))
 
     def read_events(self) -> list[dict[str, Any]]:
@@ -205,8 +215,10 @@ class RunDir:
         return out
 
     def read_agents(self) -> list[dict[str, Any]]:
+        """Every agents/agent-*.json, in file-name order."""
         return [json.loads(p.read_text()) for p in sorted(self.agents.glob("agent-*.json"))]
 
     def read_trajectory(self) -> dict[str, np.ndarray]:
+        """trajectory.npz as name -> array, loaded into memory."""
         with np.load(self.path / self.TRAJECTORY) as z:
             return {k: z[k] for k in z.files}
