@@ -69,37 +69,53 @@ def _unknown(kind: Any) -> WireError:
 # one overload per kind: a static type only (msgspec builds the dicts and named tuples the
 # schema names; nothing is converted at run time)
 @overload
-def decode(kind: Literal["cell"], data: bytes) -> CellMsg: ...
+def decode(kind: Literal["cell"], data: bytes) -> CellMsg:
+    """A cell's state (world -> observers)."""
 @overload
-def decode(kind: Literal["view"], data: bytes) -> ViewMsg: ...
+def decode(kind: Literal["view"], data: bytes) -> ViewMsg:
+    """A cell's view (world -> the robots in it)."""
 @overload
-def decode(kind: Literal["tick"], data: bytes) -> TickMsg: ...
+def decode(kind: Literal["tick"], data: bytes) -> TickMsg:
+    """The tick (world -> every node)."""
 @overload
-def decode(kind: Literal["move"], data: bytes) -> MoveMsg: ...
+def decode(kind: Literal["move"], data: bytes) -> MoveMsg:
+    """A robot's move (robot -> world)."""
 @overload
-def decode(kind: Literal["respawn"], data: bytes) -> RespawnMsg: ...
+def decode(kind: Literal["respawn"], data: bytes) -> RespawnMsg:
+    """A respawn order (world -> that robot)."""
 @overload
-def decode(kind: Literal["ready"], data: bytes) -> ReadyMsg: ...
+def decode(kind: Literal["ready"], data: bytes) -> ReadyMsg:
+    """A robot's ready after a respawn (robot -> world)."""
 @overload
-def decode(kind: Literal["join_request"], data: bytes) -> JoinRequestMsg: ...
+def decode(kind: Literal["join_request"], data: bytes) -> JoinRequestMsg:
+    """A join request (robot -> world, a query)."""
 @overload
-def decode(kind: Literal["join_reply"], data: bytes) -> JoinReplyMsg: ...
+def decode(kind: Literal["join_reply"], data: bytes) -> JoinReplyMsg:
+    """The world's answer to a join request."""
 @overload
-def decode(kind: Literal["pose"], data: bytes) -> PoseMsg: ...
+def decode(kind: Literal["pose"], data: bytes) -> PoseMsg:
+    """A robot's pose (realtime clock)."""
 @overload
-def decode(kind: Literal["collision"], data: bytes) -> CollisionMsg: ...
+def decode(kind: Literal["collision"], data: bytes) -> CollisionMsg:
+    """A collision event (world -> anyone)."""
 @overload
-def decode(kind: Literal["lost"], data: bytes) -> LostMsg: ...
+def decode(kind: Literal["lost"], data: bytes) -> LostMsg:
+    """A lost robot event (world -> anyone)."""
 @overload
-def decode(kind: Literal["joined"], data: bytes) -> JoinedMsg: ...
+def decode(kind: Literal["joined"], data: bytes) -> JoinedMsg:
+    """A joined robot event (world -> anyone)."""
 @overload
-def decode(kind: Literal["event_query"], data: bytes) -> EventQueryMsg: ...
+def decode(kind: Literal["event_query"], data: bytes) -> EventQueryMsg:
+    """A page request to the event log (orchestrator -> world, a query)."""
 @overload
-def decode(kind: Literal["event_page"], data: bytes) -> EventPageMsg: ...
+def decode(kind: Literal["event_page"], data: bytes) -> EventPageMsg:
+    """A page of the event log (the world's answer)."""
 @overload
-def decode(kind: EventKind, data: bytes) -> EventMsg: ...
+def decode(kind: EventKind, data: bytes) -> EventMsg:
+    """One of the three events, by its kind."""
 @overload
-def decode(kind: str, data: bytes) -> Message: ...
+def decode(kind: str, data: bytes) -> Message:
+    """A kind known only at run time."""
 def decode(kind: str, data: bytes) -> Any:
     """Parse and validate one payload of `kind`; raises WireError on anything wrong."""
     try:
@@ -176,6 +192,7 @@ class SeqTracker:
         self.dropped = 0
 
     def accept(self, sender: Any, seq: int) -> bool:
+        """Whether `seq` from `sender` is new (above its last); counts the rest in `dropped`."""
         last = self.last.get(sender)
         if last is not None and seq <= last:
             self.dropped += 1
@@ -184,5 +201,6 @@ class SeqTracker:
         return True
 
     def forget(self, senders: Iterable[Any]) -> None:
+        """Drop the last seq of `senders` (gone): their next message is accepted whatever its seq."""
         for s in senders:
             self.last.pop(s, None)

@@ -39,6 +39,7 @@ Cell = tuple[int, int]
 
 
 def check_run_id(run: str) -> str:
+    """`run` itself if it is a valid run id (`[A-Za-z0-9_-]{1,64}`); raises WireError otherwise."""
     if not isinstance(run, str) or not _RUN_RE.fullmatch(run):
         raise WireError(f"run id must match {_RUN_RE.pattern}, got {run!r}")
     return run
@@ -59,7 +60,8 @@ def _cell(cell: Cell) -> str:
 
 
 def cell_key(run: str, cell: Cell) -> str:
-    """The state of one cell at a tick (world -> robots); also the subscription key."""
+    """The state of one cell at a tick (world -> observers, when it puts cell states); also the
+    subscription key."""
     return _key(run, "cell", _cell(cell))
 
 
@@ -85,58 +87,72 @@ def pose_key(run: str, cell: Cell, rid: int) -> str:
 
 
 def pose_sub(run: str, cell: Cell) -> str:
+    """Every robot's pose under one cell (a subscription)."""
     return _key(run, "pose", _cell(cell), "*")
 
 
 def pose_all(run: str) -> str:
+    """Every pose of the run (the world's subscription; access rules)."""
     return _key(run, "pose", "**")
 
 
 def tick_key(run: str) -> str:
+    """The world's tick (world -> every node)."""
     return _key(run, "tick")
 
 
 def move_key(run: str, rid: int) -> str:
+    """Robot `rid`'s moves (robot -> world)."""
     return _key(run, "move", _seg(rid))
 
 
 def move_sub(run: str) -> str:
+    """Every robot's moves (the world's subscription)."""
     return _key(run, "move", "*")
 
 
 def respawn_key(run: str, rid: int) -> str:
+    """Respawn orders for robot `rid` (world -> that robot)."""
     return _key(run, "respawn", _seg(rid))
 
 
 def ready_key(run: str, rid: int) -> str:
+    """Robot `rid`'s readies after a respawn (robot -> world)."""
     return _key(run, "ready", _seg(rid))
 
 
 def ready_sub(run: str) -> str:
+    """Every robot's readies (the world's subscription)."""
     return _key(run, "ready", "*")
 
 
 def join_key(run: str) -> str:
+    """The world's join queryable (a robot asks it for an id)."""
     return _key(run, "join")
 
 
 def alive_key(run: str, role: str, ident: int | str) -> str:
+    """The liveliness token of one node of `role` (world and orchestrator use id 0);
+    raises WireError for an unknown role."""
     if role not in ROLES:
         raise WireError(f"unknown role {role!r}")
     return _key(run, "alive", role, f"{ident}")
 
 
 def alive_sub(run: str, role: str = "*") -> str:
+    """The tokens of every node of `role` ("*": every role)."""
     return _key(run, "alive", role, "*")
 
 
 def event_key(run: str, kind: str) -> str:
+    """Where the world publishes events of `kind`; raises WireError for an unknown kind."""
     if kind not in EVENTS:
         raise WireError(f"unknown event {kind!r}")
     return _key(run, "event", kind)
 
 
 def event_sub(run: str) -> str:
+    """Every event of the run."""
     return _key(run, "event", "*")
 
 
@@ -156,10 +172,12 @@ class Key(tuple[str, tuple[Any, ...]]):
 
     @property
     def kind(self) -> str:
+        """The key's kind: "cell", "tick", "alive", ... ("event_log" for events/log)."""
         return self[0]
 
     @property
     def args(self) -> tuple[Any, ...]:
+        """The kind's typed segments, e.g. (cx, cy) or (id,)."""
         return self[1]
 
 
@@ -181,6 +199,7 @@ class KeyCache:
         self._known: dict[str, Key] = {}
 
     def parse(self, key: str) -> Key:
+        """`parse_key(run, key)`, remembered (up to `limit` keys); raises WireError like it."""
         k = self._known.get(key)
         if k is None:
             k = parse_key(self.run, key)

@@ -57,6 +57,8 @@ assert VERSION == 2, "Common.v below names the version as a literal: change both
 
 
 class Common(TypedDict):
+    """The fields of every payload: protocol version, the sender's seq, its clock's time (s)."""
+
     v: Literal[2]  # VERSION (a type takes the literal itself); any other value is refused
     seq: Annotated[int, Meta(ge=0, le=2**63 - 1)]
     time: Float
@@ -64,8 +66,8 @@ class Common(TypedDict):
 
 class CellMsg(Common):
     """The world's state of one cell at tick t, on cell_key: the robots and obstacles in it;
-    sent for every occupied cell before the tick itself. Ids ascending, positions as a flat
-    [x0, y0, x1, y1, ...] in the same order."""
+    sent for every occupied cell before the tick itself, when the world puts cell states (for
+    observers). Ids ascending, positions as a flat [x0, y0, x1, y1, ...] in the same order."""
 
     t: Tick
     cx: CellC
@@ -147,17 +149,24 @@ class RespawnMsg(Common):
 
 
 class ReadyMsg(Common):
+    """Robot -> world: ready for the new life a `respawn` of tick t ordered."""
+
     t: Tick
     id: Id
 
 
 class JoinRequestMsg(Common):
+    """Robot -> world, on join_key: the id it wants (None: any), its pid and host."""
+
     want: Id | None
     pid: Annotated[int, Meta(ge=0, le=2**31)]
     host: Str128
 
 
 class JoinReplyMsg(Common):
+    """World -> robot: ok, or why not; the id granted, its spawn position and first tick,
+    the run's config and terms (docs/protocol.md, sections 5 and 6)."""
+
     ok: bool
     error: Str512
     id: Id
@@ -188,6 +197,8 @@ class PoseMsg(Common):
 
 
 class CollisionMsg(Common):
+    """Event: `robot` hit `obstacle` in the step ending at `tick`; it respawns at `pos`."""
+
     tick: Tick
     robot: Id
     obstacle: Id
@@ -195,12 +206,16 @@ class CollisionMsg(Common):
 
 
 class LostMsg(Common):
+    """Event: `robot` left the run after `tick`, and why (`reason`)."""
+
     tick: Tick
     robot: Id
     reason: Str64
 
 
 class JoinedMsg(Common):
+    """Event: `robot` joined at `pos`, taking part from `tick`."""
+
     tick: Tick
     robot: Id
     pos: Vec2
