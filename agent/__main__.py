@@ -30,6 +30,8 @@ def parse(argv: list[str] | None):
 
 
 async def amain(argv: list[str] | None) -> int:
+    """Join (as the joiner first when the credentials are a pool), run, and map the exit
+    reason to the exit code of the module docstring."""
     opts, bus_config = parse(argv)
     install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
     log = logging.getLogger("agent")
@@ -53,6 +55,7 @@ async def amain(argv: list[str] | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The agent process: `amain` under `run_node` (a ForesightError is one line, exit 2)."""
     return run_node("agent", lambda: amain(argv), (ForesightError,))
 
 

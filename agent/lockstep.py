@@ -29,6 +29,9 @@ _POLL = (0.0005, 0.008)  # first and longest re-check interval while a cell stat
 
 
 class LockstepLoop:
+    """The lockstep robot's loop: registers as the session's sink, keeps the views of ticks
+    t .. t + 3 and runs one decision per tick (`run`)."""
+
     def __init__(self, session: AgentSession) -> None:
         self.s = session
         # t -> cell -> its state, from the views of t
@@ -39,6 +42,7 @@ class LockstepLoop:
 
     # -- what the session hands us ---------------------------------------------------
     def view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None:
+        """Keep a view's cell states for its tick (a stale or repeated view is only counted)."""
         t, floor = msg["t"], self.s.t
         if not floor <= t <= floor + _WINDOW:
             self.s.stats.stale += 1
@@ -53,6 +57,7 @@ class LockstepLoop:
             frame.setdefault((state.cx, state.cy), state)
 
     def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
+        """Raises WireError: poses belong to the realtime clock."""
         raise wire.WireError("a pose on the lockstep clock")  # never subscribed: the session refuses it first
 
     # -- waiting ---------------------------------------------------------------------

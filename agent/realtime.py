@@ -39,6 +39,9 @@ _PHASE = 0.6180339887  # robot k starts its periods k * _PHASE periods (mod 1) a
 
 
 class RealtimeLoop:
+    """The realtime robot's loop: registers as the session's sink, keeps the newest pose of
+    every neighbour and obstacle state, and decides once per period (`run`)."""
+
     def __init__(self, session: AgentSession) -> None:
         self.s = session
         self.nbrs: dict[int, tuple[float, list[float]]] = {}  # id -> (sample time, pos)
@@ -54,6 +57,7 @@ class RealtimeLoop:
 
     # -- what the session hands us (on the loop): keep the newest per sender -----------
     def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
+        """A neighbour's own pose (without relay), kept if newer than the one held."""
         rid = args[2]
         if msg["id"] != rid:
             raise wire.WireError(f"pose of robot {msg['id']} on the key of robot {rid}")
@@ -67,6 +71,7 @@ class RealtimeLoop:
         self.nbrs[rid] = (t, pos)
 
     def view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None:
+        """The obstacle states of a world period, and (relay) the robots' poses newer than held."""
         cells, times = msg["cells"], msg.get("robot_time")
         too_old = self.s.clock.now() - self.s.terms.expire  # a silent robot's pose, relayed again
         k = msg["t"]  # the world period: its views make one obstacle sample, timed by the first
@@ -84,6 +89,8 @@ class RealtimeLoop:
 
     # -- one period ------------------------------------------------------------------
     def control(self) -> None:
+        """One control period: forget silent neighbours, record the obstacles, decide, refocus
+        and publish the new pose."""
         s, r = self.s, self.s.robot
         now = s.clock.now()
         rate, expire = s.terms.rate, s.terms.expire

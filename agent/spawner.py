@@ -162,6 +162,7 @@ class _Spawner:
 
 
 def main() -> int:
+    """The zygote: warm up, say ready, then fork agents on request until stdin ends."""
     die_with_parent()
     _warm()
     sp = _Spawner()
