@@ -23,6 +23,7 @@ def parse(argv: list[str] | None):
 
 
 async def amain(argv: list[str] | None) -> int:
+    """Load the config (before connecting), open the bus and run the world; 0 once it ends."""
     opts, bus_config = parse(argv)
     cfg = load_config(opts)  # before connecting: a bad file is the operator's mistake, said at once
     install_stop_signals(asyncio.get_running_loop(), asyncio.current_task())
@@ -32,6 +33,7 @@ async def amain(argv: list[str] | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The world process: `amain` under `run_node` (a ForesightError or OSError is one line, exit 2)."""
     return run_node("world", lambda: amain(argv), (ForesightError, OSError))
 
 

@@ -22,6 +22,7 @@ class EventLog:
         return len(self.entries)
 
     def append(self, kind: wire.EventKind, payload: bytes) -> None:
+        """Log one published event: its kind and its payload as put."""
         self.entries.append(wire.LogEntry(kind, payload))
 
     def page(self, query: wire.EventQueryMsg) -> dict[str, Any]:

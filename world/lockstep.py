@@ -1,11 +1,11 @@
 """The world on the lockstep clock: its tick drives everyone (docs/protocol.md, "The tick").
 
-Per tick the world sends one message per occupied cell (the poses of the robots and the
-states of the obstacles in it) and then the tick; it wakes once the expected moves are in
-(`Inbox.wait(want=...)`), not once per move. A robot whose move misses the move deadline
-stays where it was (and the next cell states say so); after `max_missed` misses in a row it
-is dropped. Then the world judges, steps the obstacles and orders the respawns, and waits
-(up to the ready deadline) until every respawned robot has refocused.
+Per tick the world sends the view of every cell holding a robot (the states of the occupied
+cells around it: `WorldSession.publish_cells`) and then the tick; it wakes once the expected
+moves are in (`Inbox.wait(want=...)`), not once per move. A robot whose move misses the move
+deadline stays where it was (and the next cell states say so); after `max_missed` misses in
+a row it is dropped. Then the world judges, steps the obstacles and orders the respawns, and
+waits (up to the ready deadline) until every respawned robot has refocused.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ log = logging.getLogger("world")
 
 
 class LockstepWorld:
+    """The lockstep world's loop: registers as the session's sink and runs the ticks."""
+
     def __init__(self, session: WorldSession) -> None:
         self.s = session
         self.moves: dict[int, np.ndarray] = {}  # robot -> its move for the current tick
@@ -34,6 +36,8 @@ class LockstepWorld:
 
     # -- what the session hands us ---------------------------------------------------
     def move(self, rid: int, msg: wire.MoveMsg) -> None:
+        """Robot rid's move for the current tick: the first valid one counts (an invalid one
+        holds the robot where it is); stale and repeated moves are only counted."""
         # Keyed by tick, not by seq: the first move of robot rid for tick t counts, any
         # other is a duplicate; a seq (anyone can forge a huge one) locks nobody out.
         s = self.s
@@ -47,14 +51,17 @@ class LockstepWorld:
             self.moves[rid] = s.sim.pos[rid].copy()
 
     def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
+        """Counted as unexpected: poses belong to the realtime clock."""
         self.s.c.unexpected += 1  # the realtime clock's message
 
     def forget(self, rid: int) -> None:
+        """Drop robot rid's pending move and its missed-deadline count."""
         self.moves.pop(rid, None)
         self.missed.pop(rid, None)
 
     # -- the run ---------------------------------------------------------------------
     async def run(self) -> None:
+        """Run cfg.run.steps ticks, timing each into the record."""
         s = self.s
         respawns: list[list[Any]] = []
         for _ in range(s.cfg.run.steps):
@@ -66,6 +73,7 @@ class LockstepWorld:
             s.record.tick_seconds.append(s.clock.now() - ts)
 
     def summary_extra(self) -> dict[str, Any]:
+        """Nothing: lockstep adds no figures to world.json."""
         return {}
 
     async def tick(self, respawns: list[list[Any]]) -> list[list[Any]]:

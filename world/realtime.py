@@ -42,6 +42,9 @@ MAX_SEQ_JUMP = 1000  # how far ahead of a robot's last pose seq its next one may
 
 
 class RealtimeWorld:
+    """The realtime world's loop: registers as the session's sink and runs one world period
+    per 1 / rate seconds."""
+
     def __init__(self, session: WorldSession) -> None:
         self.s = session
         self.moves: dict[int, np.ndarray] = {}  # robot -> its newest pose since the last judge
@@ -54,9 +57,12 @@ class RealtimeWorld:
 
     # -- what the session hands us ---------------------------------------------------
     def move(self, rid: int, msg: wire.MoveMsg) -> None:
+        """Counted as unexpected: moves belong to the lockstep clock."""
         self.s.c.unexpected += 1  # the lockstep clock's message
 
     def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
+        """Robot rid's pose: kept for the next judge if it is new (seq), of the current life
+        and a move an honest robot can make since the last pose taken."""
         s, rid = self.s, args[2]
         if rid not in s.sim.pos:
             s.c.unexpected += 1  # not (or no longer) part of the run
@@ -87,10 +93,12 @@ class RealtimeWorld:
         self.pose_time[rid] = msg["time"]
 
     def forget(self, rid: int) -> None:
+        """Drop robot rid's pending pose."""
         self.moves.pop(rid, None)
 
     # -- the run ---------------------------------------------------------------------
     async def run(self) -> None:
+        """Run cfg.run.steps world periods on absolute deadlines, handling the inbox between them."""
         s, clock = self.s, self.s.clock
         period = 1.0 / s.o.rate
         due = clock.now()
@@ -109,6 +117,7 @@ class RealtimeWorld:
             s.record.tick_seconds.append(clock.now() - start)
 
     def summary_extra(self) -> dict[str, Any]:
+        """world.json's realtime figures: rate, expire and the p99 of the periods' lateness (ms)."""
         return {"rate": self.s.o.rate, "expire": self.s.o.expire,
                 "world_lateness_ms_p99": pct_ms(self.lateness, 0.99)}
 

@@ -39,12 +39,14 @@ class WorldRecord:
             self._file = None
 
     def event(self, kind: str, fields: dict[str, Any]) -> None:
+        """Keep one event (tuples as lists) and append it to events.jsonl when there is one."""
         rec = {"event": kind, **{k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}}
         self.events.append(rec)
         if self._file is not None:
             self._file.write(rec)  # flushed: the line is there for a reader at once
 
     def of(self, kind: str) -> list[dict[str, Any]]:
+        """The events of `kind`, in order."""
         return [e for e in self.events if e["event"] == kind]
 
     def summary(self, sim: WorldSim, head: dict[str, Any], tail: dict[str, Any]) -> dict[str, Any]:

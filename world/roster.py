@@ -105,6 +105,7 @@ class Roster:
         return False
 
     def invalid(self, rid: int, why: str) -> None:
+        """Count one invalid move of robot rid (logged); the `max_invalid`-th loses it."""
         k = self.c.invalid[rid] = self.c.invalid.get(rid, 0) + 1
         log.warning("robot %d: invalid move at tick %d (%s), %d of %d", rid, self.sim.t, why, k, self.o.max_invalid)
         if k >= self.o.max_invalid:

@@ -44,9 +44,13 @@ Occupants = tuple[list[int], list[float], list[int], list[float]]
 class MoveSink(Protocol):
     """What a loop takes from the session: robots' moves (lockstep) and poses (realtime)."""
 
-    def move(self, rid: int, msg: wire.MoveMsg) -> None: ...
+    def move(self, rid: int, msg: wire.MoveMsg) -> None:
+        """Robot rid's move (lockstep), valid on the wire."""
+        ...
 
-    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None: ...
+    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
+        """A robot's pose (realtime); args: the key's (cx, cy, id)."""
+        ...
 
     def forget(self, rid: int) -> None:
         """Robot rid is no longer part of the run."""
@@ -80,6 +84,7 @@ class WorldSession:
 
     # -- sending ---------------------------------------------------------------------
     def send(self, key: str, kind: str, drop: bool = False, **fields: Any) -> None:
+        """Encode one message of `kind` (next seq, the clock's time) and put it on `key`."""
         self.seq += 1
         self.bus.put(key, wire.encode(kind, seq=self.seq, time=self.clock.now(), **fields), drop)
 
@@ -93,12 +98,15 @@ class WorldSession:
 
     def send_tick(self, t: int, cells: list[list[Any]], respawns: list[list[Any]], end: bool = False,
                   drop: bool = False) -> None:
+        """Put tick t: its occupied cells and respawns; end=True ends the run."""
         self.send(wire.tick_key(self.run_id), "tick", drop=drop, t=t, end=end, cells=cells, respawns=respawns)
 
     def order_respawn(self, t: int, rid: int, pos: Sequence[float]) -> None:
+        """Order robot rid's new life at pos from tick t (it answers with a ready)."""
         self.send(wire.respawn_key(self.run_id, rid), "respawn", t=t, id=rid, pos=list(pos))
 
     def malformed(self, what: str, err: Exception) -> None:
+        """Count a malformed inbound message; log the first of each kind."""
         self.c.malformed += 1
         if what not in self.c.logged:  # log once per kind of garbage
             self.c.logged.add(what)

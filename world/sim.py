@@ -28,6 +28,8 @@ __all__ = ["Collision", "WorldSim"]
 
 @dataclass(frozen=True)
 class Collision:
+    """A robot's hit, judged at the end of a step, and where its new life starts."""
+
     tick: int  # the step at whose end the hit is judged (t + 1), as in the batch events
     robot: int
     obstacle: int  # the nearest obstacle along the step (argmin of the swept distance)
@@ -92,6 +94,7 @@ class WorldSim:
         return self.pos.pop(rid, None) is not None or self.reserved.pop(rid, None) is not None
 
     def start(self) -> None:
+        """The run starts: later joins get new ids; the potential at tick 0 is recorded (if a robot is there)."""
         self.started = True
         self._record_potential()
 
