@@ -20,6 +20,8 @@ __all__ = ["build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `foresight` parser: every room's commands, and the node and attach entries that
+    `main` hands on before parsing."""
     ap = argparse.ArgumentParser(
         prog="foresight",
         description="Robot swarms that avoid moving obstacles by predicting their traces (Lim & Jung): "
@@ -45,6 +47,8 @@ _ORCHESTRATOR_USAGE = "usage: foresight orchestrator {launch,attach} ..."
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one `foresight` command; its exit code (a ForesightError: one line on stderr, 2, or 1
+    for a launch that could not finish; Ctrl-C: 130). `agent` and `world` exec the node instead."""
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "orchestrator":  # the orchestrator's two ways in, by their role's name
         if len(argv) < 2 or argv[1] not in ("launch", "attach"):

@@ -42,6 +42,7 @@ def progress_bar(desc: str, enabled: bool) -> tuple[Callable[[int, int], None], 
 
 
 def add_config_args(p: argparse.ArgumentParser) -> None:
+    """--config FILE and --set SECTION.KEY=VALUE (read by `load_args_config`)."""
     p.add_argument("--config", type=Path, help="TOML file with overrides of the calibrated defaults")
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override one parameter, e.g. --set robot.collision_radius=0.4 (repeatable)")
@@ -53,6 +54,7 @@ def load_args_config(args: argparse.Namespace) -> Config:
 
 
 def add_live_args(p: argparse.ArgumentParser) -> None:
+    """--live, --port and --wait (the live view's options, for `serve_live`)."""
     p.add_argument("--live", action="store_true",
                    help="serve the run over the Foxglove WebSocket protocol on ws://127.0.0.1:PORT")
     p.add_argument("--port", type=int, default=8765, help="live server port (0: any free port)")

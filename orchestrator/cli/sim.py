@@ -51,6 +51,8 @@ def _observers(args: argparse.Namespace, cfg: Any, stack: ExitStack) -> Any:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    """`foresight sim`: one configuration in the batch simulator (optionally recorded or
+    served live); prints its summary (--json: one JSON line)."""
     from orchestrator.sim.batch import simulate
 
     cfg = load_args_config(args)
@@ -161,6 +163,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_scale(args: argparse.Namespace) -> int:
+    """`foresight bench scale`: cost against n at constant density, as a markdown table
+    (--world: the world process alone per tick)."""
     from orchestrator.sim.scale import bench_scale, bench_world, markdown
 
     if args.world:
@@ -194,6 +198,7 @@ def _add_bench_scale_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    """`foresight calibrate`: one stage of the fit of the open parameters; prints its table."""
     from orchestrator.sim.calibrate import calibrate
 
     update, close = progress_bar(f"calibrate stage {args.stage}", not args.no_progress)
@@ -208,6 +213,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_sim(args: argparse.Namespace) -> int:
+    """`foresight bench sim`: ms per run-step per method (--full: the whole Fig. 5 protocol)."""
     from orchestrator.sim.bench import bench_sim
 
     bench_sim(runs=args.runs, steps=args.steps, full=args.full, workers=_workers(args), out=args.out,

@@ -14,6 +14,8 @@ __all__ = ["add_commands"]
 
 
 def cmd_render(args: argparse.Namespace) -> int:
+    """`foresight render`: a recording or run directory (replayed into recording.mcap first)
+    as an animation, or one step as a .png."""
     from orchestrator.view.render import render, snapshot
 
     try:
@@ -38,6 +40,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub: Any) -> None:
+    """Register `render` on `sub`."""
     p = sub.add_parser("render", help="draw a recording as an animation (.mp4, .gif) or one frame (.png)")
     p.add_argument("source", type=Path,
                    help="FILE.mcap written by --record, or a run directory (of foresight launch, or holding a .mcap)")

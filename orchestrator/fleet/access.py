@@ -39,6 +39,8 @@ class Access:
 
     @classmethod
     def for_run(cls, o: Any, run: str, run_dir: Path, robots: int) -> Access:
+        """Issue run `run`'s credentials (o.secured) and certificates (o.tls) under
+        <run_dir>/secrets/, for the world, the orchestrator and `robots` robots plus the spares."""
         ids = frozenset(range(robots + spare_robots(robots, o.replace_lost)))
         users = [auth.WORLD, auth.ORCHESTRATOR, *map(auth.robot_user, sorted(ids))]
         if len(getattr(o, "hosts", ())) > 1:  # the routers of several hosts log in to each other
@@ -53,9 +55,11 @@ class Access:
 
     @property
     def scheme(self) -> str:
+        """The routers' endpoint scheme: tls with certificates, else tcp."""
         return "tls" if self.certs is not None else "tcp"
 
     def has_robot(self, rid: int) -> bool:
+        """Whether robot rid can log in: it has a credential, or auth is off."""
         return self.secrets is None or rid in self.robot_ids
 
     def _tls(self, name: str) -> tuple[str, str, str] | tuple[None, None, None]:

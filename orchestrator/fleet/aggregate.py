@@ -14,6 +14,7 @@ __all__ = ["aggregate", "head"]
 
 
 def head(run: str, run_dir: Path, cfg: Config, o: Any, status: str) -> dict[str, Any]:
+    """The summary's first fields: run, status, method, sizes, seed, clock and run directory."""
     return {"run": run, "status": status, "method": cfg.run.method, "robots": cfg.run.robots,
             "obstacles": cfg.obstacles.count, "steps": cfg.run.steps, "seed": cfg.run.seed, "mode": o.mode,
             "run_dir": str(run_dir)}
@@ -21,6 +22,8 @@ def head(run: str, run_dir: Path, cfg: Config, o: Any, status: str) -> dict[str,
 
 def aggregate(run: str, run_dir: Path, cfg: Config, o: Any, endpoint: Any,
                codes: dict[str, int | None], monitor: Any, wall: float) -> dict[str, Any]:
+    """Write summary.json from world.json, the agents' counters and what the monitor heard;
+    status "failed" when every robot was lost. Returns the summary."""
     rd = RunDir(run_dir)
     world = rd.read_world()
     agents = rd.read_agents()

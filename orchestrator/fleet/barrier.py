@@ -58,6 +58,7 @@ def _keys(run: str) -> dict[str, str]:
 
 
 async def echo(args: argparse.Namespace) -> int:
+    """The bare echo: hold a token, answer every tick with a pose-sized message until the end."""
     k = _keys(args.run)
     async with Bus(bus_config_from_args(args)) as bus:
         inbox = Inbox()
@@ -112,6 +113,8 @@ def _write_layout(args: argparse.Namespace) -> int:
 
 
 async def coordinator(args: argparse.Namespace, layout: dict[str, Any] | None) -> int:
+    """Wait for n echoes, run warmup + ticks ticks, print the result as one JSON line; 1
+    (and an error line) if echoes do not come in time."""
     k = _keys(args.run)
     loop = asyncio.get_running_loop()
     t_start = time.monotonic()
@@ -186,6 +189,8 @@ async def coordinator(args: argparse.Namespace, layout: dict[str, Any] | None) -
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`python -m orchestrator.fleet.barrier echo|coordinator|layout ...`: its exit code
+    (2: a bad layout file; 130: stopped)."""
     ap = argparse.ArgumentParser(prog="python -m orchestrator.fleet.barrier", description=__doc__.split("\n")[0])
     ap.add_argument("role", choices=["echo", "coordinator", "layout"])
     ap.add_argument("--run", default="barrier")

@@ -37,6 +37,8 @@ CREATE TABLE IF NOT EXISTS progress (
 
 
 def natural_id(kind: str, rec: dict[str, Any]) -> str:
+    """An event's key in the store: collision/<tick>/<robot>, lost/<robot> or joined/<robot>;
+    ValueError for another kind."""
     if kind == "collision":
         return f"collision/{int(rec['tick'])}/{int(rec['robot'])}"
     if kind in ("lost", "joined"):
@@ -63,6 +65,7 @@ class EventStore:
         self.close()
 
     def close(self) -> None:
+        """Close the database (everything is committed already)."""
         self._db.close()
 
     def add(self, kind: str, rec: dict[str, Any]) -> bool:
@@ -83,8 +86,10 @@ class EventStore:
         return int(row[0]) if row else 0
 
     def set_log_position(self, n: int) -> None:
+        """Record that the first n events of the world's log are read and stored."""
         self._db.execute("INSERT INTO progress (name, value) VALUES ('log_position', ?) "
                          "ON CONFLICT (name) DO UPDATE SET value = excluded.value", (int(n),))
 
     def ids(self) -> set[str]:
+        """The natural ids of every stored event."""
         return {i for (i,) in self._db.execute("SELECT id FROM events")}

@@ -60,6 +60,9 @@ class FaultPlanError(ForesightError, ValueError):
 
 @dataclass(frozen=True)
 class Action:
+    """One action of a plan: what (`do`), when (`at` tick or `at_seconds`), on which robots
+    (or how many at random), and drop / delay's share, seconds, direction and end."""
+
     do: str
     at: int | None  # tick
     at_seconds: float | None
@@ -73,6 +76,8 @@ class Action:
 
 @dataclass
 class FaultPlan:
+    """A parsed fault plan (`source`: its file, for messages); `resolve` makes its targets concrete."""
+
     source: str
     seed: int = 0
     actions: list[Action] = field(default_factory=list)
@@ -121,9 +126,11 @@ class FaultPlan:
         return json.dumps({"seed": self.seed * 100_003 + rid, "windows": windows})
 
     def runner(self, children: Callable[[], dict[str, Any]]) -> FaultRunner:
+        """A FaultRunner sending this plan's signals to `children()`."""
         return FaultRunner(self, children)
 
     def describe(self) -> list[dict[str, Any]]:
+        """The actions as dicts without their default fields, for the summary."""
         return [{k: v for k, v in a.__dict__.items() if v not in (None, 0, 0.0, "out") or k in ("do", "at")}
                 for a in self.actions]
 
@@ -173,6 +180,7 @@ class FaultRunner:
 
 # -- parsing -------------------------------------------------------------------------------
 def load_plan(path: str | Path) -> FaultPlan:
+    """Read and parse the TOML plan at `path`; FaultPlanError names the file and key."""
     return parse_plan(read_toml(path, FaultPlanError, "fault plan"), str(path))
 
 
@@ -189,6 +197,8 @@ def _num(v: Any, where: str, key: str, lo: float, hi: float) -> float:
 
 
 def parse_plan(data: dict[str, Any], source: str = "<plan>") -> FaultPlan:
+    """A FaultPlan from a plan's parsed TOML; FaultPlanError names `source`, the action and
+    the key of the first thing wrong."""
     unknown = set(data) - _TOP
     if unknown:
         raise FaultPlanError(f"{source}: unknown key '{sorted(unknown)[0]}' (known: {sorted(_TOP)})")

@@ -63,6 +63,7 @@ class Host:
         return ["ip", "netns", "exec", self.netns, *argv] if self.netns else list(argv)
 
     def endpoint(self, scheme: str = "tcp") -> str:
+        """Its router's endpoint, e.g. tcp/10.0.0.2:7447."""
         return f"{scheme}/{self.address}:{self.port}"
 
 
@@ -83,6 +84,7 @@ class Placement:
 
     @property
     def world(self) -> Host | None:
+        """The world's host: the first (None: a single host)."""
         return self.hosts[0] if self.hosts else None
 
     def agent(self, rid: int, like: int | None = None) -> Host | None:
@@ -94,6 +96,7 @@ class Placement:
         return self.robots[rid]
 
     def endpoint(self, host: Host | None) -> str:
+        """The router endpoint of `host` (None: the single one)."""
         return self.endpoints[host.name if host is not None else None]
 
     def describe(self) -> str | dict[str, str]:

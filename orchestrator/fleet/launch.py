@@ -137,6 +137,8 @@ class LaunchOptions:
             check_router(self.router)
 
     def world_options(self, run: str, run_dir: Path) -> WorldOptions:
+        """The world's options for this run: its files under run_dir, refill only with
+        replace_lost, and cell states on for the live view."""
         return dataclasses.replace(self.world, run=run, config_json=run_dir / "config.json", out=run_dir,
                                    refill_timeout=self.refill_timeout if self.replace_lost else 0.0,
                                    # the live view reads the cells' own states (robots read views)

@@ -104,6 +104,8 @@ class RunMonitor:
 
     # -- inbound ---------------------------------------------------------------------
     def handle(self, item: Sample) -> None:
+        """One sample from the bus: liveliness, a tick or an event (malformed: counted, logged
+        once per kind)."""
         try:
             key = wire.parse_key(self.run, item.key)
         except wire.WireError as e:
@@ -264,4 +266,5 @@ class RunMonitor:
         return (self.ticks_seen - 1) / span if self.ticks_seen > 1 and span > 0 else None
 
     def sorted_events(self, kind: str) -> list[dict[str, Any]]:
+        """The events of `kind` heard or restored, in (tick, robot) order."""
         return sorted(self._stores[kind].values(), key=lambda e: (e["tick"], e["robot"]))

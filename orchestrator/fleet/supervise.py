@@ -42,6 +42,7 @@ class LaunchOptionError(LaunchError, ValueError):
 
 
 def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on `host` now (it may be taken again before the caller uses it)."""
     with socket.socket() as s:
         s.bind((host, 0))
         return s.getsockname()[1]
@@ -61,12 +62,15 @@ class Process(Protocol):
 
 @dataclass
 class Child:
+    """A started child process: its name, its Popen (or ForkedProcess) and its log file."""
+
     name: str
     popen: subprocess.Popen[bytes] | ForkedProcess
     log: Path
 
     @property
     def pid(self) -> int:
+        """Its process id."""
         return self.popen.pid
 
     @property
@@ -78,6 +82,7 @@ class Child:
 
     @property
     def alive(self) -> bool:
+        """Still running (and, if forked, not reported gone)."""
         return self.popen.poll() is None and not getattr(self.popen, "gone", False)
 
 
@@ -124,6 +129,7 @@ class Fleet:
         return child
 
     def log_path(self, name: str) -> Path:
+        """logs/<name>.log of the run directory."""
         return self.rd.log_file(name)
 
     def start_spawner(self, timeout: float = 120.0, host: Any = None, name: str = "spawner") -> SpawnerClient:
@@ -161,9 +167,11 @@ class Fleet:
         raise LaunchError(f"the router did not start; see {self.log_path('router')}")
 
     def end(self, child: Child, grace: float = 5.0) -> None:
+        """End one child: SIGTERM (and SIGCONT), SIGKILL if it still runs after `grace` s."""
         self._end([child], grace)
 
     def end_all(self, grace: float = 5.0) -> None:
+        """End every child as `end` does; a second Ctrl-C does not cut it short."""
         self._end(self.children, grace)
 
     @staticmethod
@@ -273,6 +281,7 @@ def watch_exit(p: Process, on_exit: Callable[[], None]) -> Callable[[], None]:
 
 
 async def wait_exited(p: Process, timeout: float) -> bool:
+    """On the loop: True once `p` has exited, False after `timeout` s (`watch_exit`: no polling)."""
     if p.poll() is not None:
         return True
     done = asyncio.Event()

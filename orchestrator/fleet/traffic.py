@@ -44,6 +44,7 @@ _POLL = (0.0005, 0.008)  # first and longest re-check interval while a cell stat
 
 
 def cell_key(run: str, cell: tuple[int, int]) -> str:
+    """A barrier cell's key, swarm/<run>/barrier/cell/<cx>/<cy> (not the protocol's)."""
     return f"swarm/{run}/barrier/cell/{int(cell[0])}/{int(cell[1])}"
 
 
@@ -70,6 +71,7 @@ class CellTicks:
         self.listing = [[cx, cy, rob, obs] for _, cx, cy, rob, _, obs, _ in self.cells]
 
     def put(self, t: int, end: bool = False) -> None:
+        """Tick t: every occupied cell's state, then the tick (end=True: only the tick, ending it)."""
         pack, put = msgpack.packb, self.bus.put
         if not end:
             for key, cx, cy, rob, rxy, obs, oxy in self.cells:

@@ -49,9 +49,11 @@ class DelayedSensing:
         self.hist: deque[np.ndarray] = deque([pos.copy()], maxlen=self.d + 2)  # newest last
 
     def push(self, pos: np.ndarray) -> None:
+        """Record the robots' poses (R, n, 2) reached at the next step."""
         self.hist.append(pos.copy())
 
     def sample_time(self, t: int) -> int:
+        """The step whose data a robot senses at step t: t - d (not before 0)."""
         return max(t - self.d, 0)
 
     def sense(self, t: int, pos: np.ndarray, traj: np.ndarray

@@ -42,6 +42,7 @@ class BatchResult:
 
     @staticmethod
     def concat(parts: list[BatchResult]) -> BatchResult:
+        """One result of the parts' runs, in the parts' order (their seconds summed)."""
         p0 = parts[0]
         return BatchResult(
             method=p0.method,
@@ -119,6 +120,7 @@ class Runs:
             self.progress(1)
 
     def result(self, pos: np.ndarray) -> BatchResult:
+        """The batch's BatchResult, final positions `pos` (R, n, 2); shows the last step to the observer."""
         if self.observer is not None:
             self.observe(self.T, pos, self.traj[:, self.T])  # no decision at the last step: no predictions
         return BatchResult(

@@ -54,6 +54,8 @@ def density_overrides(n: int) -> dict[str, Any]:
 
 
 def scale_config(method: str, n: int, steps: int, runs: int, seed: int, full_potential: bool) -> Config:
+    """The scale bench's config: `method` at n robots, the paper's density (80 robots of
+    the defaults' arena and obstacles) scaled to n."""
     return Config().replace(density__robots=80, run__robots=n, run__method=method, run__steps=steps, run__runs=runs,
                             run__seed=seed, run__full_potential=full_potential)
 

@@ -203,6 +203,8 @@ class FleetView:
         self.flush()
 
     def report(self) -> dict[str, Any]:
+        """The live view's counters for the summary: frames shown and dropped, ticks missed or
+        incomplete, malformed, stale and duplicate samples, the first and last tick."""
         return {"frames": self.frames, "dropped": self.dropped, "missed": self.missed,
                 "incomplete": self.incomplete, "malformed": self.malformed, "stale": self.stale,
                 "duplicate": self.duplicate, "first_tick": self._first, "last_tick": self._done}

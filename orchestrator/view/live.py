@@ -80,6 +80,7 @@ class LiveServer:
 
     @property
     def url(self) -> str:
+        """ws://127.0.0.1:<port>, for a Foxglove client."""
         return f"ws://{HOST}:{self.port}"
 
     def wait_for_client(self, timeout: float, topics: tuple[str, ...] = ()) -> bool:
@@ -105,6 +106,7 @@ class LiveServer:
         self.scene(step, state)
 
     def close(self) -> None:
+        """Stop the server (idempotent)."""
         if not self._closed:
             self._closed = True
             self._server.stop()

@@ -79,6 +79,7 @@ def _check_view(every: int, trace_points: int) -> None:
 
 
 def log_time_ns(step: int, dt: float = DT) -> int:
+    """The log time of `step`, in ns: step x dt seconds."""
     return round(step * dt * 1e9)
 
 
@@ -193,6 +194,7 @@ class SceneChannels:
         return _field(_SCENE_UPDATE_ENTITIES, head + primitives)
 
     def arena_update(self, step: int = 0):
+        """The arena's outline as a SceneUpdate (entity "arena")."""
         m = self._m
         verts = make_arena(self.cfg.arena).vertices
         line = m.LinePrimitive(type=m.LinePrimitiveLineType.LineLoop, thickness=0.08,
@@ -202,6 +204,7 @@ class SceneChannels:
         return m.SceneUpdate(entities=[ent])
 
     def publish_arena(self, step: int = 0) -> None:
+        """Log the outline on /arena at `step`."""
         self.ch_arena.log(self.arena_update(step), log_time=log_time_ns(step, self.dt))
 
     def resend_arena(self) -> None:
@@ -303,6 +306,7 @@ class McapRecorder:
         self.seconds += time.perf_counter() - t0
 
     def close(self) -> None:
+        """Finish and close the MCAP file (idempotent)."""
         if not self._closed:
             self._closed = True
             t0 = time.perf_counter()

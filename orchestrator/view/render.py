@@ -45,10 +45,12 @@ class Recording:
 
     @property
     def config(self) -> dict[str, Any]:
+        """The recording's Config.to_dict(), from its metadata ({} without)."""
         return json.loads(self.meta.get("config", "{}"))
 
     @property
     def collisions(self) -> list[dict]:
+        """The collision events, in recorded order."""
         return [e for e in self.events if e["kind"] == "collision"]
 
 
@@ -137,6 +139,8 @@ def _xy_points(points) -> np.ndarray:
 
 @dataclass
 class RenderStats:
+    """What a render wrote: frames, wall seconds and frame size in pixels."""
+
     frames: int
     seconds: float
     width: int
@@ -144,6 +148,7 @@ class RenderStats:
 
     @property
     def fps(self) -> float:
+        """Frames rendered per wall second."""
         return self.frames / self.seconds if self.seconds > 0 else float("inf")
 
 

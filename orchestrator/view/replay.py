@@ -48,6 +48,7 @@ class PredictionTracker:
 
     @property
     def n(self) -> int:
+        """The number of robots it has room for."""
         return self.memory.count.shape[1]
 
     def grow(self, n: int) -> None:
