@@ -45,15 +45,21 @@ log = logging.getLogger("agent")
 
 
 class JoinError(ForesightError, RuntimeError):
+    """No world answered the join in time, or it refused us (exit code 2)."""
+
     pass
 
 
 class WorldGone(ForesightError, RuntimeError):
+    """The world's liveliness token stayed gone past the grace period (exit code 3)."""
+
     pass
 
 
 @dataclass
 class AgentStats:
+    """A robot's counters, written as agents/agent-<id>.json when it exits."""
+
     id: int = -1
     pid: int = 0
     ticks: int = 0  # ticks we moved in
@@ -86,12 +92,18 @@ class AgentStats:
 class CellSink(Protocol):
     """What a loop takes from the session: every valid view and (realtime, direct) pose."""
 
-    def view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None: ...
+    def view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None:
+        """A valid view of `cell` (the session checked its cells and positions)."""
+        ...
 
-    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None: ...
+    def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
+        """A neighbour's valid pose (realtime, direct poses); args: the key's (cx, cy, id)."""
+        ...
 
 
 class AgentSession:
+    """A robot's side of the wire: see the module doc. One event loop: every method runs on it."""
+
     def __init__(self, opts: AgentOptions, bus: BusLike, clock: Clock | None = None) -> None:
         self.o = opts
         self.bus = bus
@@ -131,10 +143,12 @@ class AgentSession:
 
     # -- sending ---------------------------------------------------------------------
     def send(self, key: str, kind: str, drop: bool = False, **fields: Any) -> None:
+        """Encode one message of `kind` (next seq, the clock's time) and put it on `key`."""
         self.seq += 1
         self.bus.put(key, wire.encode(kind, seq=self.seq, time=self.clock.now(), **fields), drop)
 
     def send_move(self, t: int, pos) -> None:
+        """Our move for tick t: where we will be at t + 1."""
         rid = self.robot.id
         self.send(wire.move_key(self.run_id, rid), "move", t=t, id=rid, pos=[float(pos[0]), float(pos[1])])
 
@@ -145,6 +159,7 @@ class AgentSession:
                   t=self.stats.ticks, id=r.id, pos=[float(pos[0]), float(pos[1])], life=r.lives)
 
     def malformed(self, what: str, err: Exception) -> None:
+        """Count a malformed inbound message; log the first of each kind."""
         self.stats.malformed += 1
         if what not in self._logged:
             self._logged.add(what)
@@ -257,6 +272,7 @@ class AgentSession:
             self._respawn_order(wire.decode("respawn", item.payload))
 
     def dispatch_all(self) -> None:
+        """Handle everything queued in the inbox now."""
         for item in self.inbox.drain():
             self.dispatch(item)
 
@@ -325,9 +341,12 @@ class AgentSession:
 
     # -- the record ------------------------------------------------------------------
     def add_cpu(self, phase: str, seconds: float) -> None:
+        """Add `seconds` of loop-thread CPU to `phase` of the stats."""
         self.stats.cpu[phase] = self.stats.cpu.get(phase, 0.0) + seconds
 
     def write_stats(self, reason: str) -> None:
+        """Close the counters with the exit reason and CPU totals; write them to the stats
+        directory (atomically) when there is one and we joined."""
         self.stats.exit = reason
         if self.faults is not None:
             self.stats.faults = self.faults.as_dict()

@@ -26,6 +26,8 @@ _WORLD_FLAGS = ("clock", "rate", "poses", "move_deadline", "pose_deadline", "cel
 
 
 def add_launch_args(p: argparse.ArgumentParser) -> None:
+    """`foresight launch`'s flags: the run's sizes and config, the world's options, router,
+    auth, TLS, faults, spawning, progress, recording and the live view."""
     p.add_argument("--robots", "-n", type=int)
     p.add_argument("--obstacles", "-m", type=int)
     p.add_argument("--method", choices=FLEET_METHODS)
@@ -89,6 +91,8 @@ class _Progress:
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
+    """`foresight launch`: a fleet of router, world and agents to the end of the run; prints
+    the summary (--json: JSON lines). 0 if the run completed, 1 if not, 130 interrupted."""
     from orchestrator.fleet.launch import LIVE_NEEDS_LOCKSTEP, LaunchOptions, launch
 
     cfg = load_args_config(args)
@@ -145,6 +149,8 @@ def _usage(msg: str) -> Exception:
 
 # -- bench fleet -------------------------------------------------------------------------
 def cmd_bench_fleet(args: argparse.Namespace) -> int:
+    """`foresight bench fleet`: the fleet against a bare and a same-traffic barrier, per
+    size; prints the table."""
     from orchestrator.fleet.bench import bench_fleet, footer, table
 
     res = bench_fleet(sizes=args.robots, method=args.method, obstacles=args.obstacles, steps=args.steps,
@@ -157,6 +163,7 @@ def cmd_bench_fleet(args: argparse.Namespace) -> int:
 
 
 def add_bench_fleet_args(p: argparse.ArgumentParser) -> None:
+    """`foresight bench fleet`'s flags."""
     p.add_argument("--robots", "-n", type=int, nargs="+", help="fleet sizes (default: 10 40 80)")
     p.add_argument("--method", default="pred", choices=list(FLEET_METHODS))
     p.add_argument("--obstacles", "-m", type=int, default=3)
@@ -173,6 +180,7 @@ def add_bench_fleet_args(p: argparse.ArgumentParser) -> None:
 
 # -- attach ------------------------------------------------------------------------------
 def attach_parser() -> argparse.ArgumentParser:
+    """`foresight attach`'s parser: attach's own options and the bus flags."""
     from foresight.bus import add_bus_args
 
     ap = argparse.ArgumentParser(prog="foresight attach",
@@ -227,6 +235,7 @@ def attach_main(argv: list[str]) -> int:
 
 # -- secrets -----------------------------------------------------------------------------
 def cmd_secrets(args: argparse.Namespace) -> int:
+    """`foresight secrets`: write a compose fleet's credential files; prints their paths only."""
     from foresight.bus.auth import compose_secrets
 
     try:

@@ -96,10 +96,13 @@ class Attach:
 
     @property
     def ended(self) -> bool:
+        """Whether the world's end tick has been heard."""
         return self.mon.ended
 
     # -- the loop --------------------------------------------------------------------
     async def run_async(self) -> dict[str, Any]:
+        """Record the run until it ends (complete, world lost, timeout): config and provenance,
+        the event store, then the bus. Returns the summary (also in summary.json)."""
         loop = asyncio.get_running_loop()
         rd = self.rd.create(exist_ok=True)
         with contextlib.suppress(FileNotFoundError):
@@ -135,6 +138,7 @@ class Attach:
         return self.finish()
 
     def close(self) -> None:
+        """Close the event store (idempotent)."""
         if self.store is not None:
             self.store.close()
             self.store = None
