@@ -58,6 +58,7 @@ class ArenaParams:
 
 @dataclass(frozen=True, kw_only=True)
 class RobotParams:
+    """A robot: sensing range, step length per step and collision radius (arena units)."""
     sensing_range: float = 8.0  # paper: 8
     step: float = 0.44  # length a robot moves per step (open in the paper; calibrated)
     collision_radius: float = 0.40  # robot-obstacle distance that counts as a hit (calibrated)
@@ -201,6 +202,7 @@ class SpawnParams:
 
 @dataclass(frozen=True, kw_only=True)
 class RunParams:
+    """What to run: method, n robots, T steps, R runs, the base seed, how often V is sampled."""
     method: Method = "pred"
     robots: int = 80  # n
     steps: int = 5000  # T
@@ -238,9 +240,11 @@ class DensityParams:
         _check(self.obstacles >= 0, "density.obstacles", "must be >= 0")
 
     def arena_radius(self, n: int) -> float:
+        """The arena's circumradius for n robots."""
         return self.radius * math.sqrt(n / self.robots)
 
     def obstacle_count(self, n: int) -> int:
+        """The obstacle count for n robots (rounded, halves up)."""
         return math.floor(self.obstacles * n / self.robots + 0.5)
 
 
@@ -273,6 +277,7 @@ class Config:
 
     @property
     def obstacle_speed(self) -> float:
+        """Arena units per step: obstacles.speed_ratio x robot.step."""
         return self.obstacles.speed_ratio * self.robot.step
 
     def replace(self, **dotted: Any) -> Config:
@@ -280,6 +285,7 @@ class Config:
         return apply_overrides(self, {k.replace("__", "."): v for k, v in dotted.items()})
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
+        """{section: {key: value}}: config.json's form, and the join reply's `config`."""
         return dataclasses.asdict(self)
 
 
@@ -346,6 +352,7 @@ def config_from_mapping(data: dict[str, Any], source: str = "<mapping>",
 
 
 def apply_overrides(cfg: Config, dotted: dict[str, Any], source: str = "overrides") -> Config:
+    """`cfg` with {"section.key": value} overrides, checked as a file's values are."""
     nested: dict[str, dict[str, Any]] = {}
     for key, v in dotted.items():
         sec, _, k = key.partition(".")
