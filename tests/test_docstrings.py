@@ -50,7 +50,8 @@ def test_every_public_definition_has_a_docstring():
     total, missing = undocumented()
     assert total > 600, f"only {total} public definitions found: is the walk still finding the packages?"
     if missing:
-        pytest.fail(f"{len(missing)} public definitions without a docstring:\n" + "\n".join(missing), pytrace=False)
+        pytest.fail(f"{len(missing)} public definitions without a docstring:\n" + "\n".join(missing),
+                    pytrace=False)
 
 
 def test_the_walk_sees_what_it_must():
@@ -69,4 +70,5 @@ def test_the_walk_sees_what_it_must():
         "    def hidden(self): pass\n"
         "def outer():\n"
         "    def nested(): pass\n")
-    assert [name for _, name in public_definitions(tree)] == ["f", "g", "C", "C.m", "C.Inner", "C.Inner.n", "outer"]
+    names = [name for _, name in public_definitions(tree)]
+    assert names == ["f", "g", "C", "C.m", "C.Inner", "C.Inner.n", "outer"]

@@ -36,8 +36,8 @@ class LockstepWorld:
 
     # -- what the session hands us ---------------------------------------------------
     def move(self, rid: int, msg: wire.MoveMsg) -> None:
-        """Robot rid's move for the current tick: the first valid one counts (an invalid one
-        holds the robot where it is); stale and repeated moves are only counted."""
+        """Robot rid's move for the current tick: the first one counts (an invalid one holds the
+        robot where it is); stale and repeated moves are only counted."""
         # Keyed by tick, not by seq: the first move of robot rid for tick t counts, any
         # other is a duplicate; a seq (anyone can forge a huge one) locks nobody out.
         s = self.s

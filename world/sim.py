@@ -94,7 +94,7 @@ class WorldSim:
         return self.pos.pop(rid, None) is not None or self.reserved.pop(rid, None) is not None
 
     def start(self) -> None:
-        """The run starts: later joins get new ids; the potential at tick 0 is recorded (if a robot is there)."""
+        """The run starts: later joins get new ids; V at tick 0 is recorded (if a robot is there)."""
         self.started = True
         self._record_potential()
 

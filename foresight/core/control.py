@@ -67,8 +67,8 @@ def _static_terms(perc: Perception, cfg: Config, arena: Arena) -> np.ndarray:
 
 
 def naive_velocity(perc: Perception, cfg: Config) -> np.ndarray:
-    """Naiv (Howard et al. 2002): Eq. (14) with the sensed obstacles where they are now,
-    Eq. (6): robots, boundary and obstacles repel. (..., 2)."""
+    """Naiv (Howard et al. 2002): Eq. (14) without prediction: the sensed robots, the sensed
+    boundary and the sensed obstacles where they are now repel (Eq. 6). (..., 2)."""
     arena = make_arena(cfg.arena)
     pot = cfg.potential
     f = _static_terms(perc, cfg, arena)

@@ -129,7 +129,8 @@ def _agent_cpu(run_dir: Path) -> dict[str, float | None]:
 def run_fleet(n: int, steps: int, method: str, obstacles: int, work: Path, spawn: str = "fork",
               cell_size: float | None = None, timeout: float = 600.0, seed: int = 0) -> dict[str, Any]:
     """Launch one lockstep fleet of n robots for `steps` ticks and return its row: rate,
-    latency, memory, deliveries and CPU per agent per tick. LaunchError if a tick or robot is lost."""
+    latency, memory, deliveries and CPU per agent per tick. LaunchError if it falls short of
+    `steps` ticks or loses a robot."""
     cfg = fleet_config(n, steps, method, obstacles, seed)
     state: dict[str, Any] = {"pids": [], "mem": None, "spawner": None}
 
