@@ -55,9 +55,13 @@ class Process(Protocol):
     pid: int
     returncode: int | None
 
-    def poll(self) -> int | None: ...
+    def poll(self) -> int | None:
+        """Its exit code once known, else None."""
+        ...
 
-    def wait(self, timeout: float | None = None) -> int | None: ...
+    def wait(self, timeout: float | None = None) -> int | None:
+        """Its exit code once it ends; raises subprocess.TimeoutExpired after `timeout` s."""
+        ...
 
 
 @dataclass
