@@ -96,3 +96,17 @@ def test_the_checkout_check_sees_what_a_test_leaves_and_lets_caches_be(tmp_path)
                                                     "added pkg/mod.py", "changed results/: results/new.json"]
     (tmp_path / "plain").mkdir()
     assert checkout_state(tmp_path / "plain") is None  # an unpacked source tree: nothing to compare
+
+
+def test_tests_mirror_the_rooms():
+    """A unit test lives in the folder of the room it tests (tests/foresight/core for
+    foresight/core, tests/orchestrator/sim for orchestrator/sim ...), so a room's tests are
+    found where the room is; integration/ and repro/ cut across rooms."""
+    stray = []
+    for path in sorted((ROOT / "tests").rglob("test_*.py")):
+        rel = path.parent.relative_to(ROOT / "tests")
+        if rel.parts and rel.parts[0] in ("integration", "repro"):
+            continue
+        if rel.parts and not (ROOT / rel).is_dir():
+            stray.append(str(path.relative_to(ROOT)))
+    assert not stray, f"tests outside a room's folder: {stray}"

@@ -20,7 +20,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from foresight.core.params import Config
 from foresight.core.scene import DT
 from orchestrator.sim.batch import simulate
-from tests.orchestrator.test_live import WsClient, text_ops
+from tests.orchestrator.view.test_live import WsClient, text_ops
 from tests.procs import lines, wait_gone
 
 pytestmark = pytest.mark.timeout(180)

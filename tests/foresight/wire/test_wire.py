@@ -278,7 +278,7 @@ def test_protocol_md_states_the_version_and_size_limits_of_the_code():
     import re
     from pathlib import Path
 
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "protocol.md").read_text()
     assert f"| `v` | int | schema version, `{wire.VERSION}`" in doc and f"`v` is {wire.VERSION} " in doc
     units = {"": 1, " KiB": 1 << 10, " MiB": 1 << 20}
     limits = {k: int(n) * units[u] for k, n, u in re.findall(r"^\| `(\w+)` \((\d+)( KiB| MiB|)\) \|", doc, re.M)}

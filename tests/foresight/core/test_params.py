@@ -77,7 +77,7 @@ def test_shipped_paper_config_equals_the_defaults():
     """configs/paper.toml documents every parameter; it must say what the code does."""
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[2] / "configs" / "paper.toml"
+    path = Path(__file__).resolve().parents[3] / "configs" / "paper.toml"
     assert load_config(path) == Config()
     import tomllib
 

@@ -4,9 +4,9 @@ exactly what the all-pairs code (revision 989f17c) gave, for every method at n =
 and record-spacing paths.
 
 Two references: the digests stored from that revision (every position at every step, the
-events, the collisions, every potential sample; tests/orchestrator/bit_identity.py says
+events, the collisions, every potential sample; tests/orchestrator/sim/bit_identity.py says
 how), which hold on a machine whose numpy and libm give the reference's numbers; and a
-frozen copy of the all-pairs step (tests/orchestrator/allpairs.py) run here and now,
+frozen copy of the all-pairs step (tests/orchestrator/sim/allpairs.py) run here and now,
 which holds on any machine."""
 
 import json
@@ -16,8 +16,8 @@ import pytest
 
 from foresight.core.params import Config
 from orchestrator.sim.batch import simulate
-from tests.orchestrator.allpairs import simulate_all_pairs
-from tests.orchestrator.bit_identity import (
+from tests.orchestrator.sim.allpairs import simulate_all_pairs
+from tests.orchestrator.sim.bit_identity import (
     BASE,
     CASES,
     REFERENCE,
@@ -57,7 +57,7 @@ def test_world_results_are_bit_identical_to_the_all_pairs_code(name):
 
 # Every method and path at n = 80 (the Fig. 5 size), one many-respawn n = 320 case (the
 # all-pairs oracle is quadratic: the other n = 320 cases are left to the digests above).
-# The whole of Fig. 5 step by step: python -m tests.orchestrator.lockstep (minutes).
+# The whole of Fig. 5 step by step: python -m tests.orchestrator.sim.lockstep (minutes).
 ORACLE_CASES = ["naive-n80", "pred-n80", "voro-n80", "pred-exp-n80", "pred-spacing2-n80", "naive-h1.5-n80",
                 "voro-saturate-n80", "pred-n20", "naive-n320-stress"]
 

@@ -1,12 +1,12 @@
 """Lock-step check of the cell-list simulator against the frozen all-pairs step
-(tests/orchestrator/allpairs.py): both run the same config, every robot position of every
+(tests/orchestrator/sim/allpairs.py): both run the same config, every robot position of every
 step is compared bit for bit (np.array_equal), and the first step where they part is
 reported with the run and robot, before any chaos hides where it began.
 
-    python -m tests.orchestrator.lockstep [--runs 20] [--steps 5000] [--seed 2012] [LABEL ...]
+    python -m tests.orchestrator.sim.lockstep [--runs 20] [--steps 5000] [--seed 2012] [LABEL ...]
 
 LABEL: Fig. 5 variants (default: Voro, Naiv, exp alpha=0.4, poly eta=0.8). Slow for the
-defaults (a Fig. 5 run's worth of work, twice); tests/orchestrator/test_bit_identity.py runs
+defaults (a Fig. 5 run's worth of work, twice); tests/orchestrator/sim/test_bit_identity.py runs
 short cases of the same comparison.
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 from foresight.core.params import Config
 from orchestrator.sim.batch import simulate
 from orchestrator.sim.experiments import EXPERIMENTS
-from tests.orchestrator.allpairs import simulate_all_pairs
+from tests.orchestrator.sim.allpairs import simulate_all_pairs
 
 
 def first_difference(cfg: Config) -> str | None:

@@ -1,7 +1,7 @@
-"""Cases and digests for the bit-identity guard (tests/orchestrator/test_bit_identity.py).
+"""Cases and digests for the bit-identity guard (tests/orchestrator/sim/test_bit_identity.py).
 
 The reference digests in tests/data/bit_identity.json were computed by `python -m
-tests.orchestrator.bit_identity --write` at revision 989f17c, before the spatial grid of
+tests.orchestrator.sim.bit_identity --write` at revision 989f17c, before the spatial grid of
 issue 11 existed (sensing, repulsion and Voronoi over all pairs). Do not regenerate them
 to make the test pass: a changed digest means the simulator's results changed.
 
@@ -21,7 +21,7 @@ import numpy as np
 
 from foresight.core.params import Config
 
-REFERENCE = Path(__file__).resolve().parents[1] / "data" / "bit_identity.json"
+REFERENCE = Path(__file__).resolve().parents[2] / "data" / "bit_identity.json"
 REVISION = "989f17c"
 
 
@@ -145,7 +145,7 @@ def compute_all() -> dict[str, dict]:
 
 if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
-        sys.exit("usage: python -m tests.orchestrator.bit_identity --write  (only from the code being guarded)")
+        sys.exit("usage: python -m tests.orchestrator.sim.bit_identity --write  (only from the code being guarded)")
     data = {"revision": REVISION, "base": BASE, "machine": machine_fingerprint(), "cases": compute_all()}
     REFERENCE.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     print(f"wrote {REFERENCE}")
