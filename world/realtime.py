@@ -15,8 +15,13 @@ N = 80 that fan-out (~40 robots per pose) overloaded this 2-core machine at 10 H
 The judge is the lockstep one on what the world knows: a robot's last two reported
 positions against the obstacles' last two states, as if both had moved linearly over the
 period. A hit orders a respawn (a new life); poses of the old life still in flight are
-ignored. A robot that stays silent for `silent_timeout` is dropped (`lost`, reason
-`silent`); a killed one at once, through liveliness.
+ignored. A killed robot goes at once, through liveliness. A robot that stays silent (no
+pose of any life taken) for `silent_timeout` seconds of the world's own on-time running is
+dropped (`lost`, reason `silent`): silence is measured on `awake`, the session's clock less
+the world's own stalls (each world period counts at most 1 / rate s), so a world that was
+starved or blocked for seconds does not blame its robots for the poses it did not read
+meanwhile. A late pose is never a loss: overload degrades (older data, a lower rate,
+reported in world.json and the launcher's summary), it drops nobody alive.
 
 Every time here is the session's clock (`WorldSession.clock`, foresight/bus/clock.py): the loop's
 monotonic clock by default, a test's own clock when it drives the world period by period.
@@ -39,6 +44,7 @@ __all__ = ["RealtimeWorld"]
 log = logging.getLogger("world")
 
 MAX_SEQ_JUMP = 1000  # how far ahead of a robot's last pose seq its next one may be
+WARN_EVERY = 10.0  # s of the world's clock between two overload warnings in its log
 
 
 class RealtimeWorld:
@@ -49,11 +55,26 @@ class RealtimeWorld:
         self.s = session
         self.moves: dict[int, np.ndarray] = {}  # robot -> its newest pose since the last judge
         self.pose_time: dict[int, float] = {}  # robot -> sample time (its clock) of the pose we hold
-        self.heard: dict[int, tuple[float, int]] = {}  # robot -> (clock time heard, life)
+        self.heard: dict[int, tuple[float, int]] = {}  # robot -> (`awake` time heard, life)
         self.life: dict[int, int] = {}  # robot -> the life the world expects
         self.judged: dict[int, np.ndarray] = {}  # robot -> position at the last judge
         self.lateness: list[float] = []  # s each world period started after its due time
+        self.stalled = 0.0  # s the world's periods ran over their length, in all (see `awake`)
+        self.started: float | None = None  # clock time the current world period started
+        self.poses_taken: dict[int, int] = {}  # robot -> poses taken (its rate, as the world hears it)
+        self.since: dict[int, float] = {}  # robot -> clock time it takes part from
+        self.warned: float | None = None  # clock time of the last overload warning
         session.sink = self
+
+    def awake(self) -> float:
+        """The clock a robot's silence is measured on: the session's, less the world's own
+        stalls. Every world period counts at most 1 / rate s: one that started late because
+        the world was starved of CPU or blocked does not make its robots silent for the poses
+        the world could not read meanwhile (nor while the current period runs over)."""
+        now = self.s.clock.now()
+        if self.started is not None:
+            now = min(now, self.started + 1.0 / self.s.o.rate)
+        return now - self.stalled
 
     # -- what the session hands us ---------------------------------------------------
     def move(self, rid: int, msg: wire.MoveMsg) -> None:
@@ -62,7 +83,8 @@ class RealtimeWorld:
 
     def pose(self, args: tuple[int, int, int], msg: wire.PoseMsg) -> None:
         """Robot rid's pose: kept for the next judge if it is new (seq), of the current life
-        and a move an honest robot can make since the last pose taken."""
+        and a move an honest robot can make since the last pose taken. A pose of an older
+        life still says the robot is there (it has not had our respawn order yet)."""
         s, rid = self.s, args[2]
         if rid not in s.sim.pos:
             s.c.unexpected += 1  # not (or no longer) part of the run
@@ -77,6 +99,7 @@ class RealtimeWorld:
             return
         if msg["life"] < self.life.get(rid, 1):
             s.c.stale += 1  # the old life, before our respawn order arrived
+            self.heard[rid] = (self.awake(), msg["life"])
             return
         # realtime poses may be dropped on the way: a pose may be up to `gap` steps (its
         # seq's distance from the last one we took) from the last pose we hold
@@ -88,13 +111,15 @@ class RealtimeWorld:
             return  # held at the last pose we took
         s.seqs.last[("robot", rid)] = msg["seq"]
         self.life[rid] = msg["life"]
-        self.heard[rid] = (s.clock.now(), msg["life"])
+        self.heard[rid] = (self.awake(), msg["life"])
+        self.poses_taken[rid] = self.poses_taken.get(rid, 0) + 1
         self.moves[rid] = np.array(msg["pos"], dtype=float)
         self.pose_time[rid] = msg["time"]
 
     def forget(self, rid: int) -> None:
-        """Drop robot rid's pending pose."""
+        """Drop robot rid's pending pose (and its silence: it is out of the run)."""
         self.moves.pop(rid, None)
+        self.heard.pop(rid, None)
 
     # -- the run ---------------------------------------------------------------------
     async def run(self) -> None:
@@ -104,33 +129,61 @@ class RealtimeWorld:
         due = clock.now()
         for k in range(s.cfg.run.steps):
             start = clock.now()
-            self.lateness.append(max(0.0, start - due))
+            if self.started is not None:  # what the last period ran over its length: no silence
+                self.stalled += max(0.0, start - self.started - period)
+            self.started = start
+            self.lateness.append(max(0.0, start - due))  # before the skip below: a stall shows
+            if start > due + period:  # fell behind by a whole period: do not burst
+                self._warn(k, start)
+                due = start
             s.record.tick_starts.append(start)
             self.period(k)
             due += period
-            if clock.now() > due + period:  # fell behind by a whole period: do not burst
-                due = clock.now()
             self.moves = {}
             # poses pile up (they only count at the next period: no wake-up for each);
             # liveliness and joins wake the world at once
             await s.pump(lambda: False, due, lambda: 1 << 30)
             s.record.tick_seconds.append(clock.now() - start)
 
+    def _warn(self, k: int, now: float) -> None:
+        """Say in the log, at most every WARN_EVERY s, that the world cannot keep its rate."""
+        if self.warned is not None and now - self.warned < WARN_EVERY:
+            return
+        self.warned = now
+        log.warning("overloaded: world period %d started %.0f ms late, %.1f s behind in all so far (not "
+                    "counted as any robot's silence); the run goes on at the rate it can keep",
+                    k, 1e3 * self.lateness[-1], self.stalled)
+
     def summary_extra(self) -> dict[str, Any]:
-        """world.json's realtime figures: rate, expire and the p99 of the periods' lateness (ms)."""
-        return {"rate": self.s.o.rate, "expire": self.s.o.expire,
-                "world_lateness_ms_p99": pct_ms(self.lateness, 0.99)}
+        """world.json's realtime figures: rate, expire, the silence timeout, the lateness of
+        the world's periods (ms: p50 / p99 / max, and p99 alone as before), its stalls (s)
+        and the poses taken per second per robot still in the run (p50 / min)."""
+        o, now = self.s.o, self.s.clock.now()
+        rates = sorted(self.poses_taken.get(rid, 0) / (now - t0) for rid, t0 in self.since.items()
+                       if rid in self.s.sim.pos and now > t0)
+        return {"rate": o.rate, "expire": o.expire, "silent_timeout": o.silent_timeout,
+                "world_lateness_ms": {"p50": pct_ms(self.lateness, 0.5), "p99": pct_ms(self.lateness, 0.99),
+                                      "max": pct_ms(self.lateness, 1.0)},
+                "world_lateness_ms_p99": pct_ms(self.lateness, 0.99),
+                "world_stalled_seconds": round(self.stalled, 3),
+                "poses_taken_hz": {"p50": round(rates[len(rates) // 2], 3) if rates else None,
+                                   "min": round(rates[0], 3) if rates else None}}
 
     def period(self, k: int) -> None:
         """World period k: activations, silences, one obstacle step, the judge, the cell states."""
         s, sim = self.s, self.s.sim
-        now = s.clock.now()
+        now, awake = s.clock.now(), self.awake()
+        if k == 0:  # the robots present at the start: silent from here if they never speak
+            for rid in sim.pos:
+                self.heard.setdefault(rid, (awake, 1))
+                self.since.setdefault(rid, now)
         for rid in s.roster.activate_pending():
             self.life[rid] = 1
-            self.heard[rid] = (now, 1)
+            self.heard[rid] = (awake, 1)
             self.pose_time[rid] = now
+            self.since[rid] = now
         for rid, (heard, _) in list(self.heard.items()):
-            if rid in sim.pos and now - heard > s.o.silent_timeout:
+            if rid in sim.pos and awake - heard > s.o.silent_timeout:
                 s.roster.lose(rid, "silent")
                 self.heard.pop(rid, None)
         before, after = sim.step_obstacles()

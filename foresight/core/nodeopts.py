@@ -156,7 +156,9 @@ class WorldOptions(NodeOptions):
                      "own wall-clock period", _str, choices=("lockstep", "realtime"))
     rate: float = opt(10.0, "realtime: periods per second, the world's and the robots'")
     expire: float = opt(0.5, "realtime: robots forget a neighbour not heard from for this long (s)")
-    silent_timeout: float = opt(2.0, "realtime: the world drops a robot not heard from for this long (s)")
+    silent_timeout: float = opt(30.0, "realtime: the world drops a robot it has heard nothing from for this long "
+                                "(s), counted on its own clock less its own stalls (each world period counts at "
+                                "most 1 / rate s): a busy machine's late poses never lose a robot")
     poses: str = opt("relay", "realtime: robots read each other from the world's cell states (relay: fewer "
                      "deliveries) or from each other's pose messages (direct: fresher)", _str,
                      choices=("relay", "direct"))
