@@ -22,7 +22,7 @@ __all__ = ["add_commands", "attach_main", "attach_parser", "parse_attach"]
 
 
 # -- launch ------------------------------------------------------------------------------
-_WORLD_FLAGS = ("clock", "rate", "poses", "move_deadline", "pose_deadline", "cell_size")
+_WORLD_FLAGS = ("clock", "rate", "poses", "move_deadline", "pose_deadline", "cell_size", "silent_timeout")
 
 
 def add_launch_args(p: argparse.ArgumentParser) -> None:
@@ -65,6 +65,7 @@ class _Progress:
         self.as_json, self.tty, self.last_line = as_json, sys.stderr.isatty(), -1e9
         self.last_tick = -1e9
         self.drawn = False
+        self.overloaded = False
 
     def __call__(self, info: dict[str, Any]) -> None:
         now = time.monotonic()
@@ -78,10 +79,13 @@ class _Progress:
         else:
             line = (f"tick {info['tick']}/{info['steps']}  collisions {info['collisions']}  "
                     f"alive {info['alive']}  lost {info['lost']}  {info['ticks_per_second']} ticks/s")
+            if info.get("overloaded"):  # realtime: the world's recent rate (orchestrator/fleet/launch.py)
+                line += f"  OVERLOADED: world at {info['world_rate_hz']} of {info['rate']:g} periods/s"
+            changed, self.overloaded = bool(info.get("overloaded")) != self.overloaded, bool(info.get("overloaded"))
             if self.tty:
-                print(f"\r{line}", end="", file=sys.stderr, flush=True)
+                print(f"\r{line}\033[K", end="", file=sys.stderr, flush=True)
                 self.drawn = True
-            elif now - self.last_line >= 10.0:
+            elif now - self.last_line >= 10.0 or changed:
                 self.last_line = now
                 say(line)
 
@@ -133,6 +137,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
         print(f"{summary['method']} n={summary['robots']} m={summary['obstacles']} T={summary['steps']}: "
               f"{summary['collisions']} collisions, {summary['agents_lost']} lost, "
               f"{summary['agents_replaced']} replaced, {summary['ticks_per_second']} ticks/s -> {run_dir}")
+        if summary.get("overloaded"):  # realtime: the rule's figures past their limits (summary.json "overload")
+            say("overloaded: " + ", ".join(f"{k} {c['value']} (limit {c.get('min', c.get('max'))})"
+                                           for k, c in summary["overload"].items() if c["over"]))
     if args.record:  # replayed from the run directory the launcher named (foresight.rundir.new_run_id)
         from orchestrator.view.replay import record_run
 

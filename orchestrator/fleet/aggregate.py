@@ -1,5 +1,6 @@
 """A launched run's summary.json, from the world's and the agents' records and what the
-launcher heard on the bus (orchestrator/fleet/launch.py)."""
+launcher heard on the bus (orchestrator/fleet/launch.py); for the realtime clock also
+whether the fleet kept its rate (`overload`, the rule of docs/protocol.md section 12)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ from foresight.core.params import Config
 from foresight.core.stats import pct_ms
 from foresight.rundir import RunDir
 
-__all__ = ["aggregate", "head"]
+__all__ = ["KEEP", "aggregate", "head", "overload"]
+
+KEEP = 0.9  # a rate below this share of the one asked for was not kept (a period's jitter stays above)
 
 
 def head(run: str, run_dir: Path, cfg: Config, o: Any, status: str) -> dict[str, Any]:
@@ -49,7 +52,7 @@ def aggregate(run: str, run_dir: Path, cfg: Config, o: Any, endpoint: Any,
         "deliveries_per_agent_tick": (round(sum(a["deliveries"] for a in agents) / ticks, 2)
                                       if (ticks := sum(a["ticks"] for a in agents)) else None),
         "spawn": o.spawn,
-        **(_realtime_figures(agents, world) if o.mode == "realtime" else {}),
+        **(_realtime_figures(agents, world, o.world.rate, o.world.expire) if o.mode == "realtime" else {}),
         "faults": monitor.faults.record if monitor.faults is not None else [],
         **({"live": {"url": getattr(o.live, "url", None), **monitor.view.report()}}
            if monitor.view is not None else {}),
@@ -59,12 +62,47 @@ def aggregate(run: str, run_dir: Path, cfg: Config, o: Any, endpoint: Any,
     return summary
 
 
-def _realtime_figures(agents: list[dict[str, Any]], world: dict[str, Any]) -> dict[str, Any]:
-    """The realtime clock's report: achieved control rate, age of the sensed data."""
-    rates = [a["control_rate_hz"] for a in agents if a.get("control_rate_hz")]
+def _realtime_figures(agents: list[dict[str, Any]], world: dict[str, Any], rate: float,
+                      expire: float) -> dict[str, Any]:
+    """The realtime clock's report: the robots' achieved control rates (mean / p50 / min),
+    the age of the data they decided on, the world's own rate and lateness, and whether the
+    fleet was overloaded (`overload`), with the figures that say so."""
+    rates = sorted(a["control_rate_hz"] for a in agents if a.get("control_rate_hz"))
     ages = [x for a in agents for x in a.get("data_age_sample", [])]
-    return {"control_rate_hz": {"mean": round(sum(rates) / len(rates), 3) if rates else None,
-                                "min": min(rates) if rates else None},
-            "data_age_ms": {"p50": pct_ms(ages, 0.5), "p99": pct_ms(ages, 0.99)},
-            "neighbours_expired": sum(a.get("expired", 0) for a in agents),
-            "world_lateness_ms_p99": world.get("world_lateness_ms_p99")}
+    lateness = world.get("world_lateness_ms") or {}
+    rate_p50 = rates[len(rates) // 2] if rates else None  # pct_ms's rule
+    age_p99 = pct_ms(ages, 0.99)
+    figures: dict[str, Any] = {
+        "control_rate_hz": {"mean": round(sum(rates) / len(rates), 3) if rates else None,
+                            "p50": rate_p50, "min": rates[0] if rates else None},
+        "data_age_ms": {"p50": pct_ms(ages, 0.5), "p99": age_p99},
+        "neighbours_expired": sum(a.get("expired", 0) for a in agents),
+        "periods_skipped": sum(a.get("skipped", 0) for a in agents),
+        "world_rate_hz": world.get("ticks_per_second"), "world_lateness_ms": lateness,
+        "world_lateness_ms_p99": world.get("world_lateness_ms_p99"),
+        "world_stalled_seconds": world.get("world_stalled_seconds"),
+        "poses_taken_hz": world.get("poses_taken_hz")}
+    checks = overload(rate, expire, world_rate_hz=figures["world_rate_hz"],
+                      world_lateness_ms_p99=figures["world_lateness_ms_p99"],
+                      control_rate_hz_p50=rate_p50, data_age_ms_p99=age_p99)
+    return {**figures, "overloaded": any(c["over"] for c in checks.values()), "overload": checks}
+
+
+def overload(rate: float, expire: float, *, world_rate_hz: float | None, world_lateness_ms_p99: float | None,
+             control_rate_hz_p50: float | None, data_age_ms_p99: float | None) -> dict[str, dict[str, Any]]:
+    """The overload rule of a realtime run at `rate` Hz whose robots forget what is older
+    than `expire` s (docs/protocol.md section 12): each figure with its limit and whether it
+    is past it ("over"). The fleet was overloaded if any is: the world kept less than KEEP of
+    its rate, or 1 % of its periods started a whole period late, or the median robot kept
+    less than KEEP of its rate, or 1 % of the data robots decided on was older than
+    `expire`. A figure nobody measured (None) is past nothing."""
+    def low(v: float | None, limit: float) -> dict[str, Any]:
+        return {"value": v, "min": round(limit, 3), "over": v is not None and v < limit}
+
+    def high(v: float | None, limit: float) -> dict[str, Any]:
+        return {"value": v, "max": round(limit, 3), "over": v is not None and v > limit}
+
+    return {"world_rate_hz": low(world_rate_hz, KEEP * rate),
+            "world_lateness_ms_p99": high(world_lateness_ms_p99, 1e3 / rate),
+            "control_rate_hz_p50": low(control_rate_hz_p50, KEEP * rate),
+            "data_age_ms_p99": high(data_age_ms_p99, 1e3 * expire)}

@@ -35,7 +35,7 @@ from foresight.core.provenance import provenance
 from foresight.rundir import RunDir
 
 from .access import Access
-from .aggregate import aggregate, head
+from .aggregate import KEEP, aggregate, head
 from .hosts import Placement, node_args, start_agent
 from .monitor import RunMonitor
 from .supervise import (
@@ -171,7 +171,8 @@ def launch(cfg: Config, opts: LaunchOptions | None = None,
     fleet and return the summary (also written to <out_root>/<run-id>/summary.json).
 
     progress(info) is called once with {"event": "started", "pids": ...}, then on every tick
-    the launcher sees with {"event": "tick", "tick", "steps", "collisions", "alive", ...},
+    the launcher sees with {"event": "tick", "tick", "steps", "collisions", "alive", ...}
+    (realtime: also "rate", "world_rate_hz" over the world's last seconds and "overloaded"),
     and once more at the end with "final": True (a display throttles; a test can act at an
     exact tick).
     Must be called from the main thread (children die with the thread that forked them).
@@ -372,6 +373,12 @@ class _Supervisor:
             return
         mon = self.mon
         rate = mon.ticks_per_second() or 0.0
-        self.progress({"event": event, "tick": mon.tick or 0, "steps": self.cfg.run.steps,
-                       "collisions": len(mon.collisions), "alive": len(mon.robots_alive), "lost": len(mon.lost),
-                       "ticks_per_second": round(rate, 1), "final": final})
+        info = {"event": event, "tick": mon.tick or 0, "steps": self.cfg.run.steps,
+                "collisions": len(mon.collisions), "alive": len(mon.robots_alive), "lost": len(mon.lost),
+                "ticks_per_second": round(rate, 1), "final": final}
+        if self.o.mode == "realtime" and (recent := mon.world_rate()) is not None:
+            # the world's own rate over its last seconds: below KEEP of the asked, overloaded
+            # (the rule's world part; the robots' figures come with the summary)
+            info.update(rate=self.o.world.rate, world_rate_hz=round(recent, 2),
+                        overloaded=recent < KEEP * self.o.world.rate)
+        self.progress(info)

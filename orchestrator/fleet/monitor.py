@@ -18,6 +18,7 @@ when the world's token comes back after it was gone).
 
 from __future__ import annotations
 
+import collections
 import logging
 import time
 from collections.abc import Callable
@@ -33,6 +34,8 @@ __all__ = ["LOG_TIMEOUT", "RunMonitor"]
 log = logging.getLogger("monitor")
 
 LOG_TIMEOUT = 5.0  # s: one page of the world's event log
+RECENT = 3.0  # s of the world's clock over which `world_rate` is measured
+RECENT_MIN = 1.0  # s: a shorter span says nothing yet (the first periods' jitter)
 
 EventHook = Callable[[str, dict[str, Any]], None]
 
@@ -70,6 +73,7 @@ class RunMonitor:
         self.active_first: int | None = None
         self.active_last: int | None = None
         self.active_ids: set[int] = set()
+        self.recent: collections.deque[tuple[int, float]] = collections.deque()  # (t, world's stamp), RECENT s
         self.ended = False
         self.end_time: float | None = None
         # events, by natural id
@@ -161,6 +165,9 @@ class RunMonitor:
                 self.tick_gaps += t - self.tick - 1
             self.tick = t
             self.ticks_seen += 1
+            self.recent.append((t, msg["time"]))
+            while len(self.recent) > 2 and self.recent[1][1] <= msg["time"] - RECENT:
+                self.recent.popleft()  # the window covers RECENT s, or the last two ticks
             if self.first_tick is None:
                 self.first_tick = t
             ids = [rid for cell in msg["cells"] for rid in cell.robots]
@@ -264,6 +271,16 @@ class RunMonitor:
         """The observed tick rate between the first and the last tick seen."""
         span = (self.last_tick_time or 0.0) - (self.first_tick_time or 0.0)
         return (self.ticks_seen - 1) / span if self.ticks_seen > 1 and span > 0 else None
+
+    def world_rate(self) -> float | None:
+        """The world's periods per second over its last RECENT s (or its last two ticks, if
+        further apart), by the stamps of its own ticks (the world's clock: what the launcher's
+        own delays do not change); None while they span less than RECENT_MIN s. A tick
+        dropped on the way counts all the same (by its number)."""
+        if len(self.recent) < 2:
+            return None
+        (t0, s0), (t1, s1) = self.recent[0], self.recent[-1]
+        return (t1 - t0) / (s1 - s0) if s1 - s0 >= RECENT_MIN else None
 
     def sorted_events(self, kind: str) -> list[dict[str, Any]]:
         """The events of `kind` heard or restored, in (tick, robot) order."""
