@@ -15,13 +15,14 @@ N = 80 that fan-out (~40 robots per pose) overloaded this 2-core machine at 10 H
 The judge is the lockstep one on what the world knows: a robot's last two reported
 positions against the obstacles' last two states, as if both had moved linearly over the
 period. A hit orders a respawn (a new life); poses of the old life still in flight are
-ignored. A killed robot goes at once, through liveliness. A robot that stays silent (no
-pose of any life taken) for `silent_timeout` seconds of the world's own on-time running is
-dropped (`lost`, reason `silent`): silence is measured on `awake`, the session's clock less
-the world's own stalls (each world period counts at most 1 / rate s), so a world that was
-starved or blocked for seconds does not blame its robots for the poses it did not read
-meanwhile. A late pose is never a loss: overload degrades (older data, a lower rate,
-reported in world.json and the launcher's summary), it drops nobody alive.
+ignored. A robot is lost only when it is gone: its liveliness token has been gone for
+`alive_grace` (reason `liveliness`, world/roster.py: a token back within it costs nothing),
+or the world has taken no pose of any life from it for `silent_timeout` (reason `silent`).
+Both are measured on `awake`, the session's clock less the world's own stalls (each world
+period counts at most 1 / rate s), so a world that was starved or blocked for seconds does
+not blame its robots for what it could not read meanwhile. A late pose is never a loss:
+overload degrades (older data, a lower rate, reported in world.json and the launcher's
+summary), it drops nobody alive.
 
 Every time here is the session's clock (`WorldSession.clock`, foresight/bus/clock.py): the loop's
 monotonic clock by default, a test's own clock when it drives the world period by period.
@@ -65,6 +66,8 @@ class RealtimeWorld:
         self.since: dict[int, float] = {}  # robot -> clock time it takes part from
         self.warned: float | None = None  # clock time of the last overload warning
         session.sink = self
+        if session.o.alive_grace > 0:  # a vanished token waits its grace on our on-time clock
+            session.roster.grace_clock = self.awake
 
     def awake(self) -> float:
         """The clock a robot's silence is measured on: the session's, less the world's own
@@ -156,8 +159,9 @@ class RealtimeWorld:
 
     def summary_extra(self) -> dict[str, Any]:
         """world.json's realtime figures: rate, expire, the silence timeout, the lateness of
-        the world's periods (ms: p50 / p99 / max, and p99 alone as before), its stalls (s)
-        and the poses taken per second per robot still in the run (p50 / min)."""
+        the world's periods (ms: p50 / p99 / max, and p99 alone as before), its stalls (s),
+        the robots' tokens back within alive_grace and the poses taken per second per robot
+        still in the run (p50 / min)."""
         o, now = self.s.o, self.s.clock.now()
         rates = sorted(self.poses_taken.get(rid, 0) / (now - t0) for rid, t0 in self.since.items()
                        if rid in self.s.sim.pos and now > t0)
@@ -165,7 +169,7 @@ class RealtimeWorld:
                 "world_lateness_ms": {"p50": pct_ms(self.lateness, 0.5), "p99": pct_ms(self.lateness, 0.99),
                                       "max": pct_ms(self.lateness, 1.0)},
                 "world_lateness_ms_p99": pct_ms(self.lateness, 0.99),
-                "world_stalled_seconds": round(self.stalled, 3),
+                "world_stalled_seconds": round(self.stalled, 3), "tokens_returned": self.s.c.tokens_returned,
                 "poses_taken_hz": {"p50": round(rates[len(rates) // 2], 3) if rates else None,
                                    "min": round(rates[0], 3) if rates else None}}
 
@@ -182,6 +186,7 @@ class RealtimeWorld:
             self.heard[rid] = (awake, 1)
             self.pose_time[rid] = now
             self.since[rid] = now
+        s.roster.vanished(awake)
         for rid, (heard, _) in list(self.heard.items()):
             if rid in sim.pos and awake - heard > s.o.silent_timeout:
                 s.roster.lose(rid, "silent")

@@ -1,6 +1,9 @@
 """Who takes part in the run, as the world decides it: ids granted on joining, robots
 activated when their liveliness token shows (mid-run: from the next tick, event `joined`),
-readies after a respawn order, invalid moves counted, robots lost (event `lost`).
+readies after a respawn order, invalid moves counted, robots lost (event `lost`). A robot
+whose token vanishes is lost at once, or, with a `grace_clock` (the realtime world's), once
+it has been gone `alive_grace` seconds on that clock: a token that comes back within it (a
+lease that lapsed on a starved machine, a router restart) costs nothing.
 
 `Roster` holds that state and those decisions over the world's `WorldSim` (which keeps the
 positions); it sends nothing itself: events and the forgetting of a lost robot's traffic
@@ -11,6 +14,7 @@ docs/protocol.md, sections 6, 9 and 10.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -50,6 +54,8 @@ class Roster:
         self.readies: set[int] = set()  # robots whose `ready` for the current respawns came in
         self.pending_activation: list[int] = []  # joined mid-run: active from the next tick
         self.lost_at: float | None = None  # clock time of the first loss not yet waited for (refill)
+        self.grace_clock: Callable[[], float] | None = None  # set: vanished tokens wait alive_grace on it
+        self.token_gone: dict[int, float] = {}  # running robot -> grace_clock time its token vanished
 
     def grant(self, want: int | None) -> tuple[int, np.ndarray]:
         """An id (`want`, if free) and its spawn position for a join request; ValueError
@@ -62,13 +68,24 @@ class Roster:
             return
         rid = int(ident)
         if alive:
+            if self.token_gone.pop(rid, None) is not None:  # back within its grace
+                self.c.tokens_returned += 1
             if rid in self.sim.reserved:
                 if self.sim.started:
                     self.pending_activation.append(rid)  # takes part from the next tick
                 else:
                     self.sim.activate(rid)
+        elif self.grace_clock is not None and self.sim.started and rid in self.sim.pos:
+            self.token_gone.setdefault(rid, self.grace_clock())  # lost if not back in time (`vanished`)
         elif rid in self.sim.pos or rid in self.sim.reserved:
             self.lose(rid, "liveliness")
+
+    def vanished(self, now: float) -> None:
+        """Lose every robot whose token has been gone for more than alive_grace by `now`
+        (on the grace clock), reason `liveliness`."""
+        for rid, since in list(self.token_gone.items()):
+            if now - since > self.o.alive_grace:
+                self.lose(rid, "liveliness")
 
     def never_joined(self) -> None:
         """The run starts without the robots 0..n-1 not present: each is lost, "never joined"."""
@@ -114,6 +131,7 @@ class Roster:
     def lose(self, rid: int, reason: str) -> None:
         """Robot rid is out of the run (event `lost`, with the reason)."""
         self.sim.remove(rid)
+        self.token_gone.pop(rid, None)
         self.host.forget(rid)
         if self.sim.started and self.lost_at is None:
             self.lost_at = self.clock.now()

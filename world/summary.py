@@ -22,6 +22,7 @@ class Counters:
     duplicate: int = 0
     unexpected: int = 0
     move_misses: int = 0
+    tokens_returned: int = 0  # realtime: robots' tokens that vanished and came back within alive_grace
     invalid: dict[int, int] = field(default_factory=dict)  # robot -> invalid moves (robots of the run only)
     logged: set[str] = field(default_factory=set)  # kinds of garbage logged once (bounded: key kinds)
 

@@ -159,6 +159,9 @@ class WorldOptions(NodeOptions):
     silent_timeout: float = opt(30.0, "realtime: the world drops a robot it has heard nothing from for this long "
                                 "(s), counted on its own clock less its own stalls (each world period counts at "
                                 "most 1 / rate s): a busy machine's late poses never lose a robot")
+    alive_grace: float = opt(5.0, "realtime: a robot whose liveliness token vanished is lost once it has been "
+                             "gone this long (s, on the clock of --silent-timeout): a lease that lapsed on a busy "
+                             "machine, or a router restart, costs no robot (0: at once, as lockstep)")
     poses: str = opt("relay", "realtime: robots read each other from the world's cell states (relay: fewer "
                      "deliveries) or from each other's pose messages (direct: fresher)", _str,
                      choices=("relay", "direct"))
@@ -178,7 +181,8 @@ class WorldOptions(NodeOptions):
                 ("refill_timeout", self.refill_timeout >= 0, "must be >= 0"),
                 ("rate", 0.1 <= self.rate <= 1000, "must be in [0.1, 1000] Hz"),
                 ("expire", self.expire > 0, "must be > 0"),
-                ("silent_timeout", self.silent_timeout > 0, "must be > 0")]
+                ("silent_timeout", self.silent_timeout > 0, "must be > 0"),
+                ("alive_grace", self.alive_grace >= 0, "must be >= 0")]
 
     @property
     def relay(self) -> bool:

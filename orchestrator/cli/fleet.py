@@ -22,7 +22,8 @@ __all__ = ["add_commands", "attach_main", "attach_parser", "parse_attach"]
 
 
 # -- launch ------------------------------------------------------------------------------
-_WORLD_FLAGS = ("clock", "rate", "poses", "move_deadline", "pose_deadline", "cell_size", "silent_timeout")
+_WORLD_FLAGS = ("clock", "rate", "poses", "move_deadline", "pose_deadline", "cell_size", "silent_timeout",
+                "alive_grace")
 
 
 def add_launch_args(p: argparse.ArgumentParser) -> None:

@@ -5,8 +5,9 @@ and every robot's process stopped for 50 of the world's periods twice (SIGSTOP /
 sent when the launcher sees the ticks: driven by the world's ticks, not a wall-clock
 cadence) — completes with no robot lost, and reports its rates, data age, the world's
 lateness and whether it was overloaded (the figures and the flag agree with the rule).
-A robot that is really gone is still lost: killed (its token goes) or stopped for longer
-than `silent_timeout` (silent).
+A robot whose token lapses (stopped for longer than the lease) and comes back within
+`alive_grace` is not lost. A robot that is really gone is still lost: killed (its token
+goes and stays gone for `alive_grace`) or stopped for longer than `silent_timeout` (silent).
 
 The machine's speed decides the figures, not the outcome: 0 lost and the figures reported
 always; `overloaded` is asserted to be what the reported figures say, and true only where
@@ -48,9 +49,10 @@ def _run(tmp_path, run_id, cfg, plan, world, **opts):
         infos.append(info)
 
     faults = parse_plan(plan, f"{run_id}.toml").resolve(cfg.run.robots, "realtime")
-    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run_id, faults=faults, lease_ms=LEASE_MS,
-                                        agent_grace=5.0, world=WorldOptions(clock="realtime", rate=RATE, **world),
-                                        **opts), progress=progress)
+    opts = {"lease_ms": LEASE_MS, **opts}
+    summary = launch(cfg, LaunchOptions(out_root=tmp_path, run_id=run_id, faults=faults, agent_grace=5.0,
+                                        world=WorldOptions(clock="realtime", rate=RATE, **world), **opts),
+                     progress=progress)
     agents = {int(p.stem.split("-")[1]): json.loads(p.read_text())
               for p in (tmp_path / run_id / "agents").glob("agent-*.json")}
     assert wait_gone(pids, 30) == []
@@ -69,6 +71,7 @@ def _check_reported(summary, infos):
     assert 0 < rates["min"] <= rates["p50"] and 0 < age["p50"] <= age["p99"] and late["p50"] <= late["p99"] <= late["max"]
     assert _finite(summary["world_rate_hz"]) and summary["world_stalled_seconds"] >= 0
     assert _finite(summary["poses_taken_hz"]["p50"]) and summary["periods_skipped"] >= 0
+    assert summary["tokens_returned"] >= 0
     expire = WorldOptions().expire
     over = {"world_rate_hz": summary["world_rate_hz"] < 0.9 * RATE,
             "world_lateness_ms_p99": summary["world_lateness_ms_p99"] > 1e3 / RATE,
@@ -109,19 +112,34 @@ def test_a_fleet_starved_of_cpu_loses_no_robot_and_reports_the_overload(tmp_path
     assert summary["overload"]["control_rate_hz_p50"]["over"] and summary["overloaded"]
 
 
+def test_a_robot_whose_token_lapses_and_comes_back_is_not_lost(tmp_path):
+    """Robot 0 stopped for 60 of the world's periods (3 s at 20 Hz), three times the lease:
+    its link goes silent, the router drops its session and its token vanishes; continued,
+    it reconnects and declares it again, within alive_grace (5 s of the world's periods):
+    no robot lost, the return counted."""
+    cfg = CFG.replace(run__robots=4, run__steps=200)
+    plan = {"action": [{"at": 40, "do": "stop", "robots": [0]}, {"at": 100, "do": "cont", "robots": [0]}]}
+    summary, agents, infos = _run(tmp_path, "lapsed", cfg, plan, {}, lease_ms=1000)
+    assert summary["status"] == "complete" and summary["ticks"] == cfg.run.steps
+    assert summary["agents_lost"] == 0 and set(summary["exit_codes"].values()) == {0}
+    assert summary["tokens_returned"] >= 1 and agents[0]["exit"] == "end"
+    _check_reported(summary, infos)
+
+
 def test_a_robot_really_gone_is_still_lost(tmp_path):
-    """Robot 5 killed at tick 20 (its token goes at once: `liveliness`); robot 4 stopped at
-    tick 20 and never continued, silent_timeout 2 s, the lease far longer: `silent`, at
-    least 2 s of the world's periods after it stopped; the others are not lost."""
+    """Robot 5 killed at tick 20 (its token goes at once, and stays gone: `liveliness`, once
+    alive_grace, 1 s here, of the world's periods has passed); robot 4 stopped at tick 20 and
+    never continued, silent_timeout 2 s, the lease far longer: `silent`; the others stay."""
     cfg = CFG.replace(run__robots=6, run__steps=200)
     plan = {"action": [{"at": 20, "do": "kill", "robots": [5]}, {"at": 20, "do": "stop", "robots": [4]}]}
-    summary, _, infos = _run(tmp_path, "gone", cfg, plan, {"silent_timeout": 2.0})
+    summary, _, infos = _run(tmp_path, "gone", cfg, plan, {"silent_timeout": 2.0, "alive_grace": 1.0})
     assert summary["status"] == "complete" and summary["ticks"] == cfg.run.steps
     lost = {e["robot"]: e for e in summary["lost"]}
     assert set(lost) == {4, 5} and summary["agents_lost"] == 2
     assert lost[5]["reason"] == "liveliness" and lost[4]["reason"] == "silent"
-    # each world period counts at most 1 / RATE s of silence: 2 s are 40 periods at least
-    assert lost[4]["tick"] >= 20 + 2.0 * RATE - 5  # (heard up to 5 periods before the stop)
+    # each world period counts at most 1 / RATE s of silence or absence: 2 s are 40 periods
+    # at least (heard up to 5 periods before the stop), 1 s 20 (the token went after tick 20)
+    assert lost[4]["tick"] >= 20 + 2.0 * RATE - 5 and lost[5]["tick"] >= 20 + 1.0 * RATE
     _check_reported(summary, infos)
 
 

@@ -69,8 +69,9 @@ def test_realtime_faults_kill_and_stop_are_detected_and_stale_poses_expire(tmp_p
                        {"at_seconds": 4.0, "do": "cont", "robots": [2]},
                        {"at": 30, "do": "drop", "robots": [3], "share": 1.0},  # at its 30th period: mute
                        {"at": 10, "until": 60, "do": "delay", "robots": [4], "seconds": 0.05}]}
-    summary, events, agents, _ = _run(tmp_path, "rtf", CFG, plan, dict(expire=expire, silent_timeout=1.5),
-                                      lease_ms=20000, replace_lost=True, agent_grace=5.0)
+    world = dict(expire=expire, silent_timeout=1.5, alive_grace=0.5)  # the kill is seen 0.5 s after
+    summary, events, agents, _ = _run(tmp_path, "rtf", CFG, plan, world, lease_ms=20000, replace_lost=True,
+                                      agent_grace=5.0)
     assert summary["ticks"] == CFG.run.steps
     kill, stop, cont = sorted(summary["faults"], key=lambda r: r["at"])  # the signals
     assert [r["do"] for r in (kill, stop, cont)] == ["kill", "stop", "cont"]

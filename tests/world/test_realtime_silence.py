@@ -71,3 +71,37 @@ def test_the_world_s_own_stall_is_no_robot_s_silence_and_a_truly_silent_robot_is
     assert extra["world_lateness_ms"]["p50"] < 1.0 and extra["silent_timeout"] == SILENT
     assert extra["poses_taken_hz"]["min"] > 0  # robots 0 and 1, per second of the run
     assert set(sim.pos) == {0, 1}
+
+
+def test_a_vanished_token_costs_a_robot_only_once_it_has_been_gone_alive_grace():
+    """Robots 1 and 2's tokens vanish at period 5 (robot 1's lease lapsed, say; robot 2
+    died); robot 1's is back at period 12, within alive_grace (1 s): not lost. Robot 2's
+    never comes back: lost (`liveliness`) at the first period more than 1 s later."""
+    clock = ManualClock()
+    bus = FakeBus()
+    session = WorldSession(WorldOptions(run=RUN, clock="realtime", rate=10.0, alive_grace=1.05), bus, CFG, clock)
+    world = RealtimeWorld(session)
+    sim = session.sim
+    for _ in range(4):
+        rid, _ = sim.join()
+        session.dispatch(Sample(wire.alive_key(RUN, "robot", rid), b"", "put"))
+    sim.start()
+
+    async def go():
+        task = asyncio.create_task(world.run())
+        for k in range(40):
+            for rid in (0, 1, 3):  # robot 1 talks all along (its token is what lapsed)
+                session.inbox.push(_pose(rid, sim.pos[rid], k + 1, clock.now()), urgent=False)
+            if k == 5:
+                for rid in (1, 2):
+                    session.inbox.push(Sample(wire.alive_key(RUN, "robot", rid), b"", "delete"))
+            if k == 12:
+                session.inbox.push(Sample(wire.alive_key(RUN, "robot", 1), b"", "put"))
+            await clock.advance(0.1)
+        return await asyncio.wait_for(task, 5)
+
+    asyncio.run(go())
+    lost = [(e["robot"], e["reason"], e["tick"]) for e in session.record.events if e["event"] == "lost"]
+    assert lost == [(2, "liveliness", 16)]  # gone from period 5's time on; 1.1 s > 1.05 at period 16
+    assert set(sim.pos) == {0, 1, 3} and not session.roster.token_gone
+    assert world.summary_extra()["tokens_returned"] == 1  # robot 1's
