@@ -157,16 +157,20 @@ class RealtimeLoop:
         period = 1.0 / s.terms.rate
         due = clock.now()
         t_start = None
+        tick_at: float | None = None  # when the latest new tick came in
         try:
             while True:
                 while True:  # orders (respawns), the end and the world's liveliness, until due
                     s.dispatch_all()
-                    s.check_world()
+                    # a world whose ticks still come is there, whatever its token did (a lease
+                    # lapsed on a busy machine): gone once its token and its ticks both were
+                    if tick_at is None or clock.now() - tick_at > s.o.world_grace:
+                        s.check_world()
                     tick = s.latest_tick
                     if tick is not None and tick["end"]:
                         return "end"
                     if tick is not None and tick["t"] != seen_t:
-                        seen_t = tick["t"]
+                        seen_t, tick_at = tick["t"], clock.now()
                         if (reason := self._on_tick(tick)) is not None:
                             return reason
                         if not started:

@@ -261,7 +261,7 @@ class AgentSession:
     def _inbound(self, key: wire.Key, item: Sample) -> None:
         if key.kind == "alive":
             if key.args[0] == "world":
-                self.world_gone_since = None if item.kind == "put" else time.monotonic()
+                self.world_gone_since = None if item.kind == "put" else self.clock.now()
         elif key.kind == "tick":
             msg = wire.decode("tick", item.payload)
             if self.latest_tick is None or msg["t"] > self.latest_tick["t"] or msg["end"]:
@@ -321,7 +321,7 @@ class AgentSession:
     def check_world(self) -> None:
         """Raise WorldGone once the world's token has been gone for the grace period."""
         since = self.world_gone_since
-        if since is not None and time.monotonic() - since > self.o.world_grace:
+        if since is not None and self.clock.now() - since > self.o.world_grace:
             raise WorldGone(f"the world's liveliness token has been gone for {self.o.world_grace} s")
 
     def _respawn_order(self, msg: wire.RespawnMsg) -> None:
