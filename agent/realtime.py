@@ -52,6 +52,7 @@ class RealtimeLoop:
         self.ages: list[float] = []
         self.expired = 0
         self.members: set[int] = set()  # the robots the world counted at its latest tick
+        self.world_at: float | None = None  # clock time of the latest new tick or view from the world
         self.was_member = False
         session.sink = self
 
@@ -73,7 +74,8 @@ class RealtimeLoop:
     def view(self, cell: tuple[int, int], msg: wire.ViewMsg) -> None:
         """The obstacle states of a world period, and (relay) the robots' poses newer than held."""
         cells, times = msg["cells"], msg.get("robot_time")
-        too_old = self.s.clock.now() - self.s.terms.expire  # a silent robot's pose, relayed again
+        self.world_at = now = self.s.clock.now()  # the world is there (see `run`)
+        too_old = now - self.s.terms.expire  # a silent robot's pose, relayed again
         k = msg["t"]  # the world period: its views make one obstacle sample, timed by the first
         if any(state.obstacles for state in cells) and (self.obs is None or k > self.obs[0]):
             self.obs = (k, msg["time"], {})
@@ -157,20 +159,19 @@ class RealtimeLoop:
         period = 1.0 / s.terms.rate
         due = clock.now()
         t_start = None
-        tick_at: float | None = None  # when the latest new tick came in
         try:
             while True:
                 while True:  # orders (respawns), the end and the world's liveliness, until due
                     s.dispatch_all()
-                    # a world whose ticks still come is there, whatever its token did (a lease
-                    # lapsed on a busy machine): gone once its token and its ticks both were
-                    if tick_at is None or clock.now() - tick_at > s.o.world_grace:
+                    # a world whose ticks or views still come is there, whatever its token did
+                    # (a lease lapsed on a busy machine): gone once its token and they both were
+                    if self.world_at is None or clock.now() - self.world_at > s.o.world_grace:
                         s.check_world()
                     tick = s.latest_tick
                     if tick is not None and tick["end"]:
                         return "end"
                     if tick is not None and tick["t"] != seen_t:
-                        seen_t, tick_at = tick["t"], clock.now()
+                        seen_t, self.world_at = tick["t"], clock.now()
                         if (reason := self._on_tick(tick)) is not None:
                             return reason
                         if not started:

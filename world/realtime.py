@@ -160,8 +160,9 @@ class RealtimeWorld:
     def summary_extra(self) -> dict[str, Any]:
         """world.json's realtime figures: rate, expire, the silence timeout, the lateness of
         the world's periods (ms: p50 / p99 / max, and p99 alone as before), its stalls (s),
-        the robots' tokens back within alive_grace and the poses taken per second per robot
-        still in the run (p50 / min)."""
+        the robots' tokens back within alive_grace (and shown again without having gone: the
+        world's own link came back) and the poses taken per second per robot still in the
+        run (p50 / min)."""
         o, now = self.s.o, self.s.clock.now()
         rates = sorted(self.poses_taken.get(rid, 0) / (now - t0) for rid, t0 in self.since.items()
                        if rid in self.s.sim.pos and now > t0)
@@ -170,6 +171,7 @@ class RealtimeWorld:
                                       "max": pct_ms(self.lateness, 1.0)},
                 "world_lateness_ms_p99": pct_ms(self.lateness, 0.99),
                 "world_stalled_seconds": round(self.stalled, 3), "tokens_returned": self.s.c.tokens_returned,
+                "tokens_again": self.s.c.tokens_again,
                 "poses_taken_hz": {"p50": round(rates[len(rates) // 2], 3) if rates else None,
                                    "min": round(rates[0], 3) if rates else None}}
 

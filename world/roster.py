@@ -70,6 +70,8 @@ class Roster:
         if alive:
             if self.token_gone.pop(rid, None) is not None:  # back within its grace
                 self.c.tokens_returned += 1
+            elif rid in self.sim.pos:  # declared again, never seen gone: our own link came back
+                self.c.tokens_again += 1
             if rid in self.sim.reserved:
                 if self.sim.started:
                     self.pending_activation.append(rid)  # takes part from the next tick

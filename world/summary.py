@@ -23,6 +23,7 @@ class Counters:
     unexpected: int = 0
     move_misses: int = 0
     tokens_returned: int = 0  # realtime: robots' tokens that vanished and came back within alive_grace
+    tokens_again: int = 0  # a running robot's token shown again, never seen gone (the world's link came back)
     invalid: dict[int, int] = field(default_factory=dict)  # robot -> invalid moves (robots of the run only)
     logged: set[str] = field(default_factory=set)  # kinds of garbage logged once (bounded: key kinds)
 

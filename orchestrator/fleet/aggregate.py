@@ -81,7 +81,7 @@ def _realtime_figures(agents: list[dict[str, Any]], world: dict[str, Any], rate:
         "world_rate_hz": world.get("ticks_per_second"), "world_lateness_ms": lateness,
         "world_lateness_ms_p99": world.get("world_lateness_ms_p99"),
         "world_stalled_seconds": world.get("world_stalled_seconds"),
-        "tokens_returned": world.get("tokens_returned", 0),
+        "tokens_returned": world.get("tokens_returned", 0), "tokens_again": world.get("tokens_again", 0),
         "poses_taken_hz": world.get("poses_taken_hz")}
     checks = overload(rate, expire, world_rate_hz=figures["world_rate_hz"],
                       world_lateness_ms_p99=figures["world_lateness_ms_p99"],

@@ -1,6 +1,6 @@
 """A realtime robot gives up on its world only when the world is gone: its liveliness token
-gone for `world_grace` *and* no new tick for as long. A token that vanished while the ticks
-still come (a lease that lapsed on a busy machine) costs no robot (agent/realtime.py)."""
+gone for `world_grace` *and* no new tick (nor view) for as long. A token that vanished while
+the ticks still come (a lease that lapsed on a busy machine) costs no robot (agent/realtime.py)."""
 
 import asyncio
 

@@ -97,6 +97,7 @@ def test_a_vanished_token_costs_a_robot_only_once_it_has_been_gone_alive_grace()
                     session.inbox.push(Sample(wire.alive_key(RUN, "robot", rid), b"", "delete"))
             if k == 12:
                 session.inbox.push(Sample(wire.alive_key(RUN, "robot", 1), b"", "put"))
+                session.inbox.push(Sample(wire.alive_key(RUN, "robot", 0), b"", "put"))  # our link came back
             await clock.advance(0.1)
         return await asyncio.wait_for(task, 5)
 
@@ -104,4 +105,5 @@ def test_a_vanished_token_costs_a_robot_only_once_it_has_been_gone_alive_grace()
     lost = [(e["robot"], e["reason"], e["tick"]) for e in session.record.events if e["event"] == "lost"]
     assert lost == [(2, "liveliness", 16)]  # gone from period 5's time on; 1.1 s > 1.05 at period 16
     assert set(sim.pos) == {0, 1, 3} and not session.roster.token_gone
-    assert world.summary_extra()["tokens_returned"] == 1  # robot 1's
+    extra = world.summary_extra()
+    assert extra["tokens_returned"] == 1 and extra["tokens_again"] == 1  # robot 1's; robot 0's
