@@ -12,8 +12,12 @@ Protocol: JSON lines. In (stdin): ``{"spawn": NAME, "argv": [...], "log": PATH}`
 input ends every child and the spawner. Out (stdout): ``{"ready": PID}`` once warm, then
 ``{"spawned": NAME, "pid": PID}`` per child and ``{"exited": NAME, "pid": PID, "code": RC}``
 when it ends (RC < 0: killed by signal -RC). SIGTERM / SIGINT: every child gets SIGTERM
-(and SIGCONT, in case it is stopped), SIGKILL after a grace period; all exits are reported,
-then the spawner exits. Children ask the kernel for SIGTERM when the spawner dies.
+(and SIGCONT, in case it is stopped), SIGKILL after a grace period (5 s; ORPHAN_GRACE once
+the launcher is dead: nobody else is left to end them); all exits are reported, then the
+spawner exits. Children ask the kernel for SIGTERM when the spawner dies (and have its
+watchdog, foresight.bus.proc.die_with_parent), armed first thing after the fork: SIGTERM
+and SIGINT are blocked across the fork, so one sent meanwhile waits for the child's own
+default handlers instead of reaching the spawner's.
 """
 
 from __future__ import annotations
@@ -28,11 +32,12 @@ import sys
 import time
 import traceback
 
-from foresight.bus.proc import PARENT_ENV, die_with_parent, exit_now
+from foresight.bus.proc import ORPHAN_GRACE, PARENT_ENV, die_with_parent, exit_now
 
 __all__ = ["main"]
 
 _GRACE = 5.0
+_STOPS = {signal.SIGTERM, signal.SIGINT}
 
 
 def _warm() -> None:
@@ -49,20 +54,24 @@ def _warm() -> None:
 
 
 def _child(argv: list[str], log: str, parent: int) -> None:
-    """In the forked child: become a normal agent process, never return."""
+    """In the forked child (SIGTERM and SIGINT blocked): become a normal agent process, never return."""
     code = 1
     try:
-        os.setsid()  # its own process group, like subprocess' start_new_session
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGCHLD, signal.SIGPIPE):
             signal.signal(sig, signal.SIG_DFL)
         signal.set_wakeup_fd(-1)
+        os.setsid()  # its own process group, like subprocess' start_new_session
         fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         null = os.open(os.devnull, os.O_RDONLY)
         os.dup2(null, 0)
         os.dup2(fd, 1)
         os.dup2(fd, 2)
         os.closerange(3, 1 << 16)  # the spawner's pipes, pidfds and selector
-        os.environ[PARENT_ENV] = str(parent)  # die_with_parent: exit at once if it is already gone
+        # no import, no wait since the fork: if the spawner died meanwhile, the check after
+        # the death signal is armed sees it (and exits); later, the signal and the watchdog come
+        os.environ[PARENT_ENV] = str(parent)
+        die_with_parent()
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOPS)  # one sent since the fork ends us now
         from agent.__main__ import main as agent_main
 
         code = agent_main(argv)
@@ -79,8 +88,12 @@ class _Spawner:
     def __init__(self) -> None:
         self.sel = selectors.DefaultSelector()
         self.children: dict[int, tuple[str, int]] = {}  # pidfd -> (name, pid)
-        self.stopping = False
         self.deaf = False  # nobody reads our stdout any more
+        self.parent = os.getppid()  # the launcher
+
+    def orphaned(self) -> bool:
+        """The launcher is gone (we have been handed to another parent)."""
+        return os.getppid() != self.parent
 
     def say(self, **msg) -> None:
         if self.deaf:
@@ -95,9 +108,13 @@ class _Spawner:
         sys.stdout.flush()
         sys.stderr.flush()
         me = os.getpid()
-        pid = os.fork()
-        if pid == 0:
-            _child(argv, log, me)
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)  # see the module docstring
+        try:
+            pid = os.fork()
+            if pid == 0:
+                _child(argv, log, me)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         fd = os.pidfd_open(pid)
         self.children[fd] = (name, pid)
         self.sel.register(fd, selectors.EVENT_READ, "child")
@@ -111,15 +128,24 @@ class _Spawner:
         self.say(exited=name, pid=pid, code=os.waitstatus_to_exitcode(status))
 
     def end_all(self) -> None:
+        """SIGTERM (and SIGCONT) every child; SIGKILL those left after _GRACE s, or after
+        ORPHAN_GRACE s once the launcher is seen gone (nobody else is left to end them)."""
+        with contextlib.suppress(KeyError, ValueError):
+            self.sel.unregister(sys.stdin.fileno())  # no more jobs (and an EOF stays readable)
         for _, pid in self.children.values():
             for sig in (signal.SIGTERM, signal.SIGCONT):
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, sig)
-        deadline = time.monotonic() + _GRACE
-        while self.children and (left := deadline - time.monotonic()) > 0:
+        t0 = time.monotonic()
+        # the launcher's death closes our stdin before it hands us to a new parent: the
+        # death signal that comes then wakes us up to shorten the grace
+        while self.children and (left := t0 + (ORPHAN_GRACE if self.orphaned() else _GRACE) - time.monotonic()) > 0:
             for key, _ in self.sel.select(left):
                 if key.data == "child":
                     self.reap(key.fd)
+                elif key.data == "signal":
+                    with contextlib.suppress(BlockingIOError):
+                        os.read(key.fd, 1 << 12)
         for _, pid in self.children.values():
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
@@ -128,6 +154,7 @@ class _Spawner:
 
     def serve(self) -> int:
         rd, wr = os.pipe()
+        os.set_blocking(rd, False)
         os.set_blocking(wr, False)
         signal.set_wakeup_fd(wr)
         for sig in (signal.SIGTERM, signal.SIGINT):
@@ -163,7 +190,9 @@ class _Spawner:
 
 def main() -> int:
     """The zygote: warm up, say ready, then fork agents on request until stdin ends."""
-    die_with_parent()
+    # no watchdog thread (a fork copies only the thread that forks): end_all is ours, and
+    # this process never blocks where its loop cannot see the death signal
+    die_with_parent(grace=0)
     _warm()
     sp = _Spawner()
     sp.say(ready=os.getpid())

@@ -1,7 +1,9 @@
 """A Zenoh router in a Python process: `python -m foresight.bus.router --listen tcp/127.0.0.1:PORT`.
 
 Prints one line "READY <endpoint> <zid>" on stdout once it listens, then serves until
-SIGTERM/SIGINT (or its parent dies). Multicast scouting is off; peers connect explicitly.
+SIGTERM/SIGINT (or its parent dies). Its session's close is given STOP_GRACE s (ORPHAN_GRACE
+once its parent is gone: foresight/bus/proc.py), then the process ends anyway: a close can
+hang under churn. Multicast scouting is off; peers connect explicitly.
 
 `--users FILE --acl-run RUN`: only the users of FILE (user:password lines, foresight/bus/auth.py)
 may connect, and each may do only what its role may in run RUN (Zenoh's access control,
@@ -27,7 +29,7 @@ import zenoh
 
 from . import auth
 from .config import BusConfig, BusConfigError
-from .proc import die_with_parent, exit_now
+from .proc import STOP_GRACE, arm_deadline, die_with_parent, exit_now
 
 __all__ = ["main"]
 
@@ -53,8 +55,13 @@ def main(argv: list[str] | None = None) -> int:
     die_with_parent()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
     stop = threading.Event()
+
+    def on_stop(*_: object) -> None:
+        arm_deadline(STOP_GRACE)  # session.close() below is a native call: no handler runs in it
+        stop.set()
+
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_stop)
     try:
         cfg = BusConfig(mode="router", listen=tuple(args.listen), connect=tuple(args.connect), lease_ms=args.lease_ms,
                         users_file=args.users, acl_run=args.acl_run, tls_ca=args.tls_ca, tls_cert=args.tls_cert,

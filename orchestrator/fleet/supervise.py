@@ -2,10 +2,11 @@
 every one is recorded by PID, and end them all, whatever way the launcher stops.
 
 Children are started with `subprocess` (fork + exec in C: nothing of ours runs in the child
-before exec, so no Zenoh session is ever forked) from the main thread, each in its own
-process group; each child asks the kernel to be killed when its parent dies
-(PR_SET_PDEATHSIG, foresight.bus.proc). `Fleet.end_all` ends every child by PID: SIGTERM, then
-SIGKILL after a grace period.
+before exec, so no Zenoh session is ever forked) from the main thread (the death signal
+comes when the *thread* that forked a child exits: `Fleet.start` refuses any other), each in
+its own process group; each child asks the kernel to be killed when its parent dies
+(PR_SET_PDEATHSIG) and is gone within ORPHAN_GRACE s of it (foresight.bus.proc).
+`Fleet.end_all` ends every child by PID: SIGTERM, then SIGKILL after a grace period.
 """
 
 from __future__ import annotations
@@ -115,7 +116,12 @@ class Fleet:
     def start(self, name: str, module: str, args: list[str], capture_stdout: bool = False,
               pipe_stdin: bool = False, host: Any = None) -> Child:
         """`python -m module args` as child `name`; on `host` (an orchestrator.fleet.hosts.Host:
-        its `command(argv)` says how, e.g. under `ip netns exec`), or here."""
+        its `command(argv)` says how, e.g. under `ip netns exec`), or here. From the main
+        thread only (LaunchError otherwise): a child's death signal fires when the thread
+        that forked it exits."""
+        if threading.current_thread() is not threading.main_thread():
+            raise LaunchError(f"cannot start {name} from thread {threading.current_thread().name}: children are "
+                              "started from the main thread (they die with the thread that forks them)")
         log = self.log_path(name)
         env = dict(os.environ)
         env[PARENT_ENV] = str(os.getpid())
