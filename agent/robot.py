@@ -7,6 +7,10 @@ the same Perception layout, `velocity` + `displacement` unchanged, then `project
 For bit-level agreement with the batch simulator the summation order must match, so
 neighbours are sorted by robot id and obstacles sit at their obstacle-id index (the batch
 sums robots and obstacles in index order and skips masked entries).
+
+naive and pred decide through compiled calls for one robot (foresight.core.onestep: the
+same arithmetic in the same order, a few calls instead of some fifty numpy calls on tiny
+arrays); `compiled=False` keeps the generic path, which voro and safe always take.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import numpy as np
 from foresight.core.control import displacement, velocity
 from foresight.core.geometry import make_arena
 from foresight.core.memory import ObstacleMemory, newest_records
+from foresight.core.onestep import COMPILED_METHODS, gather_one, law_args, move_one, select_one, update_memory
 from foresight.core.params import BATCH_ONLY_METHODS, Config, ConfigError
 from foresight.core.perception import Perception
 
@@ -27,7 +32,7 @@ __all__ = ["Robot", "warm_up"]
 class Robot:
     """State of one robot: id, position (2,) in arena units, its own obstacle records."""
 
-    def __init__(self, rid: int, pos, cfg: Config, m: int) -> None:
+    def __init__(self, rid: int, pos, cfg: Config, m: int, compiled: bool = True) -> None:
         self.id = int(rid)
         self.cfg = cfg
         self.method = cfg.run.method
@@ -46,6 +51,13 @@ class Robot:
         self.seen = np.zeros(self.m, dtype=bool)
         self.seen_pos = np.zeros((self.m, 2))
         self.seen_t: float | None = None
+        self.compiled = compiled and self.method in COMPILED_METHODS
+        if self.compiled:
+            self._law = law_args(cfg)
+            b = min(3, self.memory.capacity) if self.memory is not None and (
+                cfg.prediction.record_spacing == 1 or self.memory.capacity <= 3) else 3
+            self._rec = (np.zeros((self.m, b, 2)), np.zeros((self.m, b)), np.zeros(self.m, dtype=np.int64))
+            self._max_age = float(cfg.prediction.record_max_age * cfg.prediction.record_spacing)
 
     def respawn(self, pos) -> None:
         """A new life at `pos`: the records of the old one are forgotten."""
@@ -113,7 +125,7 @@ class Robot:
         sensed = present & (dx * dx + dy * dy <= self.sensing2)
         now = float(t)
         if self.memory is not None:
-            self.memory.update(sensed, obs, now, self.cfg.prediction)
+            self._update(sensed, obs, now)
         opos, otime, ocount = self._records(now, obs, now, sensed)
         return Perception(self.pos, np.asarray(now), nbr, nbr_mask, opos, otime, ocount)
 
@@ -126,7 +138,16 @@ class Robot:
         self.seen_pos = obs
         self.seen_t = float(t)
         if self.memory is not None:
-            self.memory.update(self.seen, obs, float(t), self.cfg.prediction)
+            self._update(self.seen, obs, float(t))
+
+    def _update(self, sensed: np.ndarray, obs: np.ndarray, now: float) -> None:
+        mem = self.memory
+        assert mem is not None
+        if self.compiled:
+            update_memory(mem.pos, mem.time, mem.count, sensed, np.ascontiguousarray(obs, dtype=float), now,
+                          self._max_age)
+        else:
+            mem.update(sensed, obs, now, self.cfg.prediction)
 
     def decide(self, now: float, ids: list[int], nbr: np.ndarray) -> np.ndarray:
         """Move at time `now` (steps) from the last `observe` and the neighbours' latest
@@ -142,8 +163,28 @@ class Robot:
         # compensate (foresight.core.latency): the traces at the present; without, the newest obstacle
         # sample is taken for the present, as the batch does with delay.compensate = false
         at = float(now) if self.cfg.delay.compensate else seen_t
+        if self.compiled:
+            return self._move_compiled(nbr, at, self.seen_pos, seen_t, self.seen)
         opos, otime, ocount = self._records(at, self.seen_pos, seen_t, self.seen)
         return self._move(Perception(self.pos, np.asarray(at), nbr, nbr_mask, opos, otime, ocount))
+
+    def _move_compiled(self, nbr: np.ndarray, at: float, obs: np.ndarray, obs_t: float,
+                       sensed: np.ndarray) -> np.ndarray:
+        """`_move(Perception(...))` through foresight.core.onestep: nbr (K, 2) within range,
+        sorted by id; the records as `_records` gives them; the same bits."""
+        if self.memory is not None:
+            mem = self.memory
+            opos, otime, ocount = self._rec
+            select_one(mem.pos, mem.time, mem.count, sensed, self.cfg.prediction.record_spacing, opos, otime, ocount)
+        else:
+            opos, otime, ocount = newest_records(np.ascontiguousarray(obs, dtype=float), obs_t, sensed)
+            opos = np.ascontiguousarray(opos)
+        x, y, near = move_one(float(self.pos[0]), float(self.pos[1]), np.ascontiguousarray(nbr, dtype=float), opos,
+                              otime, ocount, float(at), *self._law)
+        self.last_pos = self.pos
+        new = np.array([x, y])
+        self.pos = self.arena.project_inside(new) if near else new
+        return self.pos
 
     def _records(self, at: float, obs: np.ndarray, obs_t: float, sensed: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -167,7 +208,23 @@ class Robot:
     def step_flat(self, t: int, ids: Sequence[int], xy: Sequence[float], obs_ids: Sequence[int],
                   obs_xy: Sequence[float]) -> np.ndarray:
         """`step` from flat lists (see `perceive_flat`)."""
-        return self._move(self.perceive_flat(t, ids, xy, obs_ids, obs_xy))
+        if not self.compiled:
+            return self._move(self.perceive_flat(t, ids, xy, obs_ids, obs_xy))
+        nids, nbr = gather_one(float(self.pos[0]), float(self.pos[1]), self.id, np.array(ids, dtype=np.int64),
+                               np.array(xy, dtype=float), self.sensing2)
+        self.last_sensed = nids.tolist()
+        obs = np.zeros((self.m, 2))
+        present = np.zeros(self.m, dtype=bool)
+        for k, j in enumerate(obs_ids):
+            if 0 <= j < self.m:
+                obs[j] = obs_xy[2 * k:2 * k + 2]
+                present[j] = True
+        dx, dy = self.pos[0] - obs[:, 0], self.pos[1] - obs[:, 1]
+        sensed = present & (dx * dx + dy * dy <= self.sensing2)
+        now = float(t)
+        if self.memory is not None:
+            self._update(sensed, obs, now)
+        return self._move_compiled(nbr, now, obs, now, sensed)
 
 
 def warm_up(cfg: Config) -> None:
@@ -176,3 +233,6 @@ def warm_up(cfg: Config) -> None:
     for t in range(3):
         r.perceive(t, {1: np.array([1.5, 0.5])}, {0: np.array([2.0 - 0.3 * t, 1.0])})
     r.step(3, {1: np.array([1.5, 0.5])}, {0: np.array([1.1, 1.0])})
+    r.step_flat(4, [1, 0], [1.5, 0.5, 0.0, 0.0], [0], [1.0, 1.0])  # the compiled path (naive, pred)
+    r.observe(5.0, np.array([[0.9, 1.0]]), np.array([True]))
+    r.decide(5.5, [1], np.array([[1.5, 0.5]]))

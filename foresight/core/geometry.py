@@ -15,6 +15,7 @@ from .kernels import as_flat, boundary_force_kernel
 from .params import ArenaParams
 
 __all__ = [
+    "GAUSS_LEGENDRE",
     "Arena",
     "boundary_force",
     "boundary_potential",
@@ -25,6 +26,7 @@ _EPS = 1e-9
 # Gauss-Legendre nodes for the cos^h integral when h != 1 (the integrand is smooth on the
 # clipped angle range, so 24 nodes are exact to ~1e-12 for the h values anyone uses).
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
+GAUSS_LEGENDRE = (_GL_X, _GL_W)  # the boundary integral's nodes and weights (h != 1), for compiled callers
 
 
 @dataclass(frozen=True)
