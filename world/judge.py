@@ -23,9 +23,43 @@ STEP_TOL = 1e-9  # relative and absolute slack on the step length (float roundin
 INSIDE_TOL = 1e-9  # how far outside the polygon's edge lines a pose may be (rounding)
 
 
+_EDGES: dict[int, tuple[Arena, tuple[tuple[float, float, float, float], ...]]] = {}
+
+
+def _edges(arena: Arena) -> tuple[tuple[float, float, float, float], ...]:
+    """(start x, start y, inward normal x, y) per edge as floats, per arena (kept with it:
+    its id stays its own)."""
+    hit = _EDGES.get(id(arena))
+    if hit is None or hit[0] is not arena:
+        if len(_EDGES) > 64:
+            _EDGES.clear()
+        edges = tuple(zip(arena.starts[:, 0].tolist(), arena.starts[:, 1].tolist(), arena.normals[:, 0].tolist(),
+                          arena.normals[:, 1].tolist(), strict=True))
+        hit = _EDGES[id(arena)] = (arena, edges)
+    return hit[1]
+
+
 def judge_move(last: np.ndarray, new, step: float, arena: Arena, steps: int = 1) -> str | None:
     """None if going last -> new is a move an honest robot can make in `steps` steps of
-    length `step`; else why not ("not finite", "outside the arena", "too far")."""
+    length `step`; else why not ("not finite", "outside the arena", "too far").
+
+    A pose as the wire decodes it (a list of two floats) is judged in plain floats: the
+    world judges every pose of a realtime fleet (1,600 a second at N = 160), and numpy's
+    per-call cost on two numbers was most of it. The arithmetic is Arena.edge_distances'
+    and the same comparisons (a NaN distance is outside, as numpy's min makes it), so the
+    verdicts are the array path's; anything else takes the array path."""
+    if type(new) in (list, tuple) and len(new) == 2 and type(new[0]) is float and type(new[1]) is float:
+        x, y = new
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return "not finite"
+        for sx, sy, nx, ny in _edges(arena):
+            if not (x - sx) * nx + (y - sy) * ny >= -INSIDE_TOL:
+                return "outside the arena"
+        lx, ly = (float(v) for v in last)
+        limit = step * steps
+        if math.hypot(x - lx, y - ly) > limit * (1.0 + STEP_TOL) + STEP_TOL:
+            return "too far"
+        return None
     try:
         p = np.asarray(new, dtype=float).reshape(2)
     except (TypeError, ValueError):

@@ -158,9 +158,11 @@ def exit_now(code: int) -> NoReturn:
 def profiled(fn: Callable[[], T], name: str) -> T:
     """Run fn() under cProfile with a CPU-time clock when FORESIGHT_PROFILE_DIR is set,
     writing <dir>/<name>-<pid>.pstats (a developer's tool: on a loaded machine wall-clock
-    samplers mostly see processes waiting for a core). Otherwise just fn()."""
+    samplers mostly see processes waiting for a core); FORESIGHT_PROFILE_DIR_ONLY=world,router
+    limits it to the nodes of those names. Otherwise just fn()."""
     out = os.environ.get(PROFILE_ENV)
-    if not out:
+    only = os.environ.get(PROFILE_ENV + "_ONLY")  # e.g. "world": profile only the nodes of that name
+    if not out or (only and name not in only.split(",")):
         return fn()
     import cProfile
     import time

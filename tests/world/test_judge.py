@@ -48,3 +48,19 @@ def test_lies_are_named():
     assert judge_move(last, [3 * STEP, 0.0], STEP, ARENA) == "too far"
     assert judge_move(last, [3 * STEP, 0.0], STEP, ARENA, steps=3) is None  # realtime: three periods
     assert judge_move(last, [0.0, 0.0], STEP, ARENA) is None  # staying is a move
+
+
+any_float = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@settings(max_examples=2000, deadline=None)
+@given(coord, coord, st.one_of(any_float, coord), st.one_of(any_float, coord), st.integers(1, 4))
+def test_the_float_path_and_the_array_path_give_the_same_verdict(lx, ly, x, y, steps):
+    # a pose as the wire gives it (a list of two floats) takes the float path; the same as
+    # an array takes numpy's: every verdict must be the same, on the edges, NaN and inf too
+    last = np.array([lx, ly])
+    near = [lx + (x % 1.0 if math.isfinite(x) else x), ly + (y % 1.0 if math.isfinite(y) else y)]
+    for new in ([x, y], near, [R * math.cos(x) if math.isfinite(x) else x, R * math.sin(x) if math.isfinite(x) else y]):
+        with np.errstate(over="ignore", invalid="ignore"):  # numpy's path says so for 1e308
+            slow = judge_move(last, np.array(new), STEP, ARENA, steps)
+        assert judge_move(last, new, STEP, ARENA, steps) == slow, new
