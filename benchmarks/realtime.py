@@ -10,7 +10,9 @@ For each N (and each repeat), each tree runs, one after the other,
 
 with cwd = TREE (so its own code runs), and its summary.json is read: status, robots lost
 (and why), collisions, the achieved control rate, the age of the data decided on, the
-world's rate and lateness, and the overload flag where the tree reports one. Trees take
+world's rate and lateness, the neighbour poses dropped as older than `expire` (so the
+ages are those of the data used: at most `expire`), the periods agents skipped, and the
+overload flag where the tree reports one. Trees take
 turns first, so neither always runs on the machine the other left behind. The 1-minute
 load average is recorded before each run. No figure here is asserted; the table is the
 result (BENCHMARKS.md, "Realtime capacity").
@@ -81,6 +83,7 @@ def run_one(tree: Path, n: int, m: int, rate: float, steps: int, timeout: float)
                    rate_min=_get(s, "control_rate_hz", "min"), age_p50=_get(s, "data_age_ms", "p50"),
                    age_p99=_get(s, "data_age_ms", "p99"), world_rate=s.get("world_rate_hz"),
                    late_p99=_get(s, "world_lateness_ms", "p99", default=s.get("world_lateness_ms_p99")),
+                   expired=s.get("neighbours_expired"), skipped=s.get("periods_skipped"),
                    overloaded=s.get("overloaded"))
     shutil.rmtree(out, ignore_errors=True)
     return row
@@ -118,12 +121,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(row), flush=True)
     print()
     print("| N | m | tree | status | lost | collisions | control rate mean / min Hz | data age p50 / p99 ms "
-          "| world Hz | world late p99 ms | overloaded | load |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| poses expired | periods skipped | world Hz | world late p99 ms | overloaded | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['robots']} | {r['obstacles']} | {r['tree']} ({r['rev']}) | {r.get('status', r['exit'])} "
               f"| {r.get('lost')} | {r.get('collisions')} | {r.get('rate_mean')} / {r.get('rate_min')} "
-              f"| {r.get('age_p50')} / {r.get('age_p99')} | {r.get('world_rate')} | {r.get('late_p99')} "
+              f"| {r.get('age_p50')} / {r.get('age_p99')} | {r.get('expired')} | {r.get('skipped')} "
+              f"| {r.get('world_rate')} | {r.get('late_p99')} "
               f"| {r.get('overloaded')} | {r['load']} |")
     meta = {"machine": {"cpus": os.cpu_count(), "cpu": _cpu_model(), "platform": platform.platform()},
             "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "command": sys.argv, "rows": rows}
