@@ -106,13 +106,24 @@ class Robot:
         order = sorted((i, k) for k in np.flatnonzero(dx * dx + dy * dy <= self.sensing2).tolist()
                        if (i := ids[k]) != self.id)
         nbr = pos[[k for _, k in order]].reshape(len(order), 2)
+        return self._perceive(t, [i for i, _ in order], nbr, *self._flat_obstacles(obs_ids, obs_xy))
+
+    def _flat_obstacles(self, obs_ids: Sequence[int], obs_xy: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """Flat obstacle lists into (m, 2) positions at their id index and (m,) present;
+        ids outside 0..m-1 are ignored."""
         obs = np.zeros((self.m, 2))
         present = np.zeros(self.m, dtype=bool)
         for k, j in enumerate(obs_ids):
             if 0 <= j < self.m:
                 obs[j] = obs_xy[2 * k:2 * k + 2]
                 present[j] = True
-        return self._perceive(t, [i for i, _ in order], nbr, obs, present)
+        return obs, present
+
+    def _in_range(self, obs: np.ndarray, present: np.ndarray) -> np.ndarray:
+        """Which of the present obstacles obs (m, 2) are within sensing range (<=), the
+        squared distance written as dx*dx + dy*dy, exactly as the batch's sense kernel."""
+        dx, dy = self.pos[0] - obs[:, 0], self.pos[1] - obs[:, 1]
+        return present & (dx * dx + dy * dy <= self.sensing2)
 
     def _perceive(self, t: int, ids: list[int], nbr: np.ndarray, obs: np.ndarray,
                   present: np.ndarray) -> Perception:
@@ -121,8 +132,7 @@ class Robot:
         dx, dy = self.pos[0] - nbr[:, 0], self.pos[1] - nbr[:, 1]
         nbr_mask = dx * dx + dy * dy <= self.sensing2
         self.last_sensed = [i for i, ok in zip(ids, nbr_mask.tolist(), strict=True) if ok]
-        dx, dy = self.pos[0] - obs[:, 0], self.pos[1] - obs[:, 1]
-        sensed = present & (dx * dx + dy * dy <= self.sensing2)
+        sensed = self._in_range(obs, present)
         now = float(t)
         if self.memory is not None:
             self._update(sensed, obs, now)
@@ -133,8 +143,7 @@ class Robot:
     def observe(self, t: float, obs: np.ndarray, present: np.ndarray) -> None:
         """Obstacle states (m, 2) sampled at time t (steps; `present`: which ones came):
         record those within range (a new sample, not a re-read of an old one)."""
-        dx, dy = self.pos[0] - obs[:, 0], self.pos[1] - obs[:, 1]
-        self.seen = present & (dx * dx + dy * dy <= self.sensing2)
+        self.seen = self._in_range(obs, present)
         self.seen_pos = obs
         self.seen_t = float(t)
         if self.memory is not None:
@@ -213,14 +222,8 @@ class Robot:
         nids, nbr = gather_one(float(self.pos[0]), float(self.pos[1]), self.id, np.array(ids, dtype=np.int64),
                                np.array(xy, dtype=float), self.sensing2)
         self.last_sensed = nids.tolist()
-        obs = np.zeros((self.m, 2))
-        present = np.zeros(self.m, dtype=bool)
-        for k, j in enumerate(obs_ids):
-            if 0 <= j < self.m:
-                obs[j] = obs_xy[2 * k:2 * k + 2]
-                present[j] = True
-        dx, dy = self.pos[0] - obs[:, 0], self.pos[1] - obs[:, 1]
-        sensed = present & (dx * dx + dy * dy <= self.sensing2)
+        obs, present = self._flat_obstacles(obs_ids, obs_xy)
+        sensed = self._in_range(obs, present)
         now = float(t)
         if self.memory is not None:
             self._update(sensed, obs, now)

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -31,15 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from foresight.core.provenance import provenance
 
 
 def _rev(tree: Path) -> str:
@@ -129,9 +120,8 @@ def main(argv: list[str] | None = None) -> int:
               f"| {r.get('age_p50')} / {r.get('age_p99')} | {r.get('expired')} | {r.get('skipped')} "
               f"| {r.get('world_rate')} | {r.get('late_p99')} "
               f"| {r.get('overloaded')} | {r['load']} |")
-    meta = {"machine": {"cpus": os.cpu_count(), "cpu": _cpu_model(), "platform": platform.platform()},
-            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "command": sys.argv, "rows": rows}
-    print(f"\nmachine: {meta['machine']['cpus']} cpus ({meta['machine']['cpu']}); {meta['date']}")
+    meta = provenance(rows=rows)  # the project's record: command, git, versions, machine
+    print(f"\nmachine: {meta['machine']['cpus']} cpus ({meta['machine']['cpu']['model']}); {meta['created']}")
     if a.out:
         a.out.write_text(json.dumps(meta, indent=1))
     return 0

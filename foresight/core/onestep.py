@@ -113,6 +113,26 @@ def select_one(pos, time, count, sensed, spacing, out_pos, out_time, out_count):
         out_count[j] = min(c, 3)
 
 
+@numba.njit(cache=True, inline="always")
+def _repel_sum(px, py, q, rows, h, e):
+    """repulsion_kernel's sum for one robot at (px, py) over q[rows[j]] (rows: the points
+    that count, in order; coincident ones skipped), before its h * w factor."""
+    fx = 0.0
+    fy = 0.0
+    for j in rows:
+        dx = px - q[j, 0]
+        dy = py - q[j, 1]
+        r2 = dx * dx + dy * dy
+        if r2 > _TINY:
+            if h == 1.0:
+                c = 1.0 / (r2 * math.sqrt(r2))
+            else:
+                c = r2**e
+            fx += c * dx
+            fy += c * dy
+    return fx, fy
+
+
 @numba.njit(cache=True)
 def move_one(px, py, nbr, opos, otime, ocount, now, pred, w_r, w_o, w_b, h, rng,
              starts, dirs, normals, lengths, gx, gw,
@@ -127,19 +147,7 @@ def move_one(px, py, nbr, opos, otime, ocount, now, pred, w_r, w_o, w_b, h, rng,
     """
     e = -(h + 2.0) / 2.0
     # point_repulsion of the neighbours (repulsion_kernel, every one masked in)
-    fx = 0.0
-    fy = 0.0
-    for j in range(nbr.shape[0]):
-        dx = px - nbr[j, 0]
-        dy = py - nbr[j, 1]
-        r2 = dx * dx + dy * dy
-        if r2 > _TINY:
-            if h == 1.0:
-                c = 1.0 / (r2 * math.sqrt(r2))
-            else:
-                c = r2**e
-            fx += c * dx
-            fy += c * dy
+    fx, fy = _repel_sum(px, py, nbr, np.arange(nbr.shape[0]), h, e)
     p = np.empty((1, 2))
     p[0, 0] = px
     p[0, 1] = py
@@ -149,12 +157,9 @@ def move_one(px, py, nbr, opos, otime, ocount, now, pred, w_r, w_o, w_b, h, rng,
     vy = h * w_r * fy + b[0, 1]
     m = ocount.shape[0]
     if pred:
-        keep = 0
-        for j in range(m):
-            if ocount[j] >= 1:
-                keep += 1
-        if m > 0 and keep > 0:
-            rows = np.nonzero(ocount >= 1)[0]
+        rows = np.nonzero(ocount >= 1)[0]
+        keep = rows.size
+        if keep > 0:
             pp = np.empty((keep, 2))
             now_rows = np.empty(keep)
             for k in range(keep):
@@ -180,20 +185,7 @@ def move_one(px, py, nbr, opos, otime, ocount, now, pred, w_r, w_o, w_b, h, rng,
             vy = vy + sy
     else:
         # point_repulsion of the obstacles where they are now (newest record), masked by count
-        fx = 0.0
-        fy = 0.0
-        for j in range(m):
-            if ocount[j] >= 1:
-                dx = px - opos[j, 0, 0]
-                dy = py - opos[j, 0, 1]
-                r2 = dx * dx + dy * dy
-                if r2 > _TINY:
-                    if h == 1.0:
-                        c = 1.0 / (r2 * math.sqrt(r2))
-                    else:
-                        c = r2**e
-                    fx += c * dx
-                    fy += c * dy
+        fx, fy = _repel_sum(px, py, opos[:, 0, :], np.nonzero(ocount >= 1)[0], h, e)
         vx = vx + h * w_o * fx
         vy = vy + h * w_o * fy
     # displacement: constant speed `step` along v, or min(|v|, step) when saturating
